@@ -1,0 +1,173 @@
+//! The flight controller: four PID loops (roll, pitch, yaw, altitude) whose
+//! outputs are the commanded generalised forces, the hover feed-forward, and
+//! the mixer. Sampled at `control_hz`; the rollout holds its output (ZOH).
+
+use serde::{Deserialize, Serialize};
+
+use crate::Axis;
+use crate::mixer::Mixer;
+use crate::pid::{Pid, PidGains};
+use crate::validate::Problems;
+use crate::vehicle::Vehicle;
+
+/// The gains of the four loops (a scenario's seed gains, or a gain file's).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// Roll loop: phi -> U2c [N m].
+    pub roll: PidGains,
+    /// Pitch loop: theta -> U3c [N m].
+    pub pitch: PidGains,
+    /// Yaw loop: psi -> U4c [N m].
+    pub yaw: PidGains,
+    /// Altitude loop: z -> U1c - m g [N].
+    pub altitude: PidGains,
+}
+
+impl Gains {
+    /// Paper Table 2, with N = 100 rad/s and b = c = 1.
+    pub const PAPER: Gains = Gains {
+        roll: PidGains::new(1.0, 0.01, 1.2),
+        pitch: PidGains::new(1.0, 0.01, 1.0),
+        yaw: PidGains::new(0.8, 0.01, 1.1),
+        altitude: PidGains::new(3.0, 0.85, 3.0),
+    };
+
+    /// The gains of one axis.
+    pub fn axis(&self, axis: Axis) -> &PidGains {
+        match axis {
+            Axis::Roll => &self.roll,
+            Axis::Pitch => &self.pitch,
+            Axis::Yaw => &self.yaw,
+            Axis::Altitude => &self.altitude,
+        }
+    }
+
+    /// The gains of one axis, to change.
+    pub fn axis_mut(&mut self, axis: Axis) -> &mut PidGains {
+        match axis {
+            Axis::Roll => &mut self.roll,
+            Axis::Pitch => &mut self.pitch,
+            Axis::Yaw => &mut self.yaw,
+            Axis::Altitude => &mut self.altitude,
+        }
+    }
+
+    /// Adds every problem of the four loops' gains to `problems`, below `path`.
+    pub fn validate(&self, path: &str, problems: &mut Problems) {
+        for axis in Axis::ALL {
+            self.axis(axis)
+                .validate(&format!("{path}.{}", axis.name()), problems);
+        }
+    }
+}
+
+/// Controller options that are readings of the paper, not gains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSettings {
+    /// Clamping anti-windup on all four integrators (default: on).
+    pub anti_windup: bool,
+    /// Divide the thrust command by cos(phi) cos(theta) (default: off, as the paper).
+    pub tilt_compensation: bool,
+}
+
+impl Default for ControllerSettings {
+    fn default() -> Self {
+        Self {
+            anti_windup: true,
+            tilt_compensation: false,
+        }
+    }
+}
+
+/// Below this cos(phi) cos(theta), tilt compensation stops growing the thrust
+/// command (about 84 deg of combined tilt).
+const MIN_TILT_COSINE: f64 = 0.1;
+
+/// What the controller outputs at one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlOutput {
+    /// PID outputs u_roll, u_pitch, u_yaw, u_alt (indexed by [`Axis::index`]).
+    pub loop_output: [f64; 4],
+    /// Commanded generalised forces U1c, U2c, U3c, U4c [N, N m].
+    pub commanded: [f64; 4],
+    /// Rotor speed commands after clamping [rad/s].
+    pub omega_cmd: [f64; 4],
+    /// Whether the mixer clamped any rotor.
+    pub saturated: bool,
+}
+
+/// Four PID loops and a mixer, built on the controller's (nominal) vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlightController {
+    loops: [Pid; 4],
+    mixer: Mixer,
+    hover_thrust_n: f64,
+    tilt_compensation: bool,
+}
+
+impl FlightController {
+    /// A controller sampled every `ts` seconds, with zero loop states.
+    pub fn new(vehicle: &Vehicle, gains: &Gains, settings: &ControllerSettings, ts: f64) -> Self {
+        let pid = |axis| Pid::new(*gains.axis(axis), ts, settings.anti_windup);
+        Self {
+            loops: Axis::ALL.map(pid),
+            mixer: Mixer::new(vehicle),
+            hover_thrust_n: vehicle.mass_kg * vehicle.gravity_m_s2,
+            tilt_compensation: settings.tilt_compensation,
+        }
+    }
+
+    /// The loop of one axis.
+    pub fn pid(&self, axis: Axis) -> &Pid {
+        &self.loops[axis.index()]
+    }
+
+    /// One sample: references and measurements indexed by [`Axis::index`]
+    /// (roll, pitch, yaw [rad], altitude [m]).
+    #[inline]
+    pub fn update(&mut self, reference: &[f64; 4], measured: &[f64; 4]) -> ControlOutput {
+        let mut loop_output = [0.0; 4];
+        let mut errors = [0.0; 4];
+        for i in 0..4 {
+            let out = self.loops[i].output(reference[i], measured[i]);
+            loop_output[i] = out.u;
+            errors[i] = out.error;
+        }
+        let mut thrust = self.hover_thrust_n + loop_output[Axis::Altitude.index()];
+        if self.tilt_compensation {
+            let tilt = measured[Axis::Roll.index()].cos() * measured[Axis::Pitch.index()].cos();
+            thrust /= tilt.max(MIN_TILT_COSINE);
+        }
+        let commanded = [
+            thrust,
+            loop_output[Axis::Roll.index()],
+            loop_output[Axis::Pitch.index()],
+            loop_output[Axis::Yaw.index()],
+        ];
+        let mixed = self.mixer.mix(&commanded);
+        for axis in Axis::ALL {
+            let g = axis.generalised_force();
+            let shortfall = if mixed.clamped {
+                let s = commanded[g] - mixed.delivered[g];
+                // Rounding in eqs. 23-26 is not saturation.
+                if s.abs() > 1e-9 * (1.0 + commanded[g].abs()) {
+                    s
+                } else {
+                    0.0
+                }
+            } else {
+                0.0
+            };
+            let i = axis.index();
+            self.loops[i].advance_integral(errors[i], shortfall);
+        }
+        ControlOutput {
+            loop_output,
+            commanded,
+            omega_cmd: mixed.omega_cmd,
+            saturated: mixed.clamped,
+        }
+    }
+}

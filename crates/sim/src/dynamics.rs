@@ -1,0 +1,197 @@
+//! The rigid-body dynamics of the paper's Euler-Lagrange model (eqs. 17-22),
+//! driven by the rotor speeds through eqs. 23-26, with first-order motors and
+//! external forces and torques. The state has 16 components (see [`idx`]).
+
+use nalgebra::Matrix3;
+
+use crate::motors::{Rotors, motor_rate};
+use crate::vehicle::{GyroModel, Vehicle};
+
+/// Indices into the 16-component [`State`].
+pub mod idx {
+    /// Position x, y, z [m] (world frame, z up).
+    pub const X: usize = 0;
+    /// Position y [m].
+    pub const Y: usize = 1;
+    /// Altitude z [m].
+    pub const Z: usize = 2;
+    /// Velocity x [m/s].
+    pub const VX: usize = 3;
+    /// Velocity y [m/s].
+    pub const VY: usize = 4;
+    /// Velocity z [m/s].
+    pub const VZ: usize = 5;
+    /// Roll phi [rad].
+    pub const PHI: usize = 6;
+    /// Pitch theta [rad].
+    pub const THETA: usize = 7;
+    /// Yaw psi [rad].
+    pub const PSI: usize = 8;
+    /// Roll rate phi' [rad/s].
+    pub const PHI_RATE: usize = 9;
+    /// Pitch rate theta' [rad/s].
+    pub const THETA_RATE: usize = 10;
+    /// Yaw rate psi' [rad/s].
+    pub const PSI_RATE: usize = 11;
+    /// First of the four rotor speeds Omega_1..4 [rad/s].
+    pub const OMEGA: usize = 12;
+}
+
+/// Number of plant states.
+pub const STATE_LEN: usize = 16;
+
+/// The plant state: position, velocity, Euler angles, their rates, rotor speeds.
+pub type State = [f64; STATE_LEN];
+
+/// Forces and torques from outside (wind, payload), held piecewise constant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct External {
+    /// Force on the centre of mass, world frame [N].
+    pub force_n: [f64; 3],
+    /// Torque about the roll, pitch and yaw axes [N m], added to U2, U3, U4.
+    pub torque_n_m: [f64; 3],
+}
+
+/// The vehicle's equations of motion with its constants folded in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plant {
+    rotors: Rotors,
+    inv_mass: f64,
+    gravity: f64,
+    inv_ix: f64,
+    inv_iy: f64,
+    inv_iz: f64,
+    iy_minus_iz_over_ix: f64,
+    iz_minus_ix_over_iy: f64,
+    ix_minus_iy_over_iz: f64,
+    i_rotor: f64,
+    inv_tau_m: f64,
+    gyro: GyroModel,
+}
+
+impl Plant {
+    /// The plant of `vehicle`.
+    pub fn new(vehicle: &Vehicle) -> Self {
+        let (ix, iy, iz) = (vehicle.ix_kg_m2, vehicle.iy_kg_m2, vehicle.iz_kg_m2);
+        Self {
+            rotors: Rotors::of(vehicle),
+            inv_mass: 1.0 / vehicle.mass_kg,
+            gravity: vehicle.gravity_m_s2,
+            inv_ix: 1.0 / ix,
+            inv_iy: 1.0 / iy,
+            inv_iz: 1.0 / iz,
+            iy_minus_iz_over_ix: (iy - iz) / ix,
+            iz_minus_ix_over_iy: (iz - ix) / iy,
+            ix_minus_iy_over_iz: (ix - iy) / iz,
+            i_rotor: vehicle.i_rotor_kg_m2,
+            inv_tau_m: 1.0 / vehicle.tau_m_s,
+            gyro: vehicle.gyro,
+        }
+    }
+
+    /// The state of hover at the origin with all rotors at `omega` [rad/s].
+    pub fn hover_state(omega: f64) -> State {
+        let mut x = [0.0; STATE_LEN];
+        x[idx::OMEGA..].fill(omega);
+        x
+    }
+
+    /// The time derivative of `x` with rotor commands `omega_cmd` held.
+    #[inline]
+    pub fn derivative(&self, x: &State, omega_cmd: &[f64; 4], ext: &External) -> State {
+        let o = [
+            x[idx::OMEGA],
+            x[idx::OMEGA + 1],
+            x[idx::OMEGA + 2],
+            x[idx::OMEGA + 3],
+        ];
+        let u = self.rotors.generalised_forces(&o.map(|w| w * w));
+        let (p, q, r) = (x[idx::PHI_RATE], x[idx::THETA_RATE], x[idx::PSI_RATE]);
+
+        let (gyro_x, gyro_y) = match self.gyro {
+            GyroModel::Paper => (
+                self.i_rotor * q * (o[0] + o[3] - o[1] - o[2]) * self.inv_ix,
+                self.i_rotor * p * (o[0] + o[1] - o[2] - o[3]) * self.inv_iy,
+            ),
+            GyroModel::Standard => {
+                let omega_r = o[1] + o[3] - o[0] - o[2];
+                (
+                    -self.i_rotor * q * omega_r * self.inv_ix,
+                    self.i_rotor * p * omega_r * self.inv_iy,
+                )
+            }
+            GyroModel::Off => (0.0, 0.0),
+        };
+
+        let (s_phi, c_phi) = x[idx::PHI].sin_cos();
+        let (s_theta, c_theta) = x[idx::THETA].sin_cos();
+        let (s_psi, c_psi) = x[idx::PSI].sin_cos();
+        let thrust_acc = u[0] * self.inv_mass;
+
+        let mut dx = [0.0; STATE_LEN];
+        dx[idx::X] = x[idx::VX];
+        dx[idx::Y] = x[idx::VY];
+        dx[idx::Z] = x[idx::VZ];
+        // Eqs. 20-22: the thrust along the body z axis, the third column of eq. 1.
+        dx[idx::VX] =
+            (c_phi * c_psi * s_theta + s_phi * s_psi) * thrust_acc + ext.force_n[0] * self.inv_mass;
+        dx[idx::VY] =
+            (c_phi * s_psi * s_theta - s_phi * c_psi) * thrust_acc + ext.force_n[1] * self.inv_mass;
+        dx[idx::VZ] = c_phi * c_theta * thrust_acc - self.gravity + ext.force_n[2] * self.inv_mass;
+        dx[idx::PHI] = p;
+        dx[idx::THETA] = q;
+        dx[idx::PSI] = r;
+        // Eqs. 17-19.
+        dx[idx::PHI_RATE] =
+            (u[1] + ext.torque_n_m[0]) * self.inv_ix + self.iy_minus_iz_over_ix * q * r + gyro_x;
+        dx[idx::THETA_RATE] =
+            (u[2] + ext.torque_n_m[1]) * self.inv_iy + self.iz_minus_ix_over_iy * r * p + gyro_y;
+        dx[idx::PSI_RATE] =
+            (u[3] + ext.torque_n_m[2]) * self.inv_iz + self.ix_minus_iy_over_iz * q * p;
+        for i in 0..4 {
+            dx[idx::OMEGA + i] = motor_rate(o[i], omega_cmd[i], self.inv_tau_m);
+        }
+        dx
+    }
+}
+
+/// The rotation matrix of eq. 1, R = Rz(psi) Ry(theta) Rx(phi) (ZYX), from the
+/// body frame to the world frame.
+pub fn rotation_matrix(phi: f64, theta: f64, psi: f64) -> Matrix3<f64> {
+    let (sf, cf) = phi.sin_cos();
+    let (st, ct) = theta.sin_cos();
+    let (sp, cp) = psi.sin_cos();
+    Matrix3::new(
+        ct * cp,
+        cp * st * sf - sp * cf,
+        cp * st * cf + sp * sf,
+        ct * sp,
+        sp * st * sf + cp * cf,
+        sp * st * cf - cp * sf,
+        -st,
+        ct * sf,
+        ct * cf,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation3;
+
+    #[test]
+    fn rotation_matrix_is_zyx_euler() {
+        let (phi, theta, psi) = (0.3, -0.7, 2.1);
+        let expected = Rotation3::from_euler_angles(phi, theta, psi);
+        assert!((rotation_matrix(phi, theta, psi) - expected.matrix()).norm() < 1e-14);
+    }
+
+    #[test]
+    fn hover_is_an_equilibrium() {
+        let v = Vehicle::PAPER;
+        let w0 = v.hover_omega_rad_s();
+        let x = Plant::hover_state(w0);
+        let dx = Plant::new(&v).derivative(&x, &[w0; 4], &External::default());
+        assert!(dx.iter().all(|d| d.abs() < 1e-12), "{dx:?}");
+    }
+}

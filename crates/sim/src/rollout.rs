@@ -1,0 +1,307 @@
+//! One rollout: a case flown from hover by the controller at `control_hz` with
+//! zero-order hold, the plant integrated by RK4. Samples go to an
+//! [`Observer`] (a metric accumulator, a [`Trajectory`] recorder, or both), so
+//! a rollout keeps only what its observer asks for. The step loop allocates
+//! nothing.
+
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use crate::Axis;
+use crate::controller::{ControlOutput, ControllerSettings, FlightController, Gains};
+use crate::dynamics::{Plant, STATE_LEN, State, idx};
+use crate::integrator::rk4_step;
+use crate::scenario::{Case, Draw, Scenario, SimSettings};
+use crate::vehicle::Vehicle;
+
+/// Above this distance from the origin [m] a rollout has diverged.
+pub const DIVERGED_DISTANCE_M: f64 = 1e4;
+
+/// Everything one rollout needs.
+#[derive(Debug, Clone, Copy)]
+pub struct RolloutSpec<'a> {
+    /// The vehicle that flies (a Monte Carlo draw, or the nominal one).
+    pub plant: Vehicle,
+    /// The controller's model of it (mixer, hover feed-forward).
+    pub nominal: Vehicle,
+    /// The four loops' gains.
+    pub gains: Gains,
+    /// Anti-windup and tilt compensation.
+    pub controller: ControllerSettings,
+    /// Controller rate and integrator step.
+    pub sim: SimSettings,
+    /// What to fly.
+    pub case: &'a Case,
+    /// Seed of this rollout's sensor noise.
+    pub noise_seed: u64,
+}
+
+impl<'a> RolloutSpec<'a> {
+    /// Case `case_index` of `scenario` on a draw, with `gains`; `seed` seeds the
+    /// parameter draw and the noise.
+    pub fn new(
+        scenario: &'a Scenario,
+        case_index: usize,
+        gains: &Gains,
+        draw: Draw,
+        seed: u64,
+    ) -> Self {
+        Self {
+            plant: scenario.plant(draw, seed),
+            nominal: scenario.vehicle,
+            gains: *gains,
+            controller: scenario.controller,
+            sim: scenario.simulation,
+            case: &scenario.cases[case_index],
+            noise_seed: scenario.noise_seed(case_index, draw, seed),
+        }
+    }
+}
+
+/// How a rollout ended: an outcome, not an error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RolloutStatus {
+    /// Flew to the end of the case.
+    Completed,
+    /// Stopped at sample time `t_s` for `reason`.
+    Diverged {
+        /// Simulation time of the first diverged sample [s].
+        t_s: f64,
+        /// What gave out.
+        reason: Divergence,
+    },
+}
+
+/// Why a rollout was declared diverged (spec section 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Divergence {
+    /// A state became NaN or infinite.
+    NonFinite,
+    /// |phi| or |theta| exceeded pi/2: the vehicle flipped.
+    Flipped,
+    /// The vehicle left the 1e4 m sphere around the origin.
+    FlewAway,
+}
+
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Divergence::NonFinite => "a state became non-finite",
+            Divergence::Flipped => "roll or pitch passed 90 deg",
+            Divergence::FlewAway => "the vehicle left the 10 km sphere",
+        })
+    }
+}
+
+/// One control sample as the observer sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample<'a> {
+    /// Sample number k.
+    pub k: usize,
+    /// t_k = k / control_hz [s].
+    pub t: f64,
+    /// The true plant state at t_k (not the noisy measurement).
+    pub state: &'a State,
+    /// References at t_k, indexed by [`Axis::index`].
+    pub reference: &'a [f64; 4],
+    /// The controller's output, held over [t_k, t_k+1).
+    pub control: &'a ControlOutput,
+}
+
+impl Sample<'_> {
+    /// The true output of `axis` (roll, pitch, yaw [rad] or altitude [m]).
+    #[inline]
+    pub fn output(&self, axis: Axis) -> f64 {
+        self.state[axis.state_index()]
+    }
+}
+
+/// Receives every sample of a rollout, in order.
+pub trait Observer {
+    /// Called once per control sample, k = 0 ..= K (the last one at the end time).
+    fn observe(&mut self, sample: &Sample<'_>);
+}
+
+impl Observer for () {
+    fn observe(&mut self, _: &Sample<'_>) {}
+}
+
+impl<A: Observer, B: Observer> Observer for (A, B) {
+    #[inline]
+    fn observe(&mut self, sample: &Sample<'_>) {
+        self.0.observe(sample);
+        self.1.observe(sample);
+    }
+}
+
+impl<O: Observer + ?Sized> Observer for &mut O {
+    #[inline]
+    fn observe(&mut self, sample: &Sample<'_>) {
+        (**self).observe(sample);
+    }
+}
+
+/// What a rollout reports besides its samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RolloutReport {
+    /// Completed or diverged.
+    pub status: RolloutStatus,
+    /// Samples observed.
+    pub samples: usize,
+    /// Samples at which the mixer clamped a rotor.
+    pub saturated_samples: usize,
+}
+
+/// Flies `spec`, feeding every sample to `observer`.
+pub fn run(spec: &RolloutSpec<'_>, observer: &mut impl Observer) -> RolloutReport {
+    let sim = &spec.sim;
+    let ts = sim.control_period_s();
+    let h = ts / f64::from(sim.substeps);
+    let periods = sim.periods(spec.case.duration_s);
+    let plant = Plant::new(&spec.plant);
+    let mut controller = FlightController::new(&spec.nominal, &spec.gains, &spec.controller, ts);
+
+    // Reference schedule: (first sample, value) per axis; references start at 0.
+    let mut schedule = [(usize::MAX, 0.0); 4];
+    for step in &spec.case.steps {
+        schedule[step.axis.index()] = (sim.first_sample_at(step.time_s), step.value);
+    }
+    let noise_std = spec.case.noise.std_devs();
+    let noisy = spec.case.noise.is_active();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(spec.noise_seed);
+
+    let mut x: State = Plant::hover_state(spec.nominal.hover_omega_rad_s());
+    let mut saturated_samples = 0;
+    for k in 0..=periods {
+        let t = k as f64 / sim.control_hz;
+        if let Some(reason) = divergence(&x) {
+            return RolloutReport {
+                status: RolloutStatus::Diverged { t_s: t, reason },
+                samples: k,
+                saturated_samples,
+            };
+        }
+        let reference: [f64; 4] = std::array::from_fn(|i| {
+            if k >= schedule[i].0 {
+                schedule[i].1
+            } else {
+                0.0
+            }
+        });
+        let mut measured: [f64; 4] = Axis::ALL.map(|a| x[a.state_index()]);
+        if noisy {
+            for (m, s) in measured.iter_mut().zip(noise_std) {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                *m += s * z;
+            }
+        }
+        let control = controller.update(&reference, &measured);
+        saturated_samples += usize::from(control.saturated);
+        observer.observe(&Sample {
+            k,
+            t,
+            state: &x,
+            reference: &reference,
+            control: &control,
+        });
+        if k == periods {
+            break;
+        }
+        for j in 0..sim.substeps {
+            let t0 = t + f64::from(j) * h;
+            rk4_step(&mut x, t0, h, |ti, xi| {
+                plant.derivative(xi, &control.omega_cmd, &spec.case.external_at(ti))
+            });
+        }
+    }
+    RolloutReport {
+        status: RolloutStatus::Completed,
+        samples: periods + 1,
+        saturated_samples,
+    }
+}
+
+fn divergence(x: &State) -> Option<Divergence> {
+    if x.iter().any(|v| !v.is_finite()) {
+        return Some(Divergence::NonFinite);
+    }
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    if x[idx::PHI].abs() > half_pi || x[idx::THETA].abs() > half_pi {
+        return Some(Divergence::Flipped);
+    }
+    let distance = (x[idx::X].powi(2) + x[idx::Y].powi(2) + x[idx::Z].powi(2)).sqrt();
+    (distance > DIVERGED_DISTANCE_M).then_some(Divergence::FlewAway)
+}
+
+/// One recorded sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryRow {
+    /// Time [s].
+    pub t: f64,
+    /// Plant state.
+    pub state: State,
+    /// References, indexed by [`Axis::index`].
+    pub reference: [f64; 4],
+    /// Commanded generalised forces U1c..U4c.
+    pub commanded: [f64; 4],
+    /// Loop outputs, indexed by [`Axis::index`].
+    pub loop_output: [f64; 4],
+}
+
+/// An observer that keeps every sample, its buffer reserved once and reused.
+#[derive(Debug, Clone, Default)]
+pub struct Trajectory {
+    /// The samples, in time order.
+    pub rows: Vec<TrajectoryRow>,
+}
+
+impl Trajectory {
+    /// Empties the buffer and reserves room for a case of `samples` samples.
+    pub fn reset(&mut self, samples: usize) {
+        self.rows.clear();
+        self.rows.reserve(samples);
+    }
+
+    /// The CSV header of spec section 6, plus the rotation matrix of eq. 1 (r11..r33).
+    pub const CSV_HEADER: &'static str = "t,x,y,z,vx,vy,vz,roll,pitch,yaw,roll_rate,pitch_rate,yaw_rate,\
+         omega1,omega2,omega3,omega4,ref_roll,ref_pitch,ref_yaw,ref_altitude,u1,u2,u3,u4,\
+         r11,r12,r13,r21,r22,r23,r31,r32,r33";
+
+    /// Writes the trajectory CSV: the header, then one row per control sample.
+    pub fn write_csv(&self, mut out: impl std::io::Write) -> std::io::Result<()> {
+        writeln!(out, "{}", Self::CSV_HEADER)?;
+        for row in &self.rows {
+            write!(out, "{}", row.t)?;
+            for v in row.state.iter().chain(&row.reference).chain(&row.commanded) {
+                write!(out, ",{v}")?;
+            }
+            let r = crate::dynamics::rotation_matrix(
+                row.state[idx::PHI],
+                row.state[idx::THETA],
+                row.state[idx::PSI],
+            );
+            for i in 0..3 {
+                for j in 0..3 {
+                    write!(out, ",{}", r[(i, j)])?;
+                }
+            }
+            writeln!(out)?;
+        }
+        Ok(())
+    }
+}
+
+impl Observer for Trajectory {
+    fn observe(&mut self, s: &Sample<'_>) {
+        self.rows.push(TrajectoryRow {
+            t: s.t,
+            state: *s.state,
+            reference: *s.reference,
+            commanded: s.control.commanded,
+            loop_output: s.control.loop_output,
+        });
+    }
+}
+
+const _: () = assert!(STATE_LEN == 16);

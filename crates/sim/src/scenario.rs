@@ -1,0 +1,596 @@
+//! Scenario files: a vehicle, seed gains, simulation settings and named cases
+//! (reference steps, disturbances, sensor noise), with optional parameter
+//! uncertainty for seeded Monte Carlo draws. Files are JSON with a `schema`
+//! field, strict throughout: unknown fields are refused, and every physical
+//! problem is reported at once with its field path.
+
+use std::path::{Path, PathBuf};
+
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
+
+use crate::Axis;
+use crate::controller::{ControllerSettings, Gains};
+use crate::dynamics::External;
+use crate::error::Error;
+use crate::validate::Problems;
+use crate::vehicle::Vehicle;
+
+/// The scenario schema this version reads and writes.
+pub const SCENARIO_SCHEMA: &str = "quadtune.scenario/1";
+
+/// Longest case a scenario may ask for [s]: bounds the work of one rollout.
+pub const MAX_DURATION_S: f64 = 1e5;
+
+/// Highest controller rate a scenario may ask for [Hz].
+pub const MAX_CONTROL_HZ: f64 = 1e6;
+
+/// Most Monte Carlo samples a scenario may ask for.
+pub const MAX_SAMPLES: usize = 1_000_000;
+
+/// A suite of cases on one vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Must be [`SCENARIO_SCHEMA`].
+    pub schema: String,
+    /// Short name, written into results.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// The vehicle; also the controller's nominal model under uncertainty.
+    pub vehicle: Vehicle,
+    /// Seed gains (the paper's Table 2 in the paper suite).
+    pub gains: Gains,
+    /// Anti-windup and tilt compensation.
+    #[serde(default)]
+    pub controller: ControllerSettings,
+    /// Controller rate and integrator step.
+    #[serde(default)]
+    pub simulation: SimSettings,
+    /// The cases, each run from hover at the origin.
+    pub cases: Vec<Case>,
+    /// Parameter uncertainty and the number of draws.
+    #[serde(default)]
+    pub monte_carlo: MonteCarlo,
+}
+
+/// How time is discretised (spec section 3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSettings {
+    /// Controller rate [Hz] (default 1000); its output is held between samples.
+    pub control_hz: f64,
+    /// RK4 steps per control period (default 1): dt = 1 / (control_hz substeps).
+    pub substeps: u32,
+}
+
+impl Default for SimSettings {
+    fn default() -> Self {
+        Self {
+            control_hz: 1000.0,
+            substeps: 1,
+        }
+    }
+}
+
+impl SimSettings {
+    /// Control period Ts [s].
+    pub fn control_period_s(&self) -> f64 {
+        1.0 / self.control_hz
+    }
+
+    /// The number of control periods in `duration_s`.
+    pub fn periods(&self, duration_s: f64) -> usize {
+        (duration_s * self.control_hz).round() as usize
+    }
+
+    /// The first sample index k with t_k = k / control_hz >= `t_s`.
+    pub fn first_sample_at(&self, t_s: f64) -> usize {
+        // The tolerance keeps 0.5 s at 1 kHz on sample 500 despite rounding.
+        (t_s * self.control_hz - 1e-9).ceil().max(0.0) as usize
+    }
+}
+
+/// One simulated manoeuvre.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Case {
+    /// Name, unique in the scenario; letters, digits, `-`, `_`, `.`.
+    pub name: String,
+    /// Length [s], a whole number of control periods.
+    pub duration_s: f64,
+    /// Reference steps, at most one per axis.
+    #[serde(default)]
+    pub steps: Vec<ReferenceStep>,
+    /// Forces and torques from outside.
+    #[serde(default)]
+    pub disturbances: Vec<Disturbance>,
+    /// Noise on the measured angles and altitude.
+    #[serde(default)]
+    pub noise: SensorNoise,
+}
+
+/// The reference of `axis` steps from 0 to `value` at `time_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceStep {
+    /// Which loop's reference steps.
+    pub axis: Axis,
+    /// When [s]; applies from the first control sample at or after it.
+    pub time_s: f64,
+    /// The new reference [rad, or m for altitude].
+    pub value: f64,
+}
+
+/// Whether a disturbance pushes the centre of mass or turns the body.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DisturbanceKind {
+    /// A force [N] along a world axis x, y or z.
+    Force,
+    /// A torque [N m] about the roll, pitch or yaw axis.
+    Torque,
+}
+
+/// The direction of a disturbance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DisturbanceAxis {
+    /// World x (forces).
+    X,
+    /// World y (forces).
+    Y,
+    /// World z, up (forces).
+    Z,
+    /// Roll axis (torques).
+    Roll,
+    /// Pitch axis (torques).
+    Pitch,
+    /// Yaw axis (torques).
+    Yaw,
+}
+
+/// A step (no `duration_s`) or a pulse of force or torque: a wind gust, a payload.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Disturbance {
+    /// Force or torque.
+    pub kind: DisturbanceKind,
+    /// Direction: x, y, z for forces, roll, pitch, yaw for torques.
+    pub axis: DisturbanceAxis,
+    /// Onset [s].
+    pub start_s: f64,
+    /// Length of a pulse [s]; absent for a step that lasts to the end.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// Size [N or N m], signed.
+    pub magnitude: f64,
+}
+
+impl Disturbance {
+    /// Whether it acts at time `t` [s].
+    #[inline]
+    pub fn active_at(&self, t: f64) -> bool {
+        t >= self.start_s && self.duration_s.is_none_or(|d| t < self.start_s + d)
+    }
+}
+
+/// Standard deviations of white Gaussian noise on each measurement, sampled
+/// at the controller rate.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorNoise {
+    /// On the measured roll [rad].
+    pub roll_rad: f64,
+    /// On the measured pitch [rad].
+    pub pitch_rad: f64,
+    /// On the measured yaw [rad].
+    pub yaw_rad: f64,
+    /// On the measured altitude [m].
+    pub altitude_m: f64,
+}
+
+impl SensorNoise {
+    /// Standard deviations indexed by [`Axis::index`].
+    pub fn std_devs(&self) -> [f64; 4] {
+        [self.roll_rad, self.pitch_rad, self.yaw_rad, self.altitude_m]
+    }
+
+    /// Whether any measurement is noisy.
+    pub fn is_active(&self) -> bool {
+        self.std_devs().iter().any(|&s| s > 0.0)
+    }
+}
+
+/// Seeded Monte Carlo draws of the plant's parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonteCarlo {
+    /// Number of draws a robust evaluation uses (default 1).
+    pub samples: usize,
+    /// Seed of the parameter draws and the sensor noise (default 0).
+    pub seed: u64,
+    /// Relative +/- ranges of the plant's parameters.
+    pub uncertainty: Uncertainty,
+}
+
+impl Default for MonteCarlo {
+    fn default() -> Self {
+        Self {
+            samples: 1,
+            seed: 0,
+            uncertainty: Uncertainty::default(),
+        }
+    }
+}
+
+/// Each parameter of the plant is drawn uniformly from `nominal (1 +/- f)`.
+/// The controller keeps the nominal values (mixer, hover feed-forward).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Uncertainty {
+    /// Mass m.
+    pub mass: f64,
+    /// Roll inertia I_x.
+    pub ix: f64,
+    /// Pitch inertia I_y.
+    pub iy: f64,
+    /// Yaw inertia I_z.
+    pub iz: f64,
+    /// Thrust coefficient b.
+    pub thrust_coeff: f64,
+    /// Drag coefficient d.
+    pub drag_coeff: f64,
+    /// Motor time constant tau_m.
+    pub tau_m: f64,
+    /// Rotor inertia I_rotor.
+    pub i_rotor: f64,
+}
+
+impl Uncertainty {
+    fn fields(&self) -> [(&'static str, f64); 8] {
+        [
+            ("mass", self.mass),
+            ("ix", self.ix),
+            ("iy", self.iy),
+            ("iz", self.iz),
+            ("thrust_coeff", self.thrust_coeff),
+            ("drag_coeff", self.drag_coeff),
+            ("tau_m", self.tau_m),
+            ("i_rotor", self.i_rotor),
+        ]
+    }
+
+    /// Whether any parameter is uncertain.
+    pub fn is_active(&self) -> bool {
+        self.fields().iter().any(|&(_, f)| f > 0.0)
+    }
+
+    /// `nominal` with every uncertain parameter scaled by `1 + f u`, `u`
+    /// uniform in [-1, 1] from `rng`; all eight draws are always made, so one
+    /// parameter's range never shifts another's draw.
+    pub fn perturb(&self, nominal: &Vehicle, rng: &mut impl Rng) -> Vehicle {
+        let mut scale = |f: f64| 1.0 + f * rng.random_range(-1.0..=1.0);
+        let mut v = *nominal;
+        v.mass_kg *= scale(self.mass);
+        v.ix_kg_m2 *= scale(self.ix);
+        v.iy_kg_m2 *= scale(self.iy);
+        v.iz_kg_m2 *= scale(self.iz);
+        v.thrust_coeff *= scale(self.thrust_coeff);
+        v.drag_coeff *= scale(self.drag_coeff);
+        v.tau_m_s *= scale(self.tau_m);
+        v.i_rotor_kg_m2 *= scale(self.i_rotor);
+        v
+    }
+}
+
+/// Which plant a rollout flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Draw {
+    /// The scenario's vehicle as written.
+    Nominal,
+    /// Monte Carlo draw number `i` of the scenario's uncertainty.
+    Sample(usize),
+}
+
+/// A 64-bit mix (SplitMix64's finaliser): independent streams from
+/// (seed, stream, index) without correlation between neighbours.
+pub fn mix_seed(seed: u64, stream: u64, index: u64) -> u64 {
+    let mut z = seed
+        ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+const PARAMETER_STREAM: u64 = 1;
+const NOISE_STREAM: u64 = 2;
+
+impl Scenario {
+    /// Reads, parses and validates a scenario file.
+    pub fn from_file(path: &Path) -> Result<Scenario, Error> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Scenario::from_json(&text, path)
+    }
+
+    /// Parses and validates scenario JSON; `origin` names it in errors.
+    pub fn from_json(text: &str, origin: &Path) -> Result<Scenario, Error> {
+        let scenario: Scenario = crate::error::parse_json(text, origin, SCENARIO_SCHEMA)?;
+        let problems = scenario.problems();
+        if problems.is_empty() {
+            Ok(scenario)
+        } else {
+            Err(Error::Invalid {
+                path: origin.to_path_buf(),
+                problems,
+            })
+        }
+    }
+
+    /// Every physical and structural problem of this scenario.
+    pub fn problems(&self) -> Problems {
+        let mut p = Problems::default();
+        self.vehicle.validate("vehicle", &mut p);
+        self.gains.validate("gains", &mut p);
+        let sim = &self.simulation;
+        if p.finite("simulation.control_hz", sim.control_hz)
+            && !(sim.control_hz > 0.0 && sim.control_hz <= MAX_CONTROL_HZ)
+        {
+            p.push(
+                "simulation.control_hz",
+                format!("must be in (0, {MAX_CONTROL_HZ}], got {}", sim.control_hz),
+            );
+        }
+        if sim.substeps == 0 {
+            p.push("simulation.substeps", "must be at least 1, got 0");
+        }
+        if self.cases.is_empty() {
+            p.push("cases", "a scenario needs at least one case");
+        }
+        for (i, case) in self.cases.iter().enumerate() {
+            case.validate(&format!("cases[{i}]"), sim, &mut p);
+            if self.cases[..i].iter().any(|c| c.name == case.name) {
+                p.push(
+                    format!("cases[{i}].name"),
+                    format!("duplicate case name {:?}", case.name),
+                );
+            }
+        }
+        self.monte_carlo.validate(&self.vehicle, &mut p);
+        p
+    }
+
+    /// The case called `name`.
+    pub fn case(&self, name: &str) -> Option<&Case> {
+        self.cases.iter().find(|c| c.name == name)
+    }
+
+    /// The plant of a draw: the vehicle itself, or Monte Carlo sample `i` of
+    /// the scenario's uncertainty under `seed` (the same for every case and
+    /// every candidate gain set: common random numbers).
+    pub fn plant(&self, draw: Draw, seed: u64) -> Vehicle {
+        match draw {
+            Draw::Nominal => self.vehicle,
+            Draw::Sample(i) => {
+                let mut rng =
+                    Xoshiro256PlusPlus::seed_from_u64(mix_seed(seed, PARAMETER_STREAM, i as u64));
+                self.monte_carlo
+                    .uncertainty
+                    .perturb(&self.vehicle, &mut rng)
+            }
+        }
+    }
+
+    /// The seed of the sensor noise of case number `case_index` in a draw.
+    pub fn noise_seed(&self, case_index: usize, draw: Draw, seed: u64) -> u64 {
+        let sample = match draw {
+            Draw::Nominal => u64::MAX,
+            Draw::Sample(i) => i as u64,
+        };
+        mix_seed(
+            mix_seed(seed, NOISE_STREAM, case_index as u64),
+            NOISE_STREAM,
+            sample,
+        )
+    }
+}
+
+impl Case {
+    fn validate(&self, path: &str, sim: &SimSettings, p: &mut Problems) {
+        let valid_name = !self.name.is_empty()
+            && self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+        if !valid_name {
+            p.push(
+                format!("{path}.name"),
+                format!(
+                    "must be non-empty letters, digits, '-', '_' or '.', got {:?}",
+                    self.name
+                ),
+            );
+        }
+        let d = self.duration_s;
+        let duration_path = format!("{path}.duration_s");
+        if p.finite(&duration_path, d) {
+            if !(d > 0.0 && d <= MAX_DURATION_S) {
+                p.push(
+                    &duration_path,
+                    format!("must be in (0, {MAX_DURATION_S}] s, got {d}"),
+                );
+            } else if sim.control_hz.is_finite() && sim.control_hz > 0.0 {
+                let periods = d * sim.control_hz;
+                if (periods - periods.round()).abs() > 1e-6 * periods.max(1.0) {
+                    p.push(
+                        &duration_path,
+                        format!(
+                            "must be a whole number of control periods (1/{} s), got {d}",
+                            sim.control_hz
+                        ),
+                    );
+                }
+            }
+        }
+        let inside = |t: f64| t >= 0.0 && t < d;
+        for (j, step) in self.steps.iter().enumerate() {
+            let sp = format!("{path}.steps[{j}]");
+            if p.finite(&format!("{sp}.time_s"), step.time_s) && !inside(step.time_s) {
+                p.push(
+                    format!("{sp}.time_s"),
+                    format!("must be in [0, duration_s = {d}) s, got {}", step.time_s),
+                );
+            }
+            if p.finite(&format!("{sp}.value"), step.value) {
+                let tilt = matches!(step.axis, Axis::Roll | Axis::Pitch);
+                if tilt && step.value.abs() >= std::f64::consts::FRAC_PI_2 {
+                    p.push(
+                        format!("{sp}.value"),
+                        format!(
+                            "a {} reference must be within +/- pi/2 rad, got {}",
+                            step.axis, step.value
+                        ),
+                    );
+                }
+                if step.value == 0.0 {
+                    p.push(format!("{sp}.value"), "a step to 0 from 0 has no size");
+                }
+            }
+            if self.steps[..j].iter().any(|s| s.axis == step.axis) {
+                p.push(
+                    format!("{sp}.axis"),
+                    format!("at most one step per axis, {} steps twice", step.axis),
+                );
+            }
+        }
+        for (j, dist) in self.disturbances.iter().enumerate() {
+            let dp = format!("{path}.disturbances[{j}]");
+            let fits = match dist.kind {
+                DisturbanceKind::Force => matches!(
+                    dist.axis,
+                    DisturbanceAxis::X | DisturbanceAxis::Y | DisturbanceAxis::Z
+                ),
+                DisturbanceKind::Torque => matches!(
+                    dist.axis,
+                    DisturbanceAxis::Roll | DisturbanceAxis::Pitch | DisturbanceAxis::Yaw
+                ),
+            };
+            if !fits {
+                p.push(
+                    format!("{dp}.axis"),
+                    "a force acts along x, y or z; a torque about roll, pitch or yaw",
+                );
+            }
+            if p.finite(&format!("{dp}.start_s"), dist.start_s) && !inside(dist.start_s) {
+                p.push(
+                    format!("{dp}.start_s"),
+                    format!("must be in [0, duration_s = {d}) s, got {}", dist.start_s),
+                );
+            }
+            if let Some(len) = dist.duration_s {
+                p.positive(&format!("{dp}.duration_s"), len);
+            }
+            p.finite(&format!("{dp}.magnitude"), dist.magnitude);
+        }
+        let n = &self.noise;
+        for (field, value) in [
+            ("roll_rad", n.roll_rad),
+            ("pitch_rad", n.pitch_rad),
+            ("yaw_rad", n.yaw_rad),
+            ("altitude_m", n.altitude_m),
+        ] {
+            p.non_negative(&format!("{path}.noise.{field}"), value);
+        }
+    }
+
+    /// The sum of the disturbances acting at time `t` [s].
+    #[inline]
+    pub fn external_at(&self, t: f64) -> External {
+        let mut ext = External::default();
+        for d in self.disturbances.iter().filter(|d| d.active_at(t)) {
+            let slot = match d.axis {
+                DisturbanceAxis::X => &mut ext.force_n[0],
+                DisturbanceAxis::Y => &mut ext.force_n[1],
+                DisturbanceAxis::Z => &mut ext.force_n[2],
+                DisturbanceAxis::Roll => &mut ext.torque_n_m[0],
+                DisturbanceAxis::Pitch => &mut ext.torque_n_m[1],
+                DisturbanceAxis::Yaw => &mut ext.torque_n_m[2],
+            };
+            *slot += d.magnitude;
+        }
+        ext
+    }
+
+    /// The axes this case steps, in step order.
+    pub fn stepped_axes(&self) -> impl Iterator<Item = Axis> + '_ {
+        self.steps.iter().map(|s| s.axis)
+    }
+
+    /// The step of `axis`, if the case steps it.
+    pub fn step(&self, axis: Axis) -> Option<&ReferenceStep> {
+        self.steps.iter().find(|s| s.axis == axis)
+    }
+}
+
+impl MonteCarlo {
+    fn validate(&self, vehicle: &Vehicle, p: &mut Problems) {
+        if self.samples == 0 || self.samples > MAX_SAMPLES {
+            p.push(
+                "monte_carlo.samples",
+                format!("must be in [1, {MAX_SAMPLES}], got {}", self.samples),
+            );
+        }
+        let u = &self.uncertainty;
+        for (field, f) in u.fields() {
+            p.within(&format!("monte_carlo.uncertainty.{field}"), f, 0.0, 0.9);
+        }
+        if !p.is_empty() {
+            return;
+        }
+        // The heaviest, weakest corner of the box must still hover.
+        let worst = Vehicle {
+            mass_kg: vehicle.mass_kg * (1.0 + u.mass),
+            thrust_coeff: vehicle.thrust_coeff * (1.0 - u.thrust_coeff),
+            ..*vehicle
+        };
+        let hover = worst.hover_omega_rad_s();
+        if worst.omega_max_rad_s <= hover {
+            p.push(
+                "monte_carlo.uncertainty",
+                format!(
+                    "the heaviest, weakest draw (m {:.4} kg, b {:.4e}) cannot hover: it needs \
+                     {hover:.1} rad/s, Omega_max is {}",
+                    worst.mass_kg, worst.thrust_coeff, vehicle.omega_max_rad_s
+                ),
+            );
+        }
+    }
+}
+
+/// Where a scenario came from, for provenance: a file, or the built-in paper suite.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Source {
+    /// The paper suite compiled into the binary.
+    BuiltIn,
+    /// A file.
+    File(PathBuf),
+}
+
+/// The paper suite, `scenarios/paper.json`, as compiled in.
+pub const PAPER_SCENARIO_JSON: &str = include_str!("../../../scenarios/paper.json");
+
+/// The robust suite, `scenarios/robust.json`, as compiled in.
+pub const ROBUST_SCENARIO_JSON: &str = include_str!("../../../scenarios/robust.json");
+
+/// The paper suite: Table 1, Table 2 and the four step cases of spec section 6.
+pub fn paper_scenario() -> Scenario {
+    Scenario::from_json(PAPER_SCENARIO_JSON, Path::new("scenarios/paper.json"))
+        .expect("the built-in paper scenario is valid (tested)")
+}
