@@ -1,0 +1,137 @@
+//! The default tuning cost of spec section 4b: a weighted sum of rise time,
+//! settling time, overshoot and ITAE (and optionally control effort) of one
+//! stepped axis of one rollout, with finite fallbacks for missing metrics and
+//! a penalty for diverged rollouts, so that every rollout has a finite cost.
+
+use crate::metrics::{Missing, StepMetrics};
+
+/// Base of the diverged penalty: J = DIVERGED_BASE + DIVERGED_BASE (1 - f).
+const DIVERGED_BASE: f64 = 1000.0;
+/// Cap of the settling-time fallback's error factor.
+const SETTLE_CAP: f64 = 10.0;
+/// Settling band as a fraction of |A|.
+const BAND: f64 = 0.02;
+
+/// Weights of the default cost J = w_rise t_r + w_settle t_s + w_overshoot OS + w_itae ITAE/|A| (+ w_effort * effort), spec 4b.
+///
+/// Deserialises strictly (unknown fields refused); absent fields take their
+/// default. A zero weight drops its term, missing metric or not.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CostWeights {
+    /// Weight of the rise time t_r (1/s); default 1.
+    pub rise: f64,
+    /// Weight of the settling time t_s (1/s); default 1.
+    pub settling: f64,
+    /// Weight of the overshoot in percent; default 1/20 = 0.05.
+    pub overshoot: f64,
+    /// Weight of ITAE/|A| (1/s^2); default 1.
+    pub itae: f64,
+    /// Weight of the control effort (integral of u^2 dt); default 0.
+    pub effort: f64,
+}
+
+impl Default for CostWeights {
+    /// The spec 4b defaults: J = t_r + t_s + OS/20 + ITAE/|A|.
+    fn default() -> Self {
+        Self {
+            rise: 1.0,
+            settling: 1.0,
+            overshoot: 0.05,
+            itae: 1.0,
+            effort: 0.0,
+        }
+    }
+}
+
+/// The diverged penalty 1000 + 1000 (1 - clamp((t_div - t0)/T_w, 0, 1)):
+/// between 1000 (diverged at the end of the window) and 2000 (at the step);
+/// 2000 if the fraction is NaN (e.g. t_div = t0 with T_w = 0).
+pub fn diverged_cost(t_div_s: f64, t0: f64, window_s: f64) -> f64 {
+    let f = (t_div_s - t0) / window_s;
+    let f = if f.is_nan() { 0.0 } else { f.clamp(0.0, 1.0) };
+    DIVERGED_BASE + DIVERGED_BASE * (1.0 - f)
+}
+
+/// The default cost of one stepped axis of one rollout (spec 4b), always finite.
+///
+/// Fallbacks: a rise time never reached costs T_w (2 - p) with p =
+/// `rise_progress`; a settling time not reached by T costs
+/// T_w (1 + min(10, max(0, final_error/0.02 - 1))). A diverged rollout (or any
+/// metric missing because of a divergence) costs [`diverged_cost`]; a cost
+/// that would otherwise be non-finite (non-finite weights, a weighted metric
+/// missing for another reason, overflow) costs the largest penalty, 2000.
+pub fn step_cost(m: &StepMetrics, w: &CostWeights) -> f64 {
+    let worst = 2.0 * DIVERGED_BASE;
+    if let Some(t_div) = diverged_at(m) {
+        return diverged_cost(t_div, m.t0, m.window_s);
+    }
+    let tw = m.window_s;
+    let t_r = match m.rise_time_s {
+        Ok(v) => v,
+        Err(Missing::NeverReached { .. }) => tw * (2.0 - m.rise_progress.clamp(0.0, 1.0)),
+        Err(_) => f64::NAN,
+    };
+    let t_s = match m.settling_time_s {
+        Ok(v) => v,
+        Err(Missing::NeverSettled { .. }) => {
+            tw * (1.0 + (m.final_error / BAND - 1.0).clamp(0.0, SETTLE_CAP))
+        }
+        Err(_) => f64::NAN,
+    };
+    let value = |x: &crate::metrics::Metric| x.unwrap_or(f64::NAN);
+    let terms = [
+        (w.rise, t_r),
+        (w.settling, t_s),
+        (w.overshoot, value(&m.overshoot_pct)),
+        (w.itae, value(&m.itae) / m.amplitude.abs()),
+        (w.effort, value(&m.effort)),
+    ];
+    let j: f64 = terms
+        .iter()
+        .filter(|(wt, _)| *wt != 0.0)
+        .map(|(wt, x)| wt * x)
+        .sum();
+    if j.is_finite() { j } else { worst }
+}
+
+/// When the rollout diverged: `diverged_at_s`, or the time of a
+/// [`Missing::Diverged`] reason on any metric.
+fn diverged_at(m: &StepMetrics) -> Option<f64> {
+    m.diverged_at_s.or_else(|| {
+        m.named().iter().find_map(|(_, x)| match x {
+            Err(Missing::Diverged { t_s }) => Some(*t_s),
+            _ => None,
+        })
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_strict_deserialisation() {
+        let w: CostWeights = serde_json::from_str(r#"{"effort": 0.5}"#).unwrap();
+        assert_eq!(
+            w,
+            CostWeights {
+                effort: 0.5,
+                ..CostWeights::default()
+            }
+        );
+        assert_eq!(CostWeights::default().overshoot, 1.0 / 20.0);
+        assert!(serde_json::from_str::<CostWeights>(r#"{"rize": 1}"#).is_err());
+    }
+
+    #[test]
+    fn diverged_penalty_range() {
+        assert_eq!(diverged_cost(0.5, 0.5, 10.0), 2000.0);
+        assert_eq!(diverged_cost(10.5, 0.5, 10.0), 1000.0);
+        assert_eq!(diverged_cost(5.5, 0.5, 10.0), 1500.0);
+        assert_eq!(diverged_cost(0.0, 0.5, 10.0), 2000.0);
+        assert_eq!(diverged_cost(1.0, 0.5, 0.0), 1000.0);
+        assert_eq!(diverged_cost(0.5, 0.5, 0.0), 2000.0);
+        assert_eq!(diverged_cost(f64::NAN, 0.5, 10.0), 2000.0);
+    }
+}

@@ -1,0 +1,227 @@
+//! Rollouts scored: a [`CaseObserver`] accumulates the step metrics of every
+//! stepped axis while a case flies (no trajectory kept), and [`evaluate_suite`]
+//! flies cases x Monte Carlo draws in parallel with rayon, in a fixed order so
+//! that the result does not depend on the number of threads.
+
+use quadtune_sim::{
+    Axis, Case, Draw, Gains, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample, Scenario,
+    SimSettings, Trajectory, run,
+};
+use rayon::prelude::*;
+
+use crate::cost::{CostWeights, step_cost};
+use crate::metrics::{StepAccumulator, StepMetrics, StepSpec};
+
+/// Accumulates the metrics of each axis a case steps.
+#[derive(Debug, Clone)]
+pub struct CaseObserver {
+    accumulators: [Option<StepAccumulator>; 4],
+}
+
+impl CaseObserver {
+    /// An observer for `case` under `sim`: one accumulator per stepped axis,
+    /// the step measured from the first control sample that applies it.
+    pub fn new(case: &Case, sim: &SimSettings) -> Self {
+        let mut accumulators = [None, None, None, None];
+        for step in &case.steps {
+            let t0 = sim.first_sample_at(step.time_s) as f64 / sim.control_hz;
+            let spec = StepSpec {
+                t0,
+                y0: 0.0,
+                r: step.value,
+            };
+            accumulators[step.axis.index()] =
+                Some(StepAccumulator::new(spec).with_window_end(case.duration_s));
+        }
+        Self { accumulators }
+    }
+
+    /// The metrics of each stepped axis, given how the rollout ended.
+    pub fn finish(&self, status: RolloutStatus) -> impl Iterator<Item = (Axis, StepMetrics)> + '_ {
+        Axis::ALL.into_iter().filter_map(move |axis| {
+            let acc = self.accumulators[axis.index()].as_ref()?;
+            let metrics = match status {
+                RolloutStatus::Completed => acc.finish(),
+                RolloutStatus::Diverged { t_s, .. } => acc.finish_diverged(t_s),
+            };
+            Some((axis, metrics))
+        })
+    }
+}
+
+impl Observer for CaseObserver {
+    #[inline]
+    fn observe(&mut self, s: &Sample<'_>) {
+        for axis in Axis::ALL {
+            if let Some(acc) = &mut self.accumulators[axis.index()] {
+                acc.push(s.t, s.output(axis), s.control.loop_output[axis.index()]);
+            }
+        }
+    }
+}
+
+/// One stepped axis of one rollout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisOutcome {
+    /// Which axis.
+    pub axis: Axis,
+    /// Its step-response metrics.
+    pub metrics: StepMetrics,
+    /// Its cost (spec 4b).
+    pub cost: f64,
+}
+
+/// One rollout of one case, scored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseOutcome {
+    /// Index of the case in the scenario.
+    pub case_index: usize,
+    /// Which plant flew.
+    pub draw: Draw,
+    /// How the rollout ended.
+    pub report: RolloutReport,
+    /// The stepped axes, in axis order.
+    pub axes: Vec<AxisOutcome>,
+}
+
+impl CaseOutcome {
+    /// The case's cost: the sum over its stepped axes.
+    pub fn cost(&self) -> f64 {
+        self.axes.iter().map(|a| a.cost).sum()
+    }
+
+    /// The outcome of `axis`, if the case steps it.
+    pub fn axis(&self, axis: Axis) -> Option<&AxisOutcome> {
+        self.axes.iter().find(|a| a.axis == axis)
+    }
+}
+
+/// Flies case `case_index` on `draw` and scores it; with `trajectory`, also
+/// records every sample there.
+pub fn evaluate_case(
+    scenario: &Scenario,
+    case_index: usize,
+    gains: &Gains,
+    draw: Draw,
+    seed: u64,
+    weights: &CostWeights,
+    trajectory: Option<&mut Trajectory>,
+) -> CaseOutcome {
+    let spec = RolloutSpec::new(scenario, case_index, gains, draw, seed);
+    let mut observer = CaseObserver::new(spec.case, &spec.sim);
+    let report = match trajectory {
+        Some(tr) => {
+            tr.reset(spec.sim.periods(spec.case.duration_s) + 1);
+            run(&spec, &mut (&mut observer, tr))
+        }
+        None => run(&spec, &mut observer),
+    };
+    let axes = observer
+        .finish(report.status)
+        .map(|(axis, metrics)| AxisOutcome {
+            axis,
+            cost: step_cost(&metrics, weights),
+            metrics,
+        })
+        .collect();
+    CaseOutcome {
+        case_index,
+        draw,
+        report,
+        axes,
+    }
+}
+
+/// The draws of an evaluation: the nominal plant, or Monte Carlo samples 0..n.
+pub fn draws(samples: Option<usize>) -> Vec<Draw> {
+    match samples {
+        None => vec![Draw::Nominal],
+        Some(n) => (0..n).map(Draw::Sample).collect(),
+    }
+}
+
+/// Every (case, draw) rollout of `cases` (indices into the scenario), scored,
+/// case-major in a fixed order; run in parallel on rayon's pool.
+pub fn evaluate_suite(
+    scenario: &Scenario,
+    cases: &[usize],
+    gains: &Gains,
+    draws: &[Draw],
+    seed: u64,
+    weights: &CostWeights,
+) -> Vec<CaseOutcome> {
+    let jobs: Vec<(usize, Draw)> = cases
+        .iter()
+        .flat_map(|&c| draws.iter().map(move |&d| (c, d)))
+        .collect();
+    jobs.par_iter()
+        .map(|&(c, d)| evaluate_case(scenario, c, gains, d, seed, weights, None))
+        .collect()
+}
+
+/// An axis's cost on a suite: the mean over the outcomes that step it (spec
+/// 4b); `None` if none does.
+pub fn axis_cost(outcomes: &[CaseOutcome], axis: Axis) -> Option<f64> {
+    let costs: Vec<f64> = outcomes
+        .iter()
+        .filter_map(|o| o.axis(axis))
+        .map(|a| a.cost)
+        .collect();
+    (!costs.is_empty()).then(|| costs.iter().sum::<f64>() / costs.len() as f64)
+}
+
+/// The suite's cost: the sum of the axis costs.
+pub fn suite_cost(outcomes: &[CaseOutcome]) -> f64 {
+    Axis::ALL
+        .into_iter()
+        .filter_map(|a| axis_cost(outcomes, a))
+        .sum()
+}
+
+/// Median and worst of a set of values (worst = largest).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spread {
+    /// The median (mean of the middle two for an even count).
+    pub median: f64,
+    /// The largest.
+    pub worst: f64,
+    /// The mean.
+    pub mean: f64,
+    /// How many values.
+    pub count: usize,
+}
+
+impl Spread {
+    /// The spread of `values`; `None` if empty.
+    pub fn of(values: &[f64]) -> Option<Spread> {
+        if values.is_empty() {
+            return None;
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let median = if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        };
+        Some(Spread {
+            median,
+            worst: v[n - 1],
+            mean: v.iter().sum::<f64>() / n as f64,
+            count: n,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_of_a_known_set() {
+        let s = Spread::of(&[3.0, 1.0, 4.0, 2.0]).unwrap();
+        assert_eq!((s.median, s.worst, s.mean, s.count), (2.5, 4.0, 2.5, 4));
+        assert_eq!(Spread::of(&[]), None);
+    }
+}

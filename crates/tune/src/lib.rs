@@ -1,0 +1,21 @@
+//! quadtune-tune: what makes gains good. Step-response metrics and the default
+//! cost (spec sections 4 and 4b), rollouts scored in parallel over cases and
+//! Monte Carlo draws, and the gain files quadtune writes and other tools read.
+//! It knows nothing of the command line.
+//!
+//! ```
+//! use quadtune_sim::{Axis, paper_scenario};
+//! use quadtune_tune::cost::CostWeights;
+//! use quadtune_tune::evaluate::{axis_cost, draws, evaluate_suite};
+//!
+//! let scenario = paper_scenario();
+//! let all: Vec<usize> = (0..scenario.cases.len()).collect();
+//! let outcomes = evaluate_suite(&scenario, &all, &scenario.gains, &draws(None), 0, &CostWeights::default());
+//! let roll = axis_cost(&outcomes, Axis::Roll).unwrap();
+//! assert!((roll - 4.741).abs() < 0.01 * 4.741); // spec 4b: the paper gains' roll cost
+//! ```
+
+pub mod cost;
+pub mod evaluate;
+pub mod gains;
+pub mod metrics;

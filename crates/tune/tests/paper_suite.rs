@@ -1,0 +1,81 @@
+//! The paper suite scored end to end: the paper gains' default costs of spec
+//! 4b, and the robust suite's independence of the thread count.
+
+use quadtune_sim::scenario::ROBUST_SCENARIO_JSON;
+use quadtune_sim::{Axis, Scenario, paper_scenario};
+use quadtune_tune::cost::CostWeights;
+use quadtune_tune::evaluate::{CaseOutcome, axis_cost, draws, evaluate_suite};
+
+fn all_cases(s: &Scenario) -> Vec<usize> {
+    (0..s.cases.len()).collect()
+}
+
+#[test]
+fn paper_gains_cost_what_spec_4b_says() {
+    let s = paper_scenario();
+    let outcomes = evaluate_suite(
+        &s,
+        &all_cases(&s),
+        &s.gains,
+        &draws(None),
+        0,
+        &CostWeights::default(),
+    );
+    // Spec 4b, computed by an independent implementation of the spec.
+    for (axis, expected) in [
+        (Axis::Roll, 4.741),
+        (Axis::Pitch, 4.285),
+        (Axis::Yaw, 6.243),
+        (Axis::Altitude, 11.805),
+    ] {
+        let cost = axis_cost(&outcomes, axis).unwrap();
+        assert!(
+            (cost - expected).abs() < 0.01 * expected,
+            "{axis}: {cost} vs {expected}"
+        );
+    }
+    // Spec section 3: the derivative kick saturates the mixer for ~20 samples.
+    let roll = &outcomes[0];
+    assert!(
+        (15..=25).contains(&roll.report.saturated_samples),
+        "{}",
+        roll.report.saturated_samples
+    );
+    // and the paper gains give about 23 % roll and 61 % yaw overshoot.
+    let overshoot = |o: &CaseOutcome, a| o.axis(a).unwrap().metrics.overshoot_pct.unwrap();
+    assert!((overshoot(&outcomes[0], Axis::Roll) - 23.0).abs() < 1.0);
+    assert!((overshoot(&outcomes[2], Axis::Yaw) - 61.0).abs() < 1.0);
+}
+
+fn robust_outcomes(threads: usize, samples: usize, seed: u64) -> Vec<CaseOutcome> {
+    let s = Scenario::from_json(ROBUST_SCENARIO_JSON, "robust.json".as_ref()).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        evaluate_suite(
+            &s,
+            &all_cases(&s),
+            &s.gains,
+            &draws(Some(samples)),
+            seed,
+            &CostWeights::default(),
+        )
+    })
+}
+
+#[test]
+fn robust_suite_is_the_same_on_one_thread_and_two() {
+    let one = robust_outcomes(1, 8, 1);
+    let two = robust_outcomes(2, 8, 1);
+    assert_eq!(one, two);
+    // Draws are per sample index: a larger sample count extends, never reshuffles.
+    let more = robust_outcomes(2, 12, 1);
+    for c in 0..4 {
+        assert_eq!(one[c * 8..c * 8 + 8], more[c * 12..c * 12 + 8]);
+    }
+    // And the draws do differ, between samples and between seeds.
+    assert_ne!(one[0].cost(), one[1].cost());
+    assert_ne!(one[0].cost(), robust_outcomes(1, 1, 2)[0].cost());
+}
