@@ -272,9 +272,9 @@ impl Trajectory {
     pub fn write_csv(&self, mut out: impl std::io::Write) -> std::io::Result<()> {
         writeln!(out, "{}", Self::CSV_HEADER)?;
         for row in &self.rows {
-            write!(out, "{}", row.t)?;
-            for v in row.state.iter().chain(&row.reference).chain(&row.commanded) {
-                write!(out, ",{v}")?;
+            write!(out, "{}", Num(row.t))?;
+            for &v in row.state.iter().chain(&row.reference).chain(&row.commanded) {
+                write!(out, ",{}", Num(v))?;
             }
             let r = crate::dynamics::rotation_matrix(
                 row.state[idx::PHI],
@@ -283,12 +283,27 @@ impl Trajectory {
             );
             for i in 0..3 {
                 for j in 0..3 {
-                    write!(out, ",{}", r[(i, j)])?;
+                    write!(out, ",{}", Num(r[(i, j)]))?;
                 }
             }
             writeln!(out)?;
         }
         Ok(())
+    }
+}
+
+/// A number in its shortest round-trip form, in exponent notation when tiny
+/// or huge (Rust's plain `{}` would spell out every leading zero).
+struct Num(f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || (1e-4..1e15).contains(&a) || !a.is_finite() {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
     }
 }
 

@@ -1,0 +1,45 @@
+//! Writing outputs so that nothing is ever half-written: each file goes to a
+//! temporary file in its own directory and is renamed into place when whole.
+
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+
+/// Writes `path` atomically with `write`, which gets a buffered writer.
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<()> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        bail!(
+            "{}: cannot write: no directory {}",
+            path.display(),
+            dir.display()
+        );
+    }
+    let tmp = tempfile::Builder::new()
+        .prefix(".quadtune-")
+        .suffix(".tmp")
+        .tempfile_in(dir)
+        .with_context(|| format!("{}: cannot write here", path.display()))?;
+    let mut out = BufWriter::new(tmp);
+    write(&mut out)
+        .and_then(|()| out.flush())
+        .with_context(|| format!("{}: write failed", path.display()))?;
+    let tmp = out
+        .into_inner()
+        .map_err(|e| e.into_error())
+        .with_context(|| format!("{}: write failed", path.display()))?;
+    tmp.as_file()
+        .sync_all()
+        .with_context(|| format!("{}: write failed", path.display()))?;
+    tmp.persist(path)
+        .map_err(|e| e.error)
+        .with_context(|| format!("{}: cannot write", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,346 @@
+//! `quadtune simulate`: fly a scenario's cases with some gains, print the
+//! metrics and cost of each stepped axis (a table, or one JSON document), and
+//! optionally write the trajectories as CSV.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Result, bail};
+use quadtune_sim::{Axis, Draw, RolloutStatus, Scenario, Trajectory};
+use quadtune_tune::cost::CostWeights;
+use quadtune_tune::evaluate::{
+    CaseOutcome, Spread, axis_cost, draws, evaluate_case, evaluate_suite,
+};
+use quadtune_tune::metrics::StepMetrics;
+use serde_json::{Map, Value, json};
+
+use crate::{inputs, output};
+
+/// Flags of `quadtune simulate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Scenario file (default: the built-in paper suite, scenarios/paper.json).
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// Run only this case.
+    #[arg(long, value_name = "NAME")]
+    case: Option<String>,
+    /// Gain file to fly instead of the scenario's seed gains.
+    #[arg(long, value_name = "GAINS.json")]
+    gains: Option<PathBuf>,
+    /// Write the trajectory CSV here (with several cases, one file each, the case name added).
+    #[arg(long, value_name = "TRAJ.csv")]
+    out: Option<PathBuf>,
+    /// Print one JSON document on stdout instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Fly K Monte Carlo draws of each case and print their spread (median, worst).
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    samples: Option<u64>,
+    /// Seed of the Monte Carlo draws and sensor noise (default: the scenario's).
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
+}
+
+pub fn run(args: &Args) -> Result<ExitCode> {
+    if args.samples.is_some() && args.out.is_some() {
+        bail!("--out records one rollout per case and cannot be combined with --samples");
+    }
+    let loaded = inputs::scenario(args.scenario.as_deref())?;
+    let scenario = &loaded.scenario;
+    let (gains, gains_source) = inputs::gains(args.gains.as_ref(), scenario)?;
+    let cases = inputs::cases(scenario, args.case.as_deref())?;
+    let seed = args.seed.unwrap_or(scenario.monte_carlo.seed);
+    let weights = CostWeights::default();
+    let samples = args.samples.map(|k| k as usize);
+
+    let outcomes = match &args.out {
+        Some(out) => {
+            let mut outcomes = Vec::new();
+            let mut trajectory = Trajectory::default();
+            for &c in &cases {
+                let outcome = evaluate_case(
+                    scenario,
+                    c,
+                    &gains,
+                    Draw::Nominal,
+                    seed,
+                    &weights,
+                    Some(&mut trajectory),
+                );
+                let path = trajectory_path(out, &scenario.cases[c].name, cases.len() > 1);
+                output::write_atomically(&path, |w| trajectory.write_csv(w))?;
+                outcomes.push(outcome);
+            }
+            outcomes
+        }
+        None => evaluate_suite(scenario, &cases, &gains, &draws(samples), seed, &weights),
+    };
+
+    let report = Report {
+        scenario,
+        scenario_source: &loaded.source,
+        gains_source: &gains_source,
+        seed,
+        samples,
+        outcomes: &outcomes,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report.json())?);
+    } else {
+        print!("{}", report.table());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `out` itself for one case; `stem-CASE.ext` beside it for several.
+fn trajectory_path(out: &Path, case: &str, several: bool) -> PathBuf {
+    if !several {
+        return out.to_path_buf();
+    }
+    let stem = out
+        .file_stem()
+        .map_or("trajectory".into(), |s| s.to_string_lossy());
+    let name = match out.extension() {
+        Some(ext) => format!("{stem}-{case}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{case}"),
+    };
+    out.with_file_name(name)
+}
+
+struct Report<'a> {
+    scenario: &'a Scenario,
+    scenario_source: &'a str,
+    gains_source: &'a str,
+    seed: u64,
+    samples: Option<usize>,
+    /// Case-major: each case's draws together.
+    outcomes: &'a [CaseOutcome],
+}
+
+/// Column headings of the metrics table, with the metric keys they show.
+const COLUMNS: [(&str, &str); 10] = [
+    ("rise_s", "rise_time_s"),
+    ("os_%", "overshoot_pct"),
+    ("settle_s", "settling_time_s"),
+    ("itae", "itae"),
+    ("iae", "iae"),
+    ("ise", "ise"),
+    ("peak", "peak"),
+    ("peak_t_s", "peak_time_s"),
+    ("sse", "steady_state_error"),
+    ("effort", "effort"),
+];
+
+impl Report<'_> {
+    /// The outcomes grouped by case, in case order.
+    fn by_case(&self) -> impl Iterator<Item = &[CaseOutcome]> {
+        self.outcomes.chunk_by(|a, b| a.case_index == b.case_index)
+    }
+
+    fn case_name(&self, group: &[CaseOutcome]) -> &str {
+        &self.scenario.cases[group[0].case_index].name
+    }
+
+    fn json(&self) -> Value {
+        let cases: Vec<Value> = self
+            .by_case()
+            .map(|group| match self.samples {
+                None => self.case_json(&group[0]),
+                Some(_) => self.spread_json(group),
+            })
+            .collect();
+        let mut axes = Map::new();
+        for axis in Axis::ALL {
+            if let Some(cost) = axis_cost(self.outcomes, axis) {
+                axes.insert(axis.name().into(), json!({ "cost": cost }));
+            }
+        }
+        let total: f64 = axes.values().filter_map(|v| v["cost"].as_f64()).sum();
+        json!({
+            "scenario": { "name": self.scenario.name, "source": self.scenario_source },
+            "gains": self.gains_source,
+            "seed": self.seed,
+            "samples": self.samples,
+            "cases": cases,
+            "axes": axes,
+            "cost": total,
+        })
+    }
+
+    fn case_json(&self, o: &CaseOutcome) -> Value {
+        let mut axes = Map::new();
+        for a in &o.axes {
+            let mut m = a.metrics.to_json();
+            m["cost"] = json!(a.cost);
+            axes.insert(a.axis.name().into(), m);
+        }
+        let mut case = json!({
+            "name": self.scenario.cases[o.case_index].name,
+            "status": status_json(&o.report.status),
+            "saturated_samples": o.report.saturated_samples,
+            "axes": axes,
+            "cost": o.cost(),
+        });
+        if let RolloutStatus::Diverged { t_s, reason } = o.report.status {
+            case["diverged_at_s"] = json!(t_s);
+            case["diverged_because"] = json!(reason.to_string());
+        }
+        case
+    }
+
+    fn spread_json(&self, group: &[CaseOutcome]) -> Value {
+        let mut axes = Map::new();
+        for axis in Axis::ALL {
+            let per_draw: Vec<(&StepMetrics, f64)> = group
+                .iter()
+                .filter_map(|o| o.axis(axis))
+                .map(|a| (&a.metrics, a.cost))
+                .collect();
+            if per_draw.is_empty() {
+                continue;
+            }
+            let mut m = Map::new();
+            let costs: Vec<f64> = per_draw.iter().map(|p| p.1).collect();
+            m.insert("cost".into(), spread_value(&costs, 0));
+            for (_, key) in COLUMNS {
+                let values: Vec<f64> = per_draw.iter().filter_map(|p| metric(p.0, key)).collect();
+                m.insert(
+                    key.into(),
+                    spread_value(&values, per_draw.len() - values.len()),
+                );
+            }
+            axes.insert(axis.name().into(), Value::Object(m));
+        }
+        let diverged = group
+            .iter()
+            .filter(|o| o.report.status != RolloutStatus::Completed)
+            .count();
+        json!({
+            "name": self.case_name(group),
+            "samples": group.len(),
+            "diverged": diverged,
+            "axes": axes,
+        })
+    }
+
+    fn table(&self) -> String {
+        let mut s = format!(
+            "scenario {} ({}), gains: {}, ",
+            self.scenario.name, self.scenario_source, self.gains_source
+        );
+        match self.samples {
+            None => s += &format!("nominal plant, noise seed {}\n\n", self.seed),
+            Some(k) => s += &format!("{k} Monte Carlo draws per case, seed {}\n\n", self.seed),
+        }
+        s += &format!("{:<16} {:<9} {:<10}", "case", "axis", "");
+        for (heading, _) in COLUMNS {
+            s += &format!(" {heading:>9}");
+        }
+        s += &format!(" {:>9}\n", "cost");
+        let mut notes = Vec::new();
+        for group in self.by_case() {
+            let name = self.case_name(group);
+            for axis in Axis::ALL {
+                let per_draw: Vec<_> = group.iter().filter_map(|o| o.axis(axis)).collect();
+                if per_draw.is_empty() {
+                    continue;
+                }
+                if self.samples.is_none() {
+                    let a = per_draw[0];
+                    let status = match group[0].report.status {
+                        RolloutStatus::Completed => "completed".to_string(),
+                        RolloutStatus::Diverged { t_s, .. } => format!("div@{t_s:.3}s"),
+                    };
+                    s += &format!("{name:<16} {:<9} {status:<10}", axis.name());
+                    for (_, key) in COLUMNS {
+                        s += &format!(" {}", cell(metric(&a.metrics, key)));
+                    }
+                    s += &format!(" {}\n", cell(Some(a.cost)));
+                    for (key, m) in a.metrics.named() {
+                        if let Err(why) = m {
+                            notes.push(format!("{name} {axis} {key}: {why}"));
+                        }
+                    }
+                } else {
+                    for (label, pick) in [("median", 0), ("worst", 1)] {
+                        s += &format!("{name:<16} {:<9} {label:<10}", axis.name());
+                        for (_, key) in COLUMNS {
+                            let values: Vec<f64> = per_draw
+                                .iter()
+                                .filter_map(|a| metric(&a.metrics, key))
+                                .collect();
+                            s += &format!(" {}", cell(pick_spread(&values, pick)));
+                        }
+                        let costs: Vec<f64> = per_draw.iter().map(|a| a.cost).collect();
+                        s += &format!(" {}\n", cell(pick_spread(&costs, pick)));
+                    }
+                    let missing = per_draw
+                        .iter()
+                        .filter(|a| a.metrics.named().iter().any(|(_, m)| m.is_err()))
+                        .count();
+                    if missing > 0 {
+                        notes.push(format!(
+                            "{name} {axis}: {missing} of {} draws lack a metric (not in the spread)",
+                            per_draw.len()
+                        ));
+                    }
+                }
+            }
+        }
+        s += "\nsuite cost:";
+        let mut total = 0.0;
+        for axis in Axis::ALL {
+            if let Some(c) = axis_cost(self.outcomes, axis) {
+                s += &format!(" {axis} {c:.3} ");
+                total += c;
+            }
+        }
+        s += &format!(" total {total:.3}\n");
+        if !notes.is_empty() {
+            s += "\n";
+            for n in notes {
+                s += &format!("note: {n}\n");
+            }
+        }
+        s
+    }
+}
+
+fn metric(m: &StepMetrics, key: &str) -> Option<f64> {
+    m.named()
+        .iter()
+        .find(|(k, _)| *k == key)
+        .and_then(|(_, v)| v.as_ref().ok().copied())
+}
+
+fn pick_spread(values: &[f64], pick: usize) -> Option<f64> {
+    Spread::of(values).map(|s| if pick == 0 { s.median } else { s.worst })
+}
+
+fn spread_value(values: &[f64], missing: usize) -> Value {
+    let mut v = match Spread::of(values) {
+        Some(s) => json!({ "median": s.median, "worst": s.worst, "mean": s.mean }),
+        None => json!({ "median": null, "worst": null, "mean": null }),
+    };
+    if missing > 0 {
+        v["missing"] = json!(missing);
+    }
+    v
+}
+
+fn status_json(status: &RolloutStatus) -> &'static str {
+    match status {
+        RolloutStatus::Completed => "completed",
+        RolloutStatus::Diverged { .. } => "diverged",
+    }
+}
+
+/// A right-aligned number of 9 characters, `-` when missing.
+fn cell(v: Option<f64>) -> String {
+    match v {
+        None => format!("{:>9}", "-"),
+        Some(x) if x != 0.0 && (x.abs() >= 1e5 || x.abs() < 1e-3) => format!("{x:>9.2e}"),
+        Some(x) => format!("{x:>9.4}"),
+    }
+}
