@@ -187,6 +187,32 @@ mod tests {
     }
 
     #[test]
+    fn gyro_terms_follow_their_formulas() {
+        let mut x = Plant::hover_state(0.0);
+        x[idx::OMEGA..].copy_from_slice(&[1000.0, 1040.0, 1010.0, 1020.0]);
+        x[idx::PHI_RATE] = 0.3;
+        x[idx::THETA_RATE] = 0.5;
+        let rates = |gyro| {
+            let v = Vehicle {
+                gyro,
+                ..Vehicle::PAPER
+            };
+            let dx = Plant::new(&v).derivative(&x, &[0.0; 4], &External::default());
+            (dx[idx::PHI_RATE], dx[idx::THETA_RATE])
+        };
+        let off = rates(GyroModel::Off);
+        let (ir, ix, iy) = (3.1e-5, 4.8e-2, 4.8e-2);
+        // Paper eqs. 17-18: (W1 + W4 - W2 - W3) = -30, (W1 + W2 - W3 - W4) = 10.
+        let paper = rates(GyroModel::Paper);
+        assert!((paper.0 - off.0 - ir * 0.5 * -30.0 / ix).abs() < 1e-12);
+        assert!((paper.1 - off.1 - ir * 0.3 * 10.0 / iy).abs() < 1e-12);
+        // Bouabdallah: Omega_r = W2 + W4 - W1 - W3 = 50.
+        let standard = rates(GyroModel::Standard);
+        assert!((standard.0 - off.0 + ir * 0.5 * 50.0 / ix).abs() < 1e-12);
+        assert!((standard.1 - off.1 - ir * 0.3 * 50.0 / iy).abs() < 1e-12);
+    }
+
+    #[test]
     fn hover_is_an_equilibrium() {
         let v = Vehicle::PAPER;
         let w0 = v.hover_omega_rad_s();

@@ -209,9 +209,11 @@ pub fn run(spec: &RolloutSpec<'_>, observer: &mut impl Observer) -> RolloutRepor
             break;
         }
         for j in 0..sim.substeps {
-            let t0 = t + f64::from(j) * h;
-            rk4_step(&mut x, t0, h, |ti, xi| {
-                plant.derivative(xi, &control.omega_cmd, &spec.case.external_at(ti))
+            // Disturbances change only on integrator steps, so RK4 never
+            // straddles their edges.
+            let ext = spec.case.external_at(t + f64::from(j) * h);
+            rk4_step(&mut x, t, h, |_, xi| {
+                plant.derivative(xi, &control.omega_cmd, &ext)
             });
         }
     }

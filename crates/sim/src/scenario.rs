@@ -153,7 +153,9 @@ pub enum DisturbanceAxis {
     Yaw,
 }
 
-/// A step (no `duration_s`) or a pulse of force or torque: a wind gust, a payload.
+/// A step (no `duration_s`) or a pulse of force or torque: a wind gust, a
+/// payload. It is held over each integrator step from the step's start, so its
+/// edges fall on integrator steps (within dt of the times written).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Disturbance {

@@ -226,3 +226,85 @@ fn the_same_noise_seed_gives_the_same_rollout_and_another_seed_another() {
     assert_eq!(end(3), end(3));
     assert_ne!(end(3), end(4));
 }
+
+#[test]
+fn a_force_pulse_on_a_hovering_vehicle_is_ballistic_in_x() {
+    use quadtune_sim::scenario::{Disturbance, DisturbanceAxis, DisturbanceKind};
+    let mut s = hover_scenario(Vehicle::PAPER, 3.0);
+    s.cases[0].disturbances = vec![Disturbance {
+        kind: DisturbanceKind::Force,
+        axis: DisturbanceAxis::X,
+        start_s: 1.0,
+        duration_s: Some(0.5),
+        magnitude: 1.0,
+    }];
+    let (_, tr) = fly(&s, 0);
+    // x(3) = F/m (d^2/2 + d (3 - 1 - d)) with F = 1 N, d = 0.5 s: attitude is
+    // untouched by a force through the centre of mass, and x is not controlled.
+    let expected = (0.125 + 0.5 * 1.5) / 1.34;
+    let end = tr.rows.last().unwrap();
+    assert!(
+        (end.state[idx::X] - expected).abs() < 1e-9,
+        "{} vs {expected}",
+        end.state[idx::X]
+    );
+    assert!(end.state[idx::PHI].abs() < 1e-12 && end.state[idx::Y].abs() < 1e-12);
+}
+
+#[test]
+fn gains_that_flip_the_vehicle_are_a_diverged_outcome_not_an_error() {
+    let (mut s, i) = paper_case("roll-step");
+    // Positive feedback on roll: the loop pushes away from the reference.
+    s.gains.roll = PidGains {
+        kp: 0.0,
+        ki: 0.0,
+        kd: 0.0,
+        ..s.gains.roll
+    };
+    s.cases[i].disturbances = vec![quadtune_sim::scenario::Disturbance {
+        kind: quadtune_sim::scenario::DisturbanceKind::Torque,
+        axis: quadtune_sim::scenario::DisturbanceAxis::Roll,
+        start_s: 1.0,
+        duration_s: None,
+        magnitude: 0.5,
+    }];
+    let (report, tr) = fly(&s, i);
+    // Uncontrolled, phi = T (t - 1)^2 / (2 Ix) passes pi/2 at t = 1 + sqrt(pi Ix / T).
+    let expected = 1.0 + (std::f64::consts::PI * 0.048 / 0.5).sqrt();
+    match report.status {
+        RolloutStatus::Diverged { t_s, reason } => {
+            assert_eq!(reason, Divergence::Flipped);
+            assert!((t_s - expected).abs() < 0.01, "{t_s} vs {expected}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(tr.rows.len(), report.samples);
+}
+
+#[test]
+fn tilt_compensation_removes_the_altitude_offset_of_a_held_roll() {
+    let (mut s, i) = paper_case("roll-step");
+    // PD altitude loop, so that the offset is not integrated away.
+    s.gains.altitude.ki = 0.0;
+    let end = |tilt_compensation: bool| {
+        let mut s = s.clone();
+        s.controller.tilt_compensation = tilt_compensation;
+        *fly(&s, i).1.rows.last().unwrap()
+    };
+    // Without it the loop must make up cos(phi) U1 = m g from its own error:
+    // z = -m g (1/cos(phi) - 1) / Kp at rest.
+    let plain = end(false);
+    let phi = plain.state[idx::PHI];
+    let expected = -1.34 * 9.81 * (1.0 / phi.cos() - 1.0) / 3.0;
+    assert!(
+        (plain.state[idx::Z] - expected).abs() < 0.02 * expected.abs(),
+        "{} vs {expected}",
+        plain.state[idx::Z]
+    );
+    let compensated = end(true);
+    assert!(
+        compensated.state[idx::Z].abs() < 0.01 * expected.abs(),
+        "{}",
+        compensated.state[idx::Z]
+    );
+}

@@ -1,0 +1,223 @@
+//! Scenario files: every shipped file parses and flies, and each kind of bad
+//! input is refused with the file, the field path and the reason.
+
+use std::path::Path;
+
+use quadtune_sim::{Draw, RolloutSpec, RolloutStatus, Scenario, run};
+
+fn shipped() -> Vec<std::path::PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn every_shipped_scenario_parses_and_flies() {
+    let files = shipped();
+    assert!(files.len() >= 2, "{files:?}");
+    for path in files {
+        let s = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+        let draw = if s.monte_carlo.uncertainty.is_active() {
+            Draw::Sample(0)
+        } else {
+            Draw::Nominal
+        };
+        for i in 0..s.cases.len() {
+            let spec = RolloutSpec::new(&s, i, &s.gains, draw, s.monte_carlo.seed);
+            let report = run(&spec, &mut ());
+            assert_eq!(
+                report.status,
+                RolloutStatus::Completed,
+                "{} {}",
+                path.display(),
+                s.cases[i].name
+            );
+        }
+    }
+}
+
+#[test]
+fn robust_suite_is_what_its_issue_asks_for() {
+    let s =
+        Scenario::from_json(quadtune_sim::ROBUST_SCENARIO_JSON, "robust.json".as_ref()).unwrap();
+    assert_eq!(s.monte_carlo.samples, 32);
+    let u = s.monte_carlo.uncertainty;
+    for f in [u.mass, u.ix, u.iy, u.iz, u.thrust_coeff, u.drag_coeff] {
+        assert_eq!(f, 0.15);
+    }
+    for case in &s.cases {
+        assert!(
+            !case.disturbances.is_empty() && case.noise.is_active(),
+            "{}",
+            case.name
+        );
+    }
+    // Draws stay inside +/-15 % and differ from each other.
+    let (a, b) = (s.plant(Draw::Sample(0), 1), s.plant(Draw::Sample(1), 1));
+    assert_ne!(a.mass_kg, b.mass_kg);
+    for v in [a, b] {
+        assert!((v.mass_kg / 1.34 - 1.0).abs() <= 0.15 + 1e-12);
+        assert_eq!(v.tau_m_s, 0.15);
+    }
+}
+
+/// The paper scenario's text with `edit` applied to its JSON value.
+fn edited(edit: impl FnOnce(&mut serde_json::Value)) -> String {
+    let mut v: serde_json::Value = serde_json::from_str(quadtune_sim::PAPER_SCENARIO_JSON).unwrap();
+    edit(&mut v);
+    serde_json::to_string_pretty(&v).unwrap()
+}
+
+fn error_of(text: &str) -> String {
+    Scenario::from_json(text, Path::new("bad.json"))
+        .unwrap_err()
+        .to_string()
+}
+
+fn assert_refused(text: &str, expected: &[&str]) {
+    let err = error_of(text);
+    assert!(err.starts_with("bad.json: "), "{err}");
+    for e in expected {
+        assert!(err.contains(e), "expected {e:?} in:\n{err}");
+    }
+}
+
+#[test]
+fn malformed_json_gets_its_line_and_column() {
+    let text = quadtune_sim::PAPER_SCENARIO_JSON.replacen(
+        "\"name\": \"paper\",",
+        "\"name\": \"paper\"",
+        1,
+    );
+    assert_refused(&text, &["(line 4, column 3)"]);
+}
+
+#[test]
+fn unknown_missing_and_mistyped_fields_are_named() {
+    assert_refused(
+        &edited(|v| v["vehicle"]["masss_kg"] = 1.0.into()),
+        &["vehicle.masss_kg: unknown field `masss_kg`"],
+    );
+    assert_refused(
+        &edited(|v| {
+            v["vehicle"].as_object_mut().unwrap().remove("tau_m_s");
+        }),
+        &["vehicle: missing field `tau_m_s`"],
+    );
+    assert_refused(
+        &edited(|v| v["cases"][1]["steps"][0]["value"] = "0.2".into()),
+        &["cases[1].steps[0].value: invalid type: string \"0.2\", expected f64"],
+    );
+    assert_refused(
+        &edited(|v| v["cases"][0]["steps"][0]["axis"] = "heave".into()),
+        &["cases[0].steps[0].axis: unknown variant `heave`"],
+    );
+}
+
+#[test]
+fn an_unknown_schema_is_refused_before_anything_else() {
+    assert_refused(
+        &edited(|v| v["schema"] = "quadtune.scenario/2".into()),
+        &["schema: expected \"quadtune.scenario/1\", got \"quadtune.scenario/2\""],
+    );
+    assert_refused(
+        &edited(|v| {
+            v.as_object_mut().unwrap().remove("schema");
+        }),
+        &["schema: expected", "no schema field"],
+    );
+}
+
+#[test]
+fn physically_impossible_vehicles_are_refused_with_every_problem_at_once() {
+    let err = error_of(&edited(|v| {
+        v["vehicle"]["mass_kg"] = (-1.34).into();
+        v["vehicle"]["tau_m_s"] = 0.0.into();
+        v["gains"]["yaw"]["kd"] = (-1.0).into();
+    }));
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(
+        lines,
+        [
+            "bad.json: vehicle.mass_kg: must be > 0, got -1.34",
+            "bad.json: vehicle.tau_m_s: must be > 0, got 0",
+            "bad.json: gains.yaw.kd: must be >= 0, got -1",
+        ]
+    );
+}
+
+#[test]
+fn a_vehicle_that_cannot_hover_with_its_omega_max_is_refused() {
+    // Omega_0 = sqrt(1.34 * 9.81 / (4 * 3.1e-6)) = 1029.62 rad/s.
+    assert_refused(
+        &edited(|v| v["vehicle"]["omega_max_rad_s"] = 1000.0.into()),
+        &[
+            "vehicle.omega_max_rad_s: the vehicle cannot hover",
+            "1029.62 rad/s",
+        ],
+    );
+    assert_refused(
+        &edited(|v| {
+            v["monte_carlo"] = serde_json::json!({"samples": 4, "uncertainty": {"mass": 0.8, "thrust_coeff": 0.8}});
+        }),
+        &[
+            "monte_carlo.uncertainty: the heaviest, weakest draw",
+            "cannot hover",
+        ],
+    );
+}
+
+#[test]
+fn inconsistent_times_and_cases_are_refused() {
+    assert_refused(
+        &edited(|v| v["cases"][0]["steps"][0]["time_s"] = 12.0.into()),
+        &["cases[0].steps[0].time_s: must be in [0, duration_s = 10) s, got 12"],
+    );
+    assert_refused(
+        &edited(|v| v["cases"][0]["duration_s"] = 10.0005.into()),
+        &["cases[0].duration_s: must be a whole number of control periods"],
+    );
+    assert_refused(
+        &edited(|v| v["simulation"]["control_hz"] = 0.0.into()),
+        &["simulation.control_hz: must be in (0, 1000000], got 0"],
+    );
+    assert_refused(
+        &edited(|v| v["simulation"]["substeps"] = 0.into()),
+        &["simulation.substeps: must be at least 1"],
+    );
+    assert_refused(
+        &edited(|v| v["cases"][1]["name"] = "roll-step".into()),
+        &["cases[1].name: duplicate case name \"roll-step\""],
+    );
+    assert_refused(
+        &edited(|v| v["cases"][0]["name"] = "a/b".into()),
+        &["cases[0].name: must be non-empty letters"],
+    );
+    assert_refused(
+        &edited(|v| v["cases"][0]["steps"][0]["value"] = 2.0.into()),
+        &["cases[0].steps[0].value: a roll reference must be within +/- pi/2 rad"],
+    );
+    assert_refused(
+        &edited(|v| v["cases"] = serde_json::json!([])),
+        &["cases: a scenario needs at least one case"],
+    );
+    assert_refused(
+        &edited(|v| {
+            v["cases"][0]["disturbances"] = serde_json::json!([{"kind": "force", "axis": "roll", "start_s": 20.0, "duration_s": -1.0, "magnitude": 1.0}]);
+        }),
+        &[
+            "cases[0].disturbances[0].axis: a force acts along x, y or z",
+            "cases[0].disturbances[0].start_s: must be in [0, duration_s = 10) s, got 20",
+            "cases[0].disturbances[0].duration_s: must be > 0, got -1",
+        ],
+    );
+    assert_refused(
+        &edited(|v| v["cases"][0]["noise"] = serde_json::json!({"roll_rad": -0.1})),
+        &["cases[0].noise.roll_rad: must be >= 0, got -0.1"],
+    );
+}
