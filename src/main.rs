@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod assess;
 mod inputs;
 mod output;
 mod simulate;
@@ -23,12 +24,15 @@ struct Cli {
 enum Command {
     /// Fly a scenario's cases and print each stepped axis's metrics and cost.
     Simulate(simulate::Args),
+    /// Linearise at hover: closed-loop eigenvalues, modes and margins per axis (exit 1 if unstable).
+    Assess(assess::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(&args),
+        Command::Assess(args) => assess::run(&args),
     };
     match result {
         Ok(code) => code,

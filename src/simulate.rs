@@ -77,7 +77,10 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         None => evaluate_suite(scenario, &cases, &gains, &draws(samples), seed, &weights),
     };
 
+    let margins = quadtune_tune::assess::LoopModel::new(scenario);
+    let margins = Axis::ALL.map(|a| margins.margins(&gains, a));
     let report = Report {
+        margins: &margins,
         scenario,
         scenario_source: &loaded.source,
         gains_source: &gains_source,
@@ -109,6 +112,8 @@ fn trajectory_path(out: &Path, case: &str, several: bool) -> PathBuf {
 }
 
 struct Report<'a> {
+    /// Margins of the nominal loops at hover, by axis index.
+    margins: &'a [quadtune_tune::margins::Margins; 4],
     scenario: &'a Scenario,
     scenario_source: &'a str,
     gains_source: &'a str,
@@ -153,7 +158,11 @@ impl Report<'_> {
         let mut axes = Map::new();
         for axis in Axis::ALL {
             if let Some(cost) = axis_cost(self.outcomes, axis) {
-                axes.insert(axis.name().into(), json!({ "cost": cost }));
+                let margins = quadtune_tune::assess::margins_json(&self.margins[axis.index()]);
+                axes.insert(
+                    axis.name().into(),
+                    json!({ "cost": cost, "margins": margins }),
+                );
             }
         }
         let total: f64 = axes.values().filter_map(|v| v["cost"].as_f64()).sum();
@@ -297,6 +306,14 @@ impl Report<'_> {
             }
         }
         s += &format!(" total {total:.3}\n");
+        let stepped: Vec<Axis> = Axis::ALL
+            .into_iter()
+            .filter(|&a| axis_cost(self.outcomes, a).is_some())
+            .collect();
+        s += &format!(
+            "\nmargins at hover (nominal vehicle, loop broken at the plant input):\n{}",
+            crate::assess::margins_table(self.margins, &stepped)
+        );
         if !notes.is_empty() {
             s += "\n";
             for n in notes {

@@ -20,6 +20,7 @@ pub mod controller;
 pub mod dynamics;
 pub mod error;
 pub mod integrator;
+pub mod linearise;
 pub mod mixer;
 pub mod motors;
 pub mod pid;
@@ -32,6 +33,7 @@ pub use axis::Axis;
 pub use controller::{ControlOutput, ControllerSettings, FlightController, Gains};
 pub use dynamics::{External, Plant, STATE_LEN, State, idx, rotation_matrix};
 pub use error::Error;
+pub use linearise::{AxisPlant, CLOSED_LOOP_LEN, ClosedLoopState, HoverModel};
 pub use mixer::{Mixer, MixerOutput};
 pub use pid::{Pid, PidGains};
 pub use rollout::{

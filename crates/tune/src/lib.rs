@@ -15,7 +15,9 @@
 //! assert!((roll - 4.741).abs() < 0.01 * 4.741); // spec 4b: the paper gains' roll cost
 //! ```
 
+pub mod assess;
 pub mod cost;
 pub mod evaluate;
 pub mod gains;
+pub mod margins;
 pub mod metrics;

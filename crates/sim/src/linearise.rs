@@ -1,0 +1,319 @@
+//! The model linearised at hover: the plant's A, B, C (by central differences
+//! of the nonlinear equations of motion through the mixer), each axis's
+//! open-loop frequency response P(jw) from its loop output to its measured
+//! output, and the closed loops with the four PIDs, in continuous time
+//! (integrator and derivative-filter states) and sampled at `control_hz` with
+//! the zero-order hold and the discretisation the rollout uses.
+
+use nalgebra::{Complex, DMatrix, DVector, SMatrix};
+
+use crate::Axis;
+use crate::controller::Gains;
+use crate::dynamics::{External, Plant, STATE_LEN, State, idx};
+use crate::mixer::Mixer;
+use crate::vehicle::Vehicle;
+
+/// The plant at hover: x' = A x + B u, y = C x, with u the four loop outputs
+/// (u_roll, u_pitch, u_yaw, u_alt, indexed by [`Axis::index`]) and y the four
+/// measured outputs (phi, theta, psi, z).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HoverModel {
+    /// State matrix, 16 x 16.
+    pub a: SMatrix<f64, STATE_LEN, STATE_LEN>,
+    /// Input matrix, 16 x 4 (through the mixer, unclamped at hover).
+    pub b: SMatrix<f64, STATE_LEN, 4>,
+    /// Output matrix, 4 x 16.
+    pub c: SMatrix<f64, 4, STATE_LEN>,
+}
+
+/// Number of closed-loop states: the plant's and two per PID (integral, filter).
+pub const CLOSED_LOOP_LEN: usize = STATE_LEN + 8;
+
+/// The closed-loop state a row or column of a closed-loop matrix stands for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClosedLoopState {
+    /// A plant state, by [`idx`].
+    Plant(usize),
+    /// The integral of an axis's error.
+    Integral(Axis),
+    /// An axis's derivative-filter state.
+    Filter(Axis),
+}
+
+impl ClosedLoopState {
+    /// The state at closed-loop index `i`: the plant's 16, then the four
+    /// integrals, then the four filter states, each in axis order.
+    pub fn at(i: usize) -> ClosedLoopState {
+        match i {
+            i if i < STATE_LEN => ClosedLoopState::Plant(i),
+            i if i < STATE_LEN + 4 => ClosedLoopState::Integral(Axis::ALL[i - STATE_LEN]),
+            i => ClosedLoopState::Filter(Axis::ALL[i - STATE_LEN - 4]),
+        }
+    }
+}
+
+fn integral_index(axis: Axis) -> usize {
+    STATE_LEN + axis.index()
+}
+
+fn filter_index(axis: Axis) -> usize {
+    STATE_LEN + 4 + axis.index()
+}
+
+impl HoverModel {
+    /// Linearises `plant` flown by a controller built on `nominal` about hover
+    /// at the nominal command (the rotors at the nominal Omega_0).
+    ///
+    /// Central differences with steps scaled to each variable; the equations
+    /// are smooth at hover (no clamp is active there), so the truncation error
+    /// is O(h^2) ~ 1e-12 relative.
+    pub fn at_hover(plant: &Vehicle, nominal: &Vehicle) -> HoverModel {
+        let dynamics = Plant::new(plant);
+        let mixer = Mixer::new(nominal);
+        let omega0 = nominal.hover_omega_rad_s();
+        let hover_thrust = nominal.mass_kg * nominal.gravity_m_s2;
+        let x0: State = Plant::hover_state(omega0);
+        let f = |x: &State, u: &[f64; 4]| {
+            let commanded = [
+                hover_thrust + u[Axis::Altitude.index()],
+                u[Axis::Roll.index()],
+                u[Axis::Pitch.index()],
+                u[Axis::Yaw.index()],
+            ];
+            let omega_cmd = mixer.mix(&commanded).omega_cmd;
+            dynamics.derivative(x, &omega_cmd, &External::default())
+        };
+        let u0 = [0.0; 4];
+
+        let mut a = SMatrix::<f64, STATE_LEN, STATE_LEN>::zeros();
+        for j in 0..STATE_LEN {
+            let h = 1e-5 * x0[j].abs().max(1.0);
+            let (mut xp, mut xm) = (x0, x0);
+            xp[j] += h;
+            xm[j] -= h;
+            let (dp, dm) = (f(&xp, &u0), f(&xm, &u0));
+            for i in 0..STATE_LEN {
+                a[(i, j)] = (dp[i] - dm[i]) / (2.0 * h);
+            }
+        }
+        let mut b = SMatrix::<f64, STATE_LEN, 4>::zeros();
+        for axis in Axis::ALL {
+            let j = axis.index();
+            let h = 1e-5 * hover_thrust;
+            let (mut up, mut um) = (u0, u0);
+            up[j] += h;
+            um[j] -= h;
+            let (dp, dm) = (f(&x0, &up), f(&x0, &um));
+            for i in 0..STATE_LEN {
+                b[(i, j)] = (dp[i] - dm[i]) / (2.0 * h);
+            }
+        }
+        let mut c = SMatrix::<f64, 4, STATE_LEN>::zeros();
+        for axis in Axis::ALL {
+            c[(axis.index(), axis.state_index())] = 1.0;
+        }
+        HoverModel { a, b, c }
+    }
+
+    /// P(jw) of every axis, `[P_roll, P_pitch, P_yaw, P_alt]`: the response
+    /// of each measured output to its own loop output, from a complex solve of
+    /// (jw I - A) x = b on the full 16 states (see [`HoverModel::axis_plant`]
+    /// for the cheap equivalent).
+    pub fn plant_response(&self, w: f64) -> [Complex<f64>; 4] {
+        Axis::ALL.map(|axis| {
+            let j = axis.index();
+            AxisPlant {
+                a: DMatrix::from_fn(STATE_LEN, STATE_LEN, |r, k| self.a[(r, k)]),
+                b: DVector::from_fn(STATE_LEN, |r, _| self.b[(r, j)]),
+                c: DVector::from_fn(STATE_LEN, |r, _| self.c[(j, r)]),
+            }
+            .response(w)
+        })
+    }
+
+    /// The minimal-order part of the plant between `axis`'s loop output and
+    /// its measured output: the states reachable from the input and reaching
+    /// the output through the nonzero pattern of A. Dropping the others leaves
+    /// c (sI - A)^-1 b unchanged, and makes each evaluation a tiny solve.
+    pub fn axis_plant(&self, axis: Axis) -> AxisPlant {
+        let j = axis.index();
+        let n = STATE_LEN;
+        let mut reached: Vec<bool> = (0..n).map(|i| self.b[(i, j)] != 0.0).collect();
+        let mut reaching: Vec<bool> = (0..n).map(|i| self.c[(j, i)] != 0.0).collect();
+        loop {
+            let mut grew = false;
+            for r in 0..n {
+                for k in 0..n {
+                    if self.a[(r, k)] != 0.0 {
+                        if reached[k] && !reached[r] {
+                            reached[r] = true;
+                            grew = true;
+                        }
+                        if reaching[r] && !reaching[k] {
+                            reaching[k] = true;
+                            grew = true;
+                        }
+                    }
+                }
+            }
+            if !grew {
+                break;
+            }
+        }
+        let keep: Vec<usize> = (0..n).filter(|&i| reached[i] && reaching[i]).collect();
+        AxisPlant {
+            a: DMatrix::from_fn(keep.len(), keep.len(), |r, k| self.a[(keep[r], keep[k])]),
+            b: DVector::from_fn(keep.len(), |r, _| self.b[(keep[r], j)]),
+            c: DVector::from_fn(keep.len(), |r, _| self.c[(j, keep[r])]),
+        }
+    }
+
+    /// The continuous-time closed loop with the four PIDs (reference zero):
+    /// integral' = -y, f' = N (-y - f), u = -Kp y + Ki integral + Kd N (-y - f).
+    pub fn closed_loop(&self, gains: &Gains) -> DMatrix<f64> {
+        let n = CLOSED_LOOP_LEN;
+        let mut m = DMatrix::zeros(n, n);
+        m.view_mut((0, 0), (STATE_LEN, STATE_LEN))
+            .copy_from(&self.a);
+        for axis in Axis::ALL {
+            let g = gains.axis(axis);
+            let (j, out) = (axis.index(), axis.state_index());
+            let (xi, f) = (integral_index(axis), filter_index(axis));
+            // u as a row over the closed-loop state.
+            let mut u = DVector::zeros(n);
+            u[out] = -g.kp - g.kd * g.n;
+            u[xi] = g.ki;
+            u[f] = -g.kd * g.n;
+            for i in 0..STATE_LEN {
+                let bij = self.b[(i, j)];
+                if bij != 0.0 {
+                    for k in 0..n {
+                        m[(i, k)] += bij * u[k];
+                    }
+                }
+            }
+            m[(xi, out)] = -1.0;
+            m[(f, out)] = -g.n;
+            m[(f, f)] = -g.n;
+        }
+        m
+    }
+
+    /// The closed loop sampled every `ts` seconds: the plant under zero-order
+    /// hold, the PIDs as the rollout runs them (forward-Euler integral,
+    /// backward-Euler filter), the controller reading the state with no delay.
+    /// The state is (x_k, integral_k, f_{k-1}).
+    pub fn sampled_closed_loop(&self, gains: &Gains, ts: f64) -> DMatrix<f64> {
+        let (phi, gamma) = self.zero_order_hold(ts);
+        let n = CLOSED_LOOP_LEN;
+        // Rows: u_k and f_k as linear maps of the sampled state.
+        let mut u = DMatrix::zeros(4, n);
+        let mut f_next = DMatrix::zeros(4, n);
+        for axis in Axis::ALL {
+            let g = gains.axis(axis);
+            let (j, out) = (axis.index(), axis.state_index());
+            let (xi, f) = (integral_index(axis), filter_index(axis));
+            let d = g.n / (1.0 + g.n * ts); // D_k = d (-y_k - f_{k-1})
+            u[(j, out)] = -g.kp - g.kd * d;
+            u[(j, xi)] = g.ki;
+            u[(j, f)] = -g.kd * d;
+            f_next[(j, out)] = -ts * d;
+            f_next[(j, f)] = 1.0 - ts * d;
+        }
+        let mut m = DMatrix::zeros(n, n);
+        m.view_mut((0, 0), (STATE_LEN, STATE_LEN)).copy_from(&phi);
+        let gu = &gamma * &u;
+        let mut top = m.view_mut((0, 0), (STATE_LEN, n));
+        top += gu;
+        for axis in Axis::ALL {
+            let (j, out) = (axis.index(), axis.state_index());
+            let (xi, f) = (integral_index(axis), filter_index(axis));
+            m[(xi, xi)] = 1.0;
+            m[(xi, out)] = -ts;
+            for k in 0..n {
+                m[(f, k)] = f_next[(j, k)];
+            }
+        }
+        m
+    }
+
+    /// Phi = exp(A ts) and Gamma = int_0^ts exp(A s) ds B, from the matrix
+    /// exponential of [[A, B], [0, 0]] ts.
+    pub fn zero_order_hold(&self, ts: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+        let n = STATE_LEN;
+        let mut aug = DMatrix::zeros(n + 4, n + 4);
+        aug.view_mut((0, 0), (n, n)).copy_from(&(self.a * ts));
+        aug.view_mut((0, n), (n, 4)).copy_from(&(self.b * ts));
+        let e = aug.exp();
+        (
+            e.view((0, 0), (n, n)).into_owned(),
+            e.view((0, n), (n, 4)).into_owned(),
+        )
+    }
+}
+
+/// One axis's plant P(s) = c^T (sI - A)^-1 b in a minimal-order realisation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisPlant {
+    /// State matrix.
+    pub a: DMatrix<f64>,
+    /// Input vector.
+    pub b: DVector<f64>,
+    /// Output vector.
+    pub c: DVector<f64>,
+}
+
+impl AxisPlant {
+    /// P(jw).
+    pub fn response(&self, w: f64) -> Complex<f64> {
+        let n = self.a.nrows();
+        let m = DMatrix::from_fn(n, n, |i, j| {
+            let diag = if i == j {
+                Complex::new(0.0, w)
+            } else {
+                Complex::new(0.0, 0.0)
+            };
+            diag - Complex::new(self.a[(i, j)], 0.0)
+        });
+        let rhs = DVector::from_fn(n, |i, _| Complex::new(self.b[i], 0.0));
+        match m.lu().solve(&rhs) {
+            Some(x) => (0..n).fold(Complex::new(0.0, 0.0), |acc, i| acc + x[i] * self.c[i]),
+            None => Complex::new(f64::NAN, f64::NAN),
+        }
+    }
+}
+
+/// Closed-loop indices of the states that feed nothing back: x, vx, y, vy
+/// (position is not controlled by the four loops).
+pub const UNCONTROLLED: [usize; 4] = [idx::X, idx::VX, idx::Y, idx::VY];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hover_plant_is_the_spec_transfer_function() {
+        let v = Vehicle::PAPER;
+        let model = HoverModel::at_hover(&v, &v);
+        for w in [0.1, 1.0, 7.0, 100.0] {
+            let p = model.plant_response(w);
+            let s = Complex::new(0.0, w);
+            for axis in Axis::ALL {
+                let j = v.axis_inertia(axis);
+                let expected = Complex::new(1.0, 0.0) / (s * s * j * (s * v.tau_m_s + 1.0));
+                let got = p[axis.index()];
+                assert!(
+                    (got - expected).norm() < 1e-7 * expected.norm(),
+                    "{axis} at {w}: {got} vs {expected}"
+                );
+                let reduced = model.axis_plant(axis);
+                assert!(
+                    reduced.a.nrows() <= 6,
+                    "{axis}: {} states",
+                    reduced.a.nrows()
+                );
+                assert!((reduced.response(w) - got).norm() < 1e-9 * got.norm());
+            }
+        }
+    }
+}

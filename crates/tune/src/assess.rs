@@ -1,0 +1,351 @@
+//! Stability assessment of a gain set at hover: the closed loop's eigenvalues
+//! in continuous time and sampled at `control_hz` (with a verdict each), the
+//! slowest and least-damped modes and the axis each belongs to, and every
+//! axis's margins ([`crate::margins`]) with the loop broken at the plant input.
+//!
+//! At hover the four axes decouple and x, vx, y, vy feed nothing back
+//! (position is not controlled by these loops); such states are split off
+//! exactly (the matrix is block triangular) and reported as uncontrolled,
+//! so the verdict is about the loops alone.
+
+use nalgebra::{Complex, DMatrix, DVector};
+use quadtune_sim::linearise::ClosedLoopState;
+use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, idx};
+use serde_json::{Value, json};
+
+use crate::margins::{FrequencyGrid, Margins, margins_on, pid_response};
+
+/// Real parts above this [1/s] count as unstable (continuous time).
+const CONTINUOUS_TOLERANCE: f64 = 1e-9;
+/// Moduli above 1 + this count as unstable (sampled).
+const DISCRETE_TOLERANCE: f64 = 1e-12;
+
+/// A scenario's loops linearised at hover, with each axis's plant response
+/// cached on the margin grid: [`LoopModel::margins`] then costs a few hundred
+/// complex multiplications plus a few dozen exact solves to refine.
+#[derive(Debug, Clone)]
+pub struct LoopModel {
+    model: HoverModel,
+    axis_plants: [AxisPlant; 4],
+    ts: f64,
+    grid: FrequencyGrid,
+    /// P(jw) on the grid, per axis.
+    plant: [Vec<Complex<f64>>; 4],
+}
+
+/// One closed-loop mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mode {
+    /// The eigenvalue [1/s].
+    pub eigenvalue: Complex<f64>,
+    /// The axis whose states carry most of its eigenvector.
+    pub axis: Axis,
+    /// -1/Re [s] (infinite for Re >= 0).
+    pub time_constant_s: f64,
+    /// -Re/|lambda| (1 for a real stable pole, negative when unstable).
+    pub damping_ratio: f64,
+}
+
+/// The verdict and numbers of [`LoopModel::assess`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Assessment {
+    /// All closed-loop eigenvalues, continuous time, by decreasing real part.
+    pub eigenvalues: Vec<Complex<f64>>,
+    /// The eigenvalues of states that feed nothing back (x, vx, y, vy: 0).
+    pub uncontrolled: Vec<(ClosedLoopState, Complex<f64>)>,
+    /// The controlled modes, by decreasing real part.
+    pub modes: Vec<Mode>,
+    /// Every controlled eigenvalue in the open left half-plane.
+    pub stable: bool,
+    /// All sampled closed-loop eigenvalues, by decreasing modulus.
+    pub discrete_eigenvalues: Vec<Complex<f64>>,
+    /// Largest modulus of the controlled sampled eigenvalues.
+    pub discrete_spectral_radius: f64,
+    /// Every controlled sampled eigenvalue inside the unit circle.
+    pub discrete_stable: bool,
+    /// Margins per axis, by [`Axis::index`].
+    pub margins: [Margins; 4],
+}
+
+impl Assessment {
+    /// Stable in continuous time and as sampled.
+    pub fn is_stable(&self) -> bool {
+        self.stable && self.discrete_stable
+    }
+
+    /// The slowest mode (largest time constant) of `axis`, or of all if `None`.
+    pub fn slowest(&self, axis: Option<Axis>) -> Option<&Mode> {
+        self.modes
+            .iter()
+            .filter(|m| axis.is_none_or(|a| m.axis == a))
+            .max_by(|a, b| a.time_constant_s.total_cmp(&b.time_constant_s))
+    }
+
+    /// The least-damped mode of `axis`, or of all if `None`.
+    pub fn least_damped(&self, axis: Option<Axis>) -> Option<&Mode> {
+        self.modes
+            .iter()
+            .filter(|m| axis.is_none_or(|a| m.axis == a))
+            .min_by(|a, b| a.damping_ratio.total_cmp(&b.damping_ratio))
+    }
+
+    /// The JSON of `quadtune assess --json`.
+    pub fn to_json(&self) -> Value {
+        let pairs = |v: &[Complex<f64>]| v.iter().map(|z| json!([z.re, z.im])).collect::<Vec<_>>();
+        let mode = |m: Option<&Mode>| {
+            m.map(|m| {
+                json!({
+                    "eigenvalue": [m.eigenvalue.re, m.eigenvalue.im],
+                    "axis": m.axis.name(),
+                    "time_constant_s": finite_or_null(m.time_constant_s),
+                    "damping_ratio": m.damping_ratio,
+                })
+            })
+        };
+        let mut axes = serde_json::Map::new();
+        for axis in Axis::ALL {
+            let mut m = margins_json(&self.margins[axis.index()]);
+            m["slowest_mode"] = json!(mode(self.slowest(Some(axis))));
+            m["least_damped_mode"] = json!(mode(self.least_damped(Some(axis))));
+            axes.insert(axis.name().into(), m);
+        }
+        json!({
+            "stable": self.is_stable(),
+            "continuous_stable": self.stable,
+            "discrete_stable": self.discrete_stable,
+            "discrete_spectral_radius": self.discrete_spectral_radius,
+            "eigenvalues": pairs(&self.eigenvalues),
+            "discrete_eigenvalues": pairs(&self.discrete_eigenvalues),
+            "uncontrolled_states": self.uncontrolled.iter().map(|(s, _)| state_name(*s)).collect::<Vec<_>>(),
+            "slowest_mode": mode(self.slowest(None)),
+            "least_damped_mode": mode(self.least_damped(None)),
+            "axes": axes,
+        })
+    }
+}
+
+fn finite_or_null(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// The margin keys of `assess --json` (null where a margin does not exist).
+pub fn margins_json(m: &Margins) -> Value {
+    json!({
+        "phase_margin_deg": m.phase_margin_deg,
+        "crossover_rad_s": m.crossover_rad_s,
+        "delay_margin_s": m.delay_margin_s,
+        "gain_margin_upper": m.gain_margin_upper,
+        "gain_margin_upper_freq_rad_s": m.gain_margin_upper_freq_rad_s,
+        "gain_margin_lower": m.gain_margin_lower,
+        "gain_margin_lower_freq_rad_s": m.gain_margin_lower_freq_rad_s,
+        "ms": m.ms,
+        "ms_freq_rad_s": m.ms_freq_rad_s,
+        "mt": m.mt,
+        "mt_freq_rad_s": m.mt_freq_rad_s,
+    })
+}
+
+/// A readable name of a closed-loop state.
+pub fn state_name(s: ClosedLoopState) -> String {
+    const PLANT: [&str; 16] = [
+        "x",
+        "y",
+        "z",
+        "vx",
+        "vy",
+        "vz",
+        "roll",
+        "pitch",
+        "yaw",
+        "roll_rate",
+        "pitch_rate",
+        "yaw_rate",
+        "omega1",
+        "omega2",
+        "omega3",
+        "omega4",
+    ];
+    match s {
+        ClosedLoopState::Plant(i) => PLANT[i].to_string(),
+        ClosedLoopState::Integral(a) => format!("{a}_integral"),
+        ClosedLoopState::Filter(a) => format!("{a}_filter"),
+    }
+}
+
+impl LoopModel {
+    /// The loops of `scenario`'s (nominal) vehicle at hover, margins on the standard grid.
+    pub fn new(scenario: &Scenario) -> Self {
+        Self::with_grid(scenario, FrequencyGrid::standard())
+    }
+
+    /// As [`LoopModel::new`] on another grid.
+    pub fn with_grid(scenario: &Scenario, grid: FrequencyGrid) -> Self {
+        let model = HoverModel::at_hover(&scenario.vehicle, &scenario.vehicle);
+        let axis_plants = Axis::ALL.map(|a| model.axis_plant(a));
+        let plant = Axis::ALL.map(|a| {
+            let p = &axis_plants[a.index()];
+            grid.w.iter().map(|&w| p.response(w)).collect()
+        });
+        Self {
+            model,
+            axis_plants,
+            ts: scenario.simulation.control_period_s(),
+            grid,
+            plant,
+        }
+    }
+
+    /// The linear model.
+    pub fn model(&self) -> &HoverModel {
+        &self.model
+    }
+
+    /// L(jw) = C(jw) P(jw) of `axis` at any frequency (an exact solve).
+    pub fn loop_response(&self, gains: &Gains, axis: Axis, w: f64) -> Complex<f64> {
+        pid_response(gains.axis(axis), w) * self.axis_plants[axis.index()].response(w)
+    }
+
+    /// The margins of one axis's loop.
+    pub fn margins(&self, gains: &Gains, axis: Axis) -> Margins {
+        let g = gains.axis(axis);
+        let values: Vec<Complex<f64>> = self
+            .grid
+            .w
+            .iter()
+            .zip(&self.plant[axis.index()])
+            .map(|(&w, &p)| pid_response(g, w) * p)
+            .collect();
+        margins_on(&self.grid.w, &values, &|w| {
+            self.loop_response(gains, axis, w)
+        })
+    }
+
+    /// Eigenvalues, verdicts, modes and margins of `gains`.
+    pub fn assess(&self, gains: &Gains) -> Assessment {
+        let continuous = self.model.closed_loop(gains);
+        let (controlled, uncontrolled) = split_uncontrolled(&continuous);
+        let block = submatrix(&continuous, &controlled);
+        let lambdas: Vec<Complex<f64>> = block.complex_eigenvalues().iter().copied().collect();
+        let mut modes: Vec<Mode> = lambdas
+            .iter()
+            .map(|&l| Mode {
+                eigenvalue: l,
+                axis: dominant_axis(&block, &controlled, l),
+                time_constant_s: if l.re < 0.0 {
+                    -1.0 / l.re
+                } else {
+                    f64::INFINITY
+                },
+                damping_ratio: if l.norm() > 0.0 {
+                    -l.re / l.norm()
+                } else {
+                    0.0
+                },
+            })
+            .collect();
+        modes.sort_by(|a, b| b.eigenvalue.re.total_cmp(&a.eigenvalue.re));
+        let stable = lambdas.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE)
+            && uncontrolled.iter().all(|&(_, l)| l <= CONTINUOUS_TOLERANCE);
+        let uncontrolled: Vec<_> = uncontrolled
+            .into_iter()
+            .map(|(i, l)| (ClosedLoopState::at(i), Complex::new(l, 0.0)))
+            .collect();
+        let mut eigenvalues: Vec<Complex<f64>> = lambdas.clone();
+        eigenvalues.extend(uncontrolled.iter().map(|&(_, l)| l));
+        eigenvalues.sort_by(|a, b| b.re.total_cmp(&a.re).then(b.im.total_cmp(&a.im)));
+
+        let sampled = self.model.sampled_closed_loop(gains, self.ts);
+        let (d_controlled, d_uncontrolled) = split_uncontrolled(&sampled);
+        let d_lambdas: Vec<Complex<f64>> = submatrix(&sampled, &d_controlled)
+            .complex_eigenvalues()
+            .iter()
+            .copied()
+            .collect();
+        let discrete_spectral_radius = d_lambdas.iter().map(|z| z.norm()).fold(0.0, f64::max);
+        let discrete_stable = discrete_spectral_radius < 1.0 - DISCRETE_TOLERANCE
+            && d_uncontrolled
+                .iter()
+                .all(|&(_, z)| z.abs() <= 1.0 + DISCRETE_TOLERANCE);
+        let mut discrete_eigenvalues = d_lambdas;
+        discrete_eigenvalues.extend(d_uncontrolled.iter().map(|&(_, z)| Complex::new(z, 0.0)));
+        discrete_eigenvalues.sort_by(|a, b| b.norm().total_cmp(&a.norm()));
+
+        Assessment {
+            eigenvalues,
+            uncontrolled,
+            modes,
+            stable,
+            discrete_eigenvalues,
+            discrete_spectral_radius,
+            discrete_stable,
+            margins: Axis::ALL.map(|a| self.margins(gains, a)),
+        }
+    }
+}
+
+/// Splits the states into those in the loop and those that feed nothing back
+/// (whose column, off the diagonal, is zero in every remaining row), found
+/// repeatedly; the latter's eigenvalues are their diagonal entries, since the
+/// matrix is block triangular in that order.
+fn split_uncontrolled(m: &DMatrix<f64>) -> (Vec<usize>, Vec<(usize, f64)>) {
+    let n = m.nrows();
+    let mut kept: Vec<usize> = (0..n).collect();
+    let mut removed = Vec::new();
+    loop {
+        let found = kept
+            .iter()
+            .position(|&j| kept.iter().all(|&i| i == j || m[(i, j)] == 0.0));
+        match found {
+            Some(p) => {
+                let j = kept.remove(p);
+                removed.push((j, m[(j, j)]));
+            }
+            None => return (kept, removed),
+        }
+    }
+}
+
+fn submatrix(m: &DMatrix<f64>, keep: &[usize]) -> DMatrix<f64> {
+    DMatrix::from_fn(keep.len(), keep.len(), |i, j| m[(keep[i], keep[j])])
+}
+
+/// The axis whose states carry most of the eigenvector of `lambda`, found by
+/// one step of shifted inverse iteration on the controlled block.
+fn dominant_axis(block: &DMatrix<f64>, states: &[usize], lambda: Complex<f64>) -> Axis {
+    let n = block.nrows();
+    let shift = lambda + Complex::new(1e-9 * (1.0 + lambda.norm()), 1e-9 * (1.0 + lambda.norm()));
+    let m = DMatrix::from_fn(n, n, |i, j| {
+        Complex::new(block[(i, j)], 0.0)
+            - if i == j {
+                shift
+            } else {
+                Complex::new(0.0, 0.0)
+            }
+    });
+    let start = DVector::from_fn(n, |i, _| Complex::new(1.0 + 0.1 * i as f64, 0.3));
+    let v = m.lu().solve(&start).unwrap_or(start);
+    let mut weight = [0.0f64; 4];
+    for (k, &s) in states.iter().enumerate() {
+        if let Some(axis) = axis_of(ClosedLoopState::at(s)) {
+            weight[axis.index()] += v[k].norm_sqr();
+        }
+    }
+    let best = (0..4)
+        .max_by(|&a, &b| weight[a].total_cmp(&weight[b]))
+        .unwrap_or(0);
+    Axis::ALL[best]
+}
+
+/// The axis a closed-loop state belongs to; motors serve all four.
+fn axis_of(s: ClosedLoopState) -> Option<Axis> {
+    match s {
+        ClosedLoopState::Integral(a) | ClosedLoopState::Filter(a) => Some(a),
+        ClosedLoopState::Plant(i) => match i {
+            idx::PHI | idx::PHI_RATE => Some(Axis::Roll),
+            idx::THETA | idx::THETA_RATE => Some(Axis::Pitch),
+            idx::PSI | idx::PSI_RATE => Some(Axis::Yaw),
+            idx::Z | idx::VZ => Some(Axis::Altitude),
+            _ => None,
+        },
+    }
+}

@@ -1,0 +1,226 @@
+//! The stability assessment against independent calculations: the closed-loop
+//! eigenvalues against the roots of each axis's characteristic polynomial, the
+//! margins against a brute-force frequency response of the spec's plant, and
+//! the sampled verdict against the nonlinear simulation.
+
+use nalgebra::Complex;
+use quadtune_sim::scenario::ReferenceStep;
+use quadtune_sim::{
+    Axis, Draw, Gains, PidGains, RolloutSpec, Trajectory, idx, paper_scenario, run,
+};
+use quadtune_tune::assess::LoopModel;
+
+type C = Complex<f64>;
+
+/// Roots of the polynomial with real coefficients `c` (highest power first)
+/// by Durand-Kerner (Weierstrass) iteration.
+fn roots(c: &[f64]) -> Vec<C> {
+    let n = c.len() - 1;
+    let monic: Vec<f64> = c.iter().map(|x| x / c[0]).collect();
+    let eval = |z: C| monic.iter().fold(C::new(0.0, 0.0), |acc, &k| acc * z + k);
+    let radius = 1.0 + monic[1..].iter().fold(0.0f64, |m, k| m.max(k.abs()));
+    let mut z: Vec<C> = (0..n)
+        .map(|k| C::from_polar(radius, 0.4 + std::f64::consts::TAU * k as f64 / n as f64))
+        .collect();
+    for _ in 0..5000 {
+        let mut change = 0.0f64;
+        for i in 0..n {
+            let denom = (0..n)
+                .filter(|&j| j != i)
+                .fold(C::new(1.0, 0.0), |acc, j| acc * (z[i] - z[j]));
+            let step = eval(z[i]) / denom;
+            z[i] -= step;
+            change = change.max(step.norm() / (1.0 + z[i].norm()));
+        }
+        if change < 1e-15 {
+            break;
+        }
+    }
+    z
+}
+
+fn poly_mul(a: &[f64], b: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; a.len() + b.len() - 1];
+    for (i, x) in a.iter().enumerate() {
+        for (j, y) in b.iter().enumerate() {
+            out[i + j] += x * y;
+        }
+    }
+    out
+}
+
+/// J s^3 (tau s + 1)(s + N) + (Kp + Kd N) s^2 + (Kp N + Ki) s + Ki N.
+fn characteristic(j: f64, tau: f64, g: &PidGains) -> Vec<f64> {
+    let mut p = poly_mul(&poly_mul(&[j, 0.0, 0.0, 0.0], &[tau, 1.0]), &[1.0, g.n]);
+    let n = p.len();
+    p[n - 3] += g.kp + g.kd * g.n;
+    p[n - 2] += g.kp * g.n + g.ki;
+    p[n - 1] += g.ki * g.n;
+    p
+}
+
+#[test]
+fn paper_eigenvalues_are_the_roots_of_each_axis_characteristic_polynomial() {
+    let s = paper_scenario();
+    let a = LoopModel::new(&s).assess(&s.gains);
+    assert_eq!(a.eigenvalues.len(), 24);
+    let zeros = a.eigenvalues.iter().filter(|z| z.norm() == 0.0).count();
+    assert_eq!(zeros, 4, "x, vx, y, vy: {:?}", a.uncontrolled);
+    let mut unmatched: Vec<C> = a
+        .eigenvalues
+        .iter()
+        .copied()
+        .filter(|z| z.norm() > 0.0)
+        .collect();
+    for axis in Axis::ALL {
+        let p = characteristic(
+            s.vehicle.axis_inertia(axis),
+            s.vehicle.tau_m_s,
+            s.gains.axis(axis),
+        );
+        for root in roots(&p) {
+            let (k, err) = unmatched
+                .iter()
+                .enumerate()
+                .map(|(k, z)| (k, (z - root).norm() / root.norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap();
+            assert!(
+                err < 1e-6,
+                "{axis}: root {root} nearest eigenvalue off by {err:e}"
+            );
+            let mode = a
+                .modes
+                .iter()
+                .find(|m| m.eigenvalue == unmatched[k])
+                .unwrap();
+            assert_eq!(mode.axis, axis, "{root}");
+            unmatched.remove(k);
+        }
+    }
+    assert!(unmatched.is_empty(), "{unmatched:?}");
+    // Spec section 3: the paper's roll loop has lightly damped poles -2.05 +/- 12.5j.
+    let roll = a.least_damped(Some(Axis::Roll)).unwrap();
+    assert!(
+        (roll.eigenvalue.re + 2.05).abs() < 0.01 && (roll.eigenvalue.im.abs() - 12.5).abs() < 0.01
+    );
+    assert!(a.is_stable());
+}
+
+#[test]
+fn slow_sampled_eigenvalues_are_close_to_exp_of_the_continuous_ones() {
+    let s = paper_scenario();
+    let a = LoopModel::new(&s).assess(&s.gains);
+    let ts = 1e-3;
+    for m in a.modes.iter().filter(|m| m.eigenvalue.norm() * ts < 0.05) {
+        let expected = (m.eigenvalue * ts).exp();
+        let nearest = a
+            .discrete_eigenvalues
+            .iter()
+            .map(|z| (z - expected).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            nearest < 0.05 * (m.eigenvalue * ts).norm(),
+            "{}: {nearest:e}",
+            m.eigenvalue
+        );
+    }
+}
+
+/// |L(jw)| and friends of the spec's loop, L = C P, P = 1/(J s^2 (tau s + 1)),
+/// written out independently of the crate.
+fn spec_loop(j: f64, tau: f64, g: PidGains) -> impl Fn(f64) -> C {
+    move |w| {
+        let s = C::new(0.0, w);
+        let c = g.kp + g.ki / s + g.kd * g.n * s / (s + g.n);
+        c / (j * s * s * (tau * s + 1.0))
+    }
+}
+
+#[test]
+fn paper_margins_match_a_brute_force_frequency_response() {
+    let s = paper_scenario();
+    let model = LoopModel::new(&s);
+    for axis in Axis::ALL {
+        let m = model.margins(&s.gains, axis);
+        let l = spec_loop(
+            s.vehicle.axis_inertia(axis),
+            s.vehicle.tau_m_s,
+            *s.gains.axis(axis),
+        );
+        // 200,000 points from 1e-3 to 1e4 rad/s.
+        let (mut ms, mut mt) = (0.0f64, 0.0f64);
+        let mut crossing = None;
+        let mut prev = l(1e-3);
+        for i in 1..200_000 {
+            let w = 1e-3 * 10f64.powf(7.0 * i as f64 / 200_000.0);
+            let z = l(w);
+            ms = ms.max(1.0 / (1.0 + z).norm());
+            mt = mt.max((z / (1.0 + z)).norm());
+            if prev.norm() > 1.0 && z.norm() <= 1.0 {
+                crossing = Some((w, 180.0 + z.arg().to_degrees()));
+            }
+            prev = z;
+        }
+        assert!((m.ms - ms).abs() < 1e-6 * ms, "{axis} Ms {} vs {ms}", m.ms);
+        assert!((m.mt - mt).abs() < 1e-6 * mt, "{axis} Mt {} vs {mt}", m.mt);
+        let (wc, pm) = crossing.unwrap();
+        assert!(
+            (m.crossover_rad_s.unwrap() - wc).abs() < 1e-4 * wc,
+            "{axis}"
+        );
+        assert!((m.phase_margin_deg.unwrap() - pm).abs() < 0.01, "{axis}");
+        // Ms bounds the margins: GM >= Ms/(Ms-1), PM >= 2 asin(1/(2 Ms)).
+        assert!(m.gain_margin_upper.unwrap() >= m.ms / (m.ms - 1.0) - 1e-9);
+        assert!(m.phase_margin_deg.unwrap() >= 2.0 * (0.5 / m.ms).asin().to_degrees() - 1e-9);
+    }
+    // Spec 4b: the paper's roll loop has Ms 3.46 and an 18 deg phase margin.
+    let roll = model.margins(&s.gains, Axis::Roll);
+    assert!((roll.ms - 3.46).abs() < 0.005 && (roll.phase_margin_deg.unwrap() - 18.0).abs() < 0.1);
+}
+
+#[test]
+fn the_sampled_verdict_is_what_the_nonlinear_rollout_does() {
+    // Phase margin 0.27 deg in continuous time: the zero-order hold's half
+    // sample of delay tips it over, and the simulation agrees.
+    let mut s = paper_scenario();
+    s.gains.roll = PidGains {
+        kp: 1.85,
+        ki: 0.0,
+        kd: 0.3,
+        ..PidGains::new(0.0, 0.0, 0.0)
+    };
+    let fragile: Gains = s.gains;
+    let a = LoopModel::new(&s).assess(&fragile);
+    assert!(
+        a.stable && !a.discrete_stable,
+        "{} {}",
+        a.stable,
+        a.discrete_stable
+    );
+    let growth = |gains: &Gains| {
+        let mut s = s.clone();
+        s.gains = *gains;
+        s.cases[0].steps = vec![ReferenceStep {
+            axis: Axis::Roll,
+            time_s: 0.5,
+            value: 1e-3,
+        }];
+        let spec = RolloutSpec::new(&s, 0, &s.gains, Draw::Nominal, 0);
+        let mut tr = Trajectory::default();
+        run(&spec, &mut tr);
+        let swing = |from: f64, to: f64| {
+            tr.rows
+                .iter()
+                .filter(|r| r.t >= from && r.t < to)
+                .map(|r| (r.state[idx::PHI] - 1e-3).abs())
+                .fold(0.0, f64::max)
+        };
+        swing(8.0, 10.0) / swing(2.0, 4.0)
+    };
+    assert!(growth(&fragile) > 1.0, "{}", growth(&fragile));
+    let mut safe = fragile;
+    safe.roll.kp = 1.5;
+    assert!(LoopModel::new(&s).assess(&safe).is_stable());
+    assert!(growth(&safe) < 1.0, "{}", growth(&safe));
+}
