@@ -3,11 +3,14 @@
 //! Every error is bad input (a file, a field, a flag) and exits with status 2.
 
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
 
 mod assess;
 mod inputs;
+mod optimize;
 mod output;
 mod simulate;
 
@@ -24,8 +27,28 @@ struct Cli {
 enum Command {
     /// Fly a scenario's cases and print each stepped axis's metrics and cost.
     Simulate(simulate::Args),
+    /// Tune loops and write a gain file (Ctrl-C stops and keeps the best so far).
+    Optimize(optimize::Args),
     /// Linearise at hover: closed-loop eigenvalues, modes and margins per axis (exit 1 if unstable).
     Assess(assess::Args),
+}
+
+/// Set by the first Ctrl-C: searches stop at their next iteration and keep the
+/// best so far. A second Ctrl-C exits at once; every output is written through
+/// a temporary file and a rename, so nothing is left half-written.
+fn interrupt_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let seen = flag.clone();
+    let installed = ctrlc::set_handler(move || {
+        if seen.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\nquadtune: stopping after this iteration (Ctrl-C again to quit now)");
+    });
+    if let Err(e) = installed {
+        eprintln!("quadtune: warning: Ctrl-C will not save the best gains: {e}");
+    }
+    flag
 }
 
 fn main() -> ExitCode {
@@ -33,6 +56,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(&args),
         Command::Assess(args) => assess::run(&args),
+        Command::Optimize(args) => optimize::run(&args, interrupt_flag()),
     };
     match result {
         Ok(code) => code,

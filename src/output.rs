@@ -6,15 +6,37 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
+/// Fails early, before long work, if `path`'s directory does not exist or is
+/// not writable.
+pub fn check_writable(path: &Path) -> Result<()> {
+    let dir = directory_of(path);
+    if !dir.is_dir() {
+        bail!(
+            "{}: cannot write: no directory {}",
+            path.display(),
+            dir.display()
+        );
+    }
+    tempfile::Builder::new()
+        .prefix(".quadtune-probe-")
+        .tempfile_in(dir)
+        .with_context(|| format!("{}: cannot write here", path.display()))?;
+    Ok(())
+}
+
+fn directory_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
 /// Writes `path` atomically with `write`, which gets a buffered writer.
 pub fn write_atomically(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<()> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
+    let dir = directory_of(path);
     if !dir.is_dir() {
         bail!(
             "{}: cannot write: no directory {}",

@@ -359,3 +359,141 @@ fn assess_exits_1_for_unstable_gains_and_2_for_bad_input() {
         .run()
         .assert_bad_input(&["nope.json: cannot read"]);
 }
+
+#[test]
+fn optimize_writes_a_gain_file_that_simulate_reproduces() {
+    let dir = tempfile::tempdir().unwrap();
+    let ran = TestCommand::new(&[
+        "optimize", "--axis", "roll", "--budget", "400", "--out", "g.json",
+    ])
+    .current_dir(dir.path())
+    .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    assert!(ran.stdout.contains("roll      tuned"), "{}", ran.stdout);
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("g.json")).unwrap()).unwrap();
+    assert_eq!(file["schema"], "quadtune.gains/1");
+    assert_eq!(file["tuned"], serde_json::json!(["roll"]));
+    assert!(file["provenance"]["evaluations"].as_u64().unwrap() <= 400);
+    let claimed = file["score"]["axes"]["roll"]["cost"].as_f64().unwrap();
+    let paper = file["score"]["axes"]["roll"]["paper_cost"]
+        .as_f64()
+        .unwrap();
+    assert!(claimed < paper, "{claimed} vs {paper}");
+    let sim = TestCommand::new(&[
+        "simulate",
+        "--gains",
+        "g.json",
+        "--case",
+        "roll-step",
+        "--json",
+    ])
+    .current_dir(dir.path())
+    .run()
+    .json();
+    assert_eq!(sim["axes"]["roll"]["cost"].as_f64().unwrap(), claimed);
+    assert_eq!(
+        file["assessment"]["axes"]["roll"]["ms"],
+        sim["axes"]["roll"]["margins"]["ms"]
+    );
+}
+
+#[test]
+fn optimize_gives_the_same_bytes_on_one_thread_and_two() {
+    let dir = tempfile::tempdir().unwrap();
+    for threads in ["1", "2"] {
+        let out = format!("g{threads}.json");
+        let ran = TestCommand::new(&[
+            "optimize",
+            "--axis",
+            "yaw,altitude",
+            "--budget",
+            "300",
+            "--seed",
+            "3",
+            "--out",
+            &out,
+        ])
+        .current_dir(dir.path())
+        .env("RAYON_NUM_THREADS", threads)
+        .run();
+        assert_eq!(ran.status, 0, "{}", ran.stderr);
+    }
+    let read = |n| std::fs::read(dir.path().join(n)).unwrap();
+    assert_eq!(read("g1.json"), read("g2.json"));
+}
+
+#[test]
+fn optimize_refuses_bad_flags_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let bad: [(&[&str], &[&str]); 8] = [
+        (&["optimize", "--axis", "heave"], &["--axis", "heave"]),
+        (&["optimize", "--axis", "roll", "--method", "ga"], &["ga"]),
+        (
+            &["optimize", "--axis", "roll", "--fix", "kf=1"],
+            &["--fix", "kf"],
+        ),
+        (
+            &["optimize", "--axis", "roll", "--fix", "b=2"],
+            &["--fix", "b = 2"],
+        ),
+        (
+            &["optimize", "--axis", "roll", "--max-ms", "0.5"],
+            &["--max-ms"],
+        ),
+        (
+            &["optimize", "--axis", "roll", "--aggregate", "median"],
+            &["--aggregate"],
+        ),
+        (
+            &["optimize", "--axis", "roll", "--budget", "0"],
+            &["--budget"],
+        ),
+        (
+            &["optimize", "--axis", "roll", "--out", "no/dir/g.json"],
+            &["no/dir/g.json: cannot write"],
+        ),
+    ];
+    for (args, expected) in bad {
+        TestCommand::new(args)
+            .current_dir(d)
+            .run()
+            .assert_bad_input(expected);
+    }
+    assert!(files_in(d).is_empty(), "{:?}", files_in(d));
+}
+
+#[test]
+fn ctrl_c_stops_optimize_and_keeps_the_best_gains_so_far() {
+    let dir = tempfile::tempdir().unwrap();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_quadtune"))
+        .args([
+            "optimize", "--axis", "all", "--budget", "10000000", "--out", "g.json",
+        ])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let kill = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("interrupted"));
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("g.json")).unwrap()).unwrap();
+    assert_eq!(file["provenance"]["interrupted"], true);
+    let evaluations = file["provenance"]["evaluations"].as_u64().unwrap();
+    assert!(evaluations > 0 && evaluations < 10_000_000);
+    assert_eq!(files_in(dir.path()), ["g.json"]);
+}

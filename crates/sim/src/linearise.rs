@@ -264,6 +264,28 @@ pub struct AxisPlant {
 }
 
 impl AxisPlant {
+    /// The continuous closed loop of this plant with the PID `g` (reference
+    /// zero): the plant's states, then the integral and the filter state.
+    pub fn closed_loop(&self, g: &crate::PidGains) -> DMatrix<f64> {
+        let n = self.a.nrows();
+        let mut m = DMatrix::zeros(n + 2, n + 2);
+        m.view_mut((0, 0), (n, n)).copy_from(&self.a);
+        // y = c x; u = -(Kp + Kd N) y + Ki xi - Kd N f.
+        for i in 0..n {
+            for k in 0..n {
+                m[(i, k)] -= self.b[i] * (g.kp + g.kd * g.n) * self.c[k];
+            }
+            m[(i, n)] = self.b[i] * g.ki;
+            m[(i, n + 1)] = -self.b[i] * g.kd * g.n;
+        }
+        for k in 0..n {
+            m[(n, k)] = -self.c[k];
+            m[(n + 1, k)] = -g.n * self.c[k];
+        }
+        m[(n + 1, n + 1)] = -g.n;
+        m
+    }
+
     /// P(jw).
     pub fn response(&self, w: f64) -> Complex<f64> {
         let n = self.a.nrows();
@@ -286,6 +308,61 @@ impl AxisPlant {
 /// Closed-loop indices of the states that feed nothing back: x, vx, y, vy
 /// (position is not controlled by the four loops).
 pub const UNCONTROLLED: [usize; 4] = [idx::X, idx::VX, idx::Y, idx::VY];
+
+/// Eigenvalues of a real square matrix, or `None` if the QR iteration does
+/// not converge. The matrix is balanced first (Parlett and Reinsch's diagonal
+/// scaling by powers of 2, a similarity: eigenvalues unchanged, rounding
+/// exact), which the loops' mix of 1e-5 and 1e5 entries needs for the
+/// iteration to converge; the iteration count is bounded, so a bad matrix is
+/// an answer, never a hang.
+pub fn eigenvalues(m: &DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let mut a = m.clone();
+    balance(&mut a);
+    let n = a.nrows().max(1);
+    nalgebra::linalg::Schur::try_new(a, f64::EPSILON, 1000 * n)
+        .map(|s| s.complex_eigenvalues().iter().copied().collect())
+}
+
+fn balance(a: &mut DMatrix<f64>) {
+    const RADIX: f64 = 2.0;
+    let n = a.nrows();
+    for _ in 0..100 {
+        let mut done = true;
+        for i in 0..n {
+            let mut c: f64 = (0..n).filter(|&j| j != i).map(|j| a[(j, i)].abs()).sum();
+            let mut r: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)].abs()).sum();
+            if c == 0.0 || r == 0.0 {
+                continue;
+            }
+            let s = c + r;
+            let mut f = 1.0;
+            let mut g = r / RADIX;
+            while c < g {
+                f *= RADIX;
+                c *= RADIX * RADIX;
+            }
+            g = r * RADIX;
+            while c > g {
+                f /= RADIX;
+                c /= RADIX * RADIX;
+            }
+            r = 0.0;
+            if (c + r) / f < 0.95 * s {
+                done = false;
+                for j in 0..n {
+                    a[(i, j)] /= f;
+                    a[(j, i)] *= f;
+                }
+            }
+        }
+        if done {
+            break;
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -55,6 +55,10 @@ pub struct Scenario {
     /// Parameter uncertainty and the number of draws.
     #[serde(default)]
     pub monte_carlo: MonteCarlo,
+    /// What the tuner optimises (cost weights, limits, budget): read, strictly,
+    /// by quadtune-tune; this crate only carries it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tuning: Option<serde_json::Value>,
 }
 
 /// How time is discretised (spec section 3).

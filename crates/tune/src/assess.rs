@@ -9,7 +9,7 @@
 //! so the verdict is about the loops alone.
 
 use nalgebra::{Complex, DMatrix, DVector};
-use quadtune_sim::linearise::ClosedLoopState;
+use quadtune_sim::linearise::{ClosedLoopState, eigenvalues};
 use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, idx};
 use serde_json::{Value, json};
 
@@ -220,12 +220,24 @@ impl LoopModel {
         })
     }
 
+    /// Whether `axis`'s continuous closed loop is stable (its own small
+    /// realisation: the axes decouple at hover).
+    pub fn axis_stable(&self, gains: &Gains, axis: Axis) -> bool {
+        let m = self.axis_plants[axis.index()].closed_loop(gains.axis(axis));
+        let (controlled, uncontrolled) = split_uncontrolled(&m);
+        eigenvalues(&submatrix(&m, &controlled))
+            .is_some_and(|ls| ls.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE))
+            && uncontrolled.iter().all(|&(_, l)| l <= CONTINUOUS_TOLERANCE)
+    }
+
     /// Eigenvalues, verdicts, modes and margins of `gains`.
     pub fn assess(&self, gains: &Gains) -> Assessment {
         let continuous = self.model.closed_loop(gains);
         let (controlled, uncontrolled) = split_uncontrolled(&continuous);
         let block = submatrix(&continuous, &controlled);
-        let lambdas: Vec<Complex<f64>> = block.complex_eigenvalues().iter().copied().collect();
+        // A QR iteration that does not converge counts as unstable: NaN poles.
+        let nan = Complex::new(f64::NAN, f64::NAN);
+        let lambdas = eigenvalues(&block).unwrap_or_else(|| vec![nan; block.nrows()]);
         let mut modes: Vec<Mode> = lambdas
             .iter()
             .map(|&l| Mode {
@@ -256,12 +268,12 @@ impl LoopModel {
 
         let sampled = self.model.sampled_closed_loop(gains, self.ts);
         let (d_controlled, d_uncontrolled) = split_uncontrolled(&sampled);
-        let d_lambdas: Vec<Complex<f64>> = submatrix(&sampled, &d_controlled)
-            .complex_eigenvalues()
-            .iter()
-            .copied()
-            .collect();
-        let discrete_spectral_radius = d_lambdas.iter().map(|z| z.norm()).fold(0.0, f64::max);
+        let d_block = submatrix(&sampled, &d_controlled);
+        let d_lambdas = quadtune_sim::linearise::eigenvalues(&d_block)
+            .unwrap_or_else(|| vec![nan; d_block.nrows()]);
+        let discrete_spectral_radius = d_lambdas.iter().map(|z| z.norm()).fold(0.0, |a: f64, b| {
+            if b.is_nan() { f64::NAN } else { a.max(b) }
+        });
         let discrete_stable = discrete_spectral_radius < 1.0 - DISCRETE_TOLERANCE
             && d_uncontrolled
                 .iter()

@@ -135,3 +135,44 @@ mod tests {
         assert_eq!(diverged_cost(f64::NAN, 0.5, 10.0), 2000.0);
     }
 }
+
+#[cfg(test)]
+mod overshoot_tests {
+    use super::*;
+    use crate::metrics::{StepSpec, step_metrics};
+
+    #[test]
+    fn more_overshoot_costs_more_all_else_equal() {
+        // Two responses alike but for a bump above r between 2 and 3 s that
+        // stays inside the 2 % band: the larger bump has more overshoot only.
+        let t: Vec<f64> = (0..=5000).map(|k| k as f64 * 1e-3).collect();
+        let response = |bump: f64| -> Vec<f64> {
+            t.iter()
+                .map(|&t| {
+                    let base = 1.0 - (-t / 0.2f64).exp();
+                    base + if (2.0..3.0).contains(&t) {
+                        bump * (std::f64::consts::PI * (t - 2.0)).sin()
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        };
+        let u = vec![0.0; t.len()];
+        let spec = StepSpec {
+            t0: 0.0,
+            y0: 0.0,
+            r: 1.0,
+        };
+        let (small, large) = (
+            step_metrics(spec, &t, &response(0.005), &u),
+            step_metrics(spec, &t, &response(0.015), &u),
+        );
+        assert!(large.overshoot_pct.unwrap() > small.overshoot_pct.unwrap());
+        assert_eq!(large.rise_time_s, small.rise_time_s);
+        assert_eq!(large.settling_time_s, small.settling_time_s);
+        let w = CostWeights::default();
+        assert!(step_cost(&large, &w) > step_cost(&small, &w));
+        assert!(step_cost(&large, &w).is_finite());
+    }
+}

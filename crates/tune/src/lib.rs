@@ -21,3 +21,6 @@ pub mod evaluate;
 pub mod gains;
 pub mod margins;
 pub mod metrics;
+pub mod objective;
+pub mod optimize;
+pub mod session;

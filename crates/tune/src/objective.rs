@@ -1,0 +1,574 @@
+//! What the tuner minimises for one axis: the spec 4b step cost of the cases
+//! that step it, over Monte Carlo draws (common to every candidate),
+//! aggregated by mean, worst case or CVaR, plus the optional extra terms
+//! (time in saturation, an overshoot limit) and the robustness limits (Ms,
+//! phase margin, closed-loop stability) as penalties. It implements argmin's
+//! `CostFunction` with a parallel `bulk_cost`, so that every rollout of a
+//! swarm's batch runs on rayon's pool; the result never depends on the number
+//! of threads, and is always finite.
+
+use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use argmin::core::{CostFunction, Error as ArgminError};
+use quadtune_sim::{Axis, Draw, Gains, PidGains, Scenario};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::assess::LoopModel;
+use crate::cost::CostWeights;
+use crate::evaluate::{AxisOutcome, CaseOutcome, evaluate_case};
+
+/// How the costs of an axis's rollouts (cases x draws) combine.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Aggregate {
+    /// The mean (spec 4b's default).
+    Mean,
+    /// The largest.
+    Worst,
+    /// Conditional value at risk: the mean of the worst (1 - level) fraction.
+    Cvar(f64),
+}
+
+impl Aggregate {
+    /// Combines `costs` (non-empty).
+    pub fn apply(&self, costs: &[f64]) -> f64 {
+        match *self {
+            Aggregate::Mean => costs.iter().sum::<f64>() / costs.len() as f64,
+            Aggregate::Worst => costs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            Aggregate::Cvar(level) => {
+                let mut v = costs.to_vec();
+                v.sort_by(|a, b| b.total_cmp(a));
+                let tail = ((1.0 - level) * v.len() as f64).ceil().max(1.0) as usize;
+                v[..tail].iter().sum::<f64>() / tail as f64
+            }
+        }
+    }
+}
+
+impl FromStr for Aggregate {
+    type Err = String;
+
+    /// `mean`, `worst`, or `cvar:LEVEL` with LEVEL in [0, 1).
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "mean" => Ok(Aggregate::Mean),
+            "worst" => Ok(Aggregate::Worst),
+            _ => match s.strip_prefix("cvar:").map(str::parse::<f64>) {
+                Some(Ok(level)) if (0.0..1.0).contains(&level) => Ok(Aggregate::Cvar(level)),
+                _ => Err(format!(
+                    "expected mean, worst or cvar:LEVEL with LEVEL in [0, 1), got {s:?}"
+                )),
+            },
+        }
+    }
+}
+
+impl std::fmt::Display for Aggregate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Aggregate::Mean => f.write_str("mean"),
+            Aggregate::Worst => f.write_str("worst"),
+            Aggregate::Cvar(level) => write!(f, "cvar:{level}"),
+        }
+    }
+}
+
+impl Serialize for Aggregate {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Aggregate {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// The tuning objective's settings: a scenario's `tuning` block, overridable
+/// by flags. Every field is optional in the file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TuningSettings {
+    /// Weights of the step cost (spec 4b defaults).
+    pub weights: CostWeights,
+    /// Cost per second the mixer spends clamped (default 0).
+    pub saturation_weight_per_s: f64,
+    /// Overshoot limit [%]: beyond it, 100 (OS/limit - 1) is added (default none).
+    pub max_overshoot_pct: Option<f64>,
+    /// How an axis's rollouts combine (default mean).
+    pub aggregate: Aggregate,
+    /// Robustness limit on Ms (default 2.0; null switches it off).
+    pub max_ms: Option<f64>,
+    /// Robustness limit on the phase margin [deg] (default none).
+    pub min_phase_margin_deg: Option<f64>,
+    /// Each searched gain ranges this many decades either side of its seed (default 2).
+    pub bounds_decades: f64,
+    /// Rollouts for a whole `optimize` run (default 2000 per tuned axis and draw).
+    pub budget: Option<usize>,
+}
+
+impl Default for TuningSettings {
+    fn default() -> Self {
+        Self {
+            weights: CostWeights::default(),
+            saturation_weight_per_s: 0.0,
+            max_overshoot_pct: None,
+            aggregate: Aggregate::Mean,
+            max_ms: Some(2.0),
+            min_phase_margin_deg: None,
+            bounds_decades: 2.0,
+            budget: None,
+        }
+    }
+}
+
+impl TuningSettings {
+    /// The `tuning` block of `scenario` (defaults where absent), validated.
+    pub fn of(scenario: &Scenario, origin: &std::path::Path) -> Result<Self, quadtune_sim::Error> {
+        let settings: TuningSettings = match &scenario.tuning {
+            None => TuningSettings::default(),
+            Some(v) => serde_path_to_error::deserialize(v.clone()).map_err(|e| {
+                quadtune_sim::Error::Parse {
+                    path: origin.to_path_buf(),
+                    field: format!("tuning.{}", e.path()),
+                    message: e.inner().to_string(),
+                    line: 0,
+                    column: 0,
+                }
+            })?,
+        };
+        let problems = settings.problems();
+        if problems.is_empty() {
+            Ok(settings)
+        } else {
+            Err(quadtune_sim::Error::Invalid {
+                path: origin.to_path_buf(),
+                problems,
+            })
+        }
+    }
+
+    /// Every problem of these settings, with paths below `tuning`.
+    pub fn problems(&self) -> quadtune_sim::Problems {
+        let mut p = quadtune_sim::Problems::default();
+        let w = &self.weights;
+        for (name, v) in [
+            ("rise", w.rise),
+            ("settling", w.settling),
+            ("overshoot", w.overshoot),
+            ("itae", w.itae),
+            ("effort", w.effort),
+        ] {
+            p.non_negative(&format!("tuning.weights.{name}"), v);
+        }
+        p.non_negative(
+            "tuning.saturation_weight_per_s",
+            self.saturation_weight_per_s,
+        );
+        if let Some(os) = self.max_overshoot_pct {
+            p.positive("tuning.max_overshoot_pct", os);
+        }
+        if let Some(ms) = self.max_ms
+            && p.finite("tuning.max_ms", ms)
+            && ms <= 1.0
+        {
+            p.push(
+                "tuning.max_ms",
+                format!("must be > 1 (|S| >= 1 somewhere for any loop), got {ms}"),
+            );
+        }
+        if let Some(pm) = self.min_phase_margin_deg {
+            p.within("tuning.min_phase_margin_deg", pm, 0.0, 90.0);
+        }
+        p.within("tuning.bounds_decades", self.bounds_decades, 0.1, 6.0);
+        if self.budget == Some(0) {
+            p.push("tuning.budget", "must be at least 1 rollout");
+        }
+        p
+    }
+}
+
+/// A searched parameter of one loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Param {
+    /// Kp, searched in log10.
+    Kp,
+    /// Ki, searched in log10.
+    Ki,
+    /// Kd, searched in log10.
+    Kd,
+    /// Setpoint weight b in [0, 1].
+    B,
+    /// Setpoint weight c in [0, 1].
+    C,
+}
+
+impl Param {
+    /// All five, in search order.
+    pub const ALL: [Param; 5] = [Param::Kp, Param::Ki, Param::Kd, Param::B, Param::C];
+
+    /// The name of flags and files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Param::Kp => "kp",
+            Param::Ki => "ki",
+            Param::Kd => "kd",
+            Param::B => "b",
+            Param::C => "c",
+        }
+    }
+
+    /// Parses a name.
+    pub fn from_name(s: &str) -> Option<Param> {
+        Param::ALL.into_iter().find(|p| p.name() == s)
+    }
+
+    fn get(self, g: &PidGains) -> f64 {
+        match self {
+            Param::Kp => g.kp,
+            Param::Ki => g.ki,
+            Param::Kd => g.kd,
+            Param::B => g.b,
+            Param::C => g.c,
+        }
+    }
+
+    fn set(self, g: &mut PidGains, v: f64) {
+        match self {
+            Param::Kp => g.kp = v,
+            Param::Ki => g.ki = v,
+            Param::Kd => g.kd = v,
+            Param::B => g.b = v,
+            Param::C => g.c = v,
+        }
+    }
+}
+
+/// The map between search coordinates u in [0, 1]^d and one loop's gains:
+/// Kp, Ki, Kd log-uniform within `bounds_decades` of the seed (gains span
+/// decades, and a log map makes "twice as large" the same step everywhere),
+/// b and c linear in [0, 1]; fixed parameters are not searched.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SearchSpace {
+    /// The seed gains: the box is centred on them, and N and fixed
+    /// parameters come from them.
+    pub seed: PidGains,
+    /// Where a search starts (the seed, unless refining an earlier result).
+    pub start: PidGains,
+    /// Searched parameters with their (lo, hi) in log10 for gains, linear for weights.
+    pub params: Vec<(Param, f64, f64)>,
+}
+
+/// Smallest gain a seed of 0 is widened from: log10 needs a positive centre.
+const ZERO_SEED_FLOOR: f64 = 1e-3;
+
+impl SearchSpace {
+    /// The space around `seed` with `fixed` parameters held at their values.
+    pub fn new(seed: PidGains, fixed: &[(Param, f64)], decades: f64) -> Self {
+        let mut seed = seed;
+        for &(p, v) in fixed {
+            p.set(&mut seed, v);
+        }
+        let params = Param::ALL
+            .into_iter()
+            .filter(|p| !fixed.iter().any(|(f, _)| f == p))
+            .map(|p| match p {
+                Param::B | Param::C => (p, 0.0, 1.0),
+                _ => {
+                    let centre = p
+                        .get(&seed)
+                        .max(ZERO_SEED_FLOOR * seed.kp.max(ZERO_SEED_FLOOR))
+                        .log10();
+                    (p, centre - decades, centre + decades)
+                }
+            })
+            .collect();
+        Self {
+            seed,
+            start: seed,
+            params,
+        }
+    }
+
+    /// Number of searched coordinates.
+    pub fn dim(&self) -> usize {
+        self.params.len()
+    }
+
+    /// The gains at `u` (clamped into [0, 1]) and how far outside the box `u` was.
+    pub fn gains(&self, u: &[f64]) -> (PidGains, f64) {
+        let mut g = self.seed;
+        let mut outside = 0.0;
+        for (&(p, lo, hi), &x) in self.params.iter().zip(u) {
+            let x = if x.is_nan() { 0.5 } else { x };
+            let c = x.clamp(0.0, 1.0);
+            outside += (x - c).abs();
+            let v = lo + c * (hi - lo);
+            p.set(
+                &mut g,
+                if matches!(p, Param::B | Param::C) {
+                    v
+                } else {
+                    10f64.powf(v)
+                },
+            );
+        }
+        (g, outside)
+    }
+
+    /// The coordinates of `g` (clamped into the box).
+    pub fn coordinates(&self, g: &PidGains) -> Vec<f64> {
+        self.params
+            .iter()
+            .map(|&(p, lo, hi)| {
+                let v = p.get(g);
+                let v = if matches!(p, Param::B | Param::C) {
+                    v
+                } else {
+                    v.max(1e-300).log10()
+                };
+                ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
+            })
+            .collect()
+    }
+}
+
+/// Penalty per unit of relative violation of a robustness limit (spec 4b: 100).
+const LIMIT_PENALTY: f64 = 100.0;
+/// Added on top of any violated limit, so that the optimum sits inside it
+/// rather than a hair outside, where the slope-100 penalty alone would let a
+/// search end up.
+const LIMIT_STEP: f64 = 1e-3;
+/// Added when the axis's linear closed loop is unstable.
+const UNSTABLE_PENALTY: f64 = 1000.0;
+/// Per unit of distance outside the search box (Nelder-Mead is unbounded).
+const OUTSIDE_PENALTY: f64 = 10.0;
+
+/// The pieces of one candidate's objective.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Breakdown {
+    /// The aggregated step cost (with the extra terms), no robustness penalty.
+    pub step_cost: f64,
+    /// The robustness and box penalties.
+    pub penalty: f64,
+    /// Ms of the loop.
+    pub ms: f64,
+    /// Phase margin [deg], if there is a crossover.
+    pub phase_margin_deg: Option<f64>,
+    /// The linear closed loop of this axis is stable.
+    pub stable: bool,
+    /// Every rollout, case-major.
+    pub outcomes: Vec<CaseOutcome>,
+}
+
+impl Breakdown {
+    /// What the optimiser sees.
+    pub fn total(&self) -> f64 {
+        self.step_cost + self.penalty
+    }
+}
+
+/// One axis's tuning problem.
+pub struct AxisObjective {
+    /// The scenario flown.
+    pub scenario: Arc<Scenario>,
+    /// The loop being tuned.
+    pub axis: Axis,
+    /// The other loops' gains (and this one's seed).
+    pub base: Gains,
+    /// Indices of the cases that step this axis.
+    pub cases: Vec<usize>,
+    /// The draws every candidate flies (common random numbers).
+    pub draws: Vec<Draw>,
+    /// Seed of draws and noise.
+    pub draw_seed: u64,
+    /// Weights, limits, aggregation.
+    pub settings: TuningSettings,
+    /// The search box.
+    pub space: SearchSpace,
+    /// The linear model for margins.
+    pub loops: Arc<LoopModel>,
+    /// Rollouts flown so far.
+    pub rollouts: Arc<AtomicUsize>,
+}
+
+impl AxisObjective {
+    /// Rollouts per candidate.
+    pub fn rollouts_per_candidate(&self) -> usize {
+        self.cases.len() * self.draws.len()
+    }
+
+    /// The full gains of a candidate at coordinates `u`.
+    pub fn candidate(&self, u: &[f64]) -> (Gains, f64) {
+        let (g, outside) = self.space.gains(u);
+        let mut gains = self.base;
+        *gains.axis_mut(self.axis) = g;
+        (gains, outside)
+    }
+
+    /// The cost of one rollout's axis outcome with the extra terms.
+    fn rollout_cost(&self, outcome: &CaseOutcome, axis: &AxisOutcome) -> f64 {
+        let ts = self.scenario.simulation.control_period_s();
+        let mut c = axis.cost;
+        c += self.settings.saturation_weight_per_s * outcome.report.saturated_samples as f64 * ts;
+        if let (Some(limit), Ok(os)) = (self.settings.max_overshoot_pct, axis.metrics.overshoot_pct)
+        {
+            if os > limit {
+                c += LIMIT_PENALTY * (os / limit - 1.0) + LIMIT_STEP;
+            }
+        }
+        c
+    }
+
+    /// The robustness penalty of `gains` and what it was computed from.
+    fn robustness(&self, gains: &Gains) -> (f64, f64, Option<f64>, bool) {
+        let m = self.loops.margins(gains, self.axis);
+        let stable = self.loops.axis_stable(gains, self.axis);
+        let mut penalty = 0.0;
+        if !stable {
+            penalty += UNSTABLE_PENALTY;
+        }
+        if let Some(max) = self.settings.max_ms {
+            // NaN (no answer) counts as violating the limit.
+            if m.ms.is_nan() || m.ms > max {
+                penalty += LIMIT_PENALTY * (m.ms / max - 1.0).min(1e3) + LIMIT_STEP;
+            }
+        }
+        if let Some(min) = self.settings.min_phase_margin_deg {
+            let pm = m.phase_margin_deg.unwrap_or(-180.0);
+            if pm < min {
+                penalty += LIMIT_PENALTY * (1.0 - pm / min).min(1e3) + LIMIT_STEP;
+            }
+        }
+        (penalty, m.ms, m.phase_margin_deg, stable)
+    }
+
+    /// Scores complete gains (e.g. the seed's) in full, without counting
+    /// rollouts against the budget.
+    pub fn breakdown_of(&self, gains: &Gains, outside: f64) -> Breakdown {
+        let outcomes: Vec<CaseOutcome> = self
+            .jobs()
+            .par_iter()
+            .map(|&(c, d)| self.fly(gains, c, d))
+            .collect();
+        let mut b = self.summarise(gains, outside, &outcomes);
+        b.outcomes = outcomes;
+        b
+    }
+
+    fn jobs(&self) -> Vec<(usize, Draw)> {
+        self.cases
+            .iter()
+            .flat_map(|&c| self.draws.iter().map(move |&d| (c, d)))
+            .collect()
+    }
+
+    fn fly(&self, gains: &Gains, case: usize, draw: Draw) -> CaseOutcome {
+        evaluate_case(
+            &self.scenario,
+            case,
+            gains,
+            draw,
+            self.draw_seed,
+            &self.settings.weights,
+            None,
+        )
+    }
+
+    /// The objective of `gains` from its rollouts (`outcomes` left empty).
+    fn summarise(&self, gains: &Gains, outside: f64, outcomes: &[CaseOutcome]) -> Breakdown {
+        let costs: Vec<f64> = outcomes
+            .iter()
+            .filter_map(|o| o.axis(self.axis).map(|a| self.rollout_cost(o, a)))
+            .collect();
+        let step_cost = self.settings.aggregate.apply(&costs);
+        let (mut penalty, ms, phase_margin_deg, stable) = self.robustness(gains);
+        penalty += OUTSIDE_PENALTY * outside;
+        Breakdown {
+            step_cost: if step_cost.is_finite() {
+                step_cost
+            } else {
+                2000.0
+            },
+            penalty: if penalty.is_finite() { penalty } else { 1e6 },
+            ms,
+            phase_margin_deg,
+            stable,
+            outcomes: Vec::new(),
+        }
+    }
+
+    /// Objective values of many candidates: every rollout of the batch in one
+    /// parallel map, then each candidate's margins, all in a fixed order.
+    pub fn evaluate_batch(&self, us: &[&Vec<f64>]) -> Vec<f64> {
+        let candidates: Vec<(Gains, f64)> = us.iter().map(|u| self.candidate(u)).collect();
+        let jobs = self.jobs();
+        let per = jobs.len();
+        let outcomes: Vec<CaseOutcome> = (0..candidates.len() * per)
+            .into_par_iter()
+            .map(|k| {
+                let (c, d) = jobs[k % per];
+                self.fly(&candidates[k / per].0, c, d)
+            })
+            .collect();
+        self.rollouts.fetch_add(outcomes.len(), Ordering::Relaxed);
+        candidates
+            .par_iter()
+            .zip(outcomes.par_chunks(per))
+            .map(|((g, outside), mine)| self.summarise(g, *outside, mine).total())
+            .collect()
+    }
+}
+
+impl CostFunction for AxisObjective {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, u: &Vec<f64>) -> Result<f64, ArgminError> {
+        Ok(self.evaluate_batch(&[u])[0])
+    }
+
+    fn bulk_cost<P>(&self, params: &[P]) -> Result<Vec<f64>, ArgminError>
+    where
+        P: std::borrow::Borrow<Vec<f64>> + argmin::core::SyncAlias,
+    {
+        let us: Vec<&Vec<f64>> = params.iter().map(|p| p.borrow()).collect();
+        Ok(self.evaluate_batch(&us))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn aggregates_of_a_known_set() {
+        let c = [1.0, 5.0, 2.0, 4.0];
+        assert_eq!(Aggregate::Mean.apply(&c), 3.0);
+        assert_eq!(Aggregate::Worst.apply(&c), 5.0);
+        assert_eq!(Aggregate::Cvar(0.5).apply(&c), 4.5);
+        assert_eq!(Aggregate::Cvar(0.0).apply(&c), 3.0);
+        assert_eq!("cvar:0.9".parse::<Aggregate>(), Ok(Aggregate::Cvar(0.9)));
+        assert!("cvar:1.5".parse::<Aggregate>().is_err());
+    }
+
+    #[test]
+    fn search_space_round_trips_and_clamps() {
+        let seed = PidGains::new(1.0, 0.01, 1.2);
+        let space = SearchSpace::new(seed, &[(Param::B, 1.0)], 2.0);
+        assert_eq!(space.dim(), 4);
+        let u = space.coordinates(&seed);
+        let (g, outside) = space.gains(&u);
+        assert!(
+            (g.kp - 1.0).abs() < 1e-12 && (g.ki - 0.01).abs() < 1e-14 && (g.kd - 1.2).abs() < 1e-12
+        );
+        assert_eq!((g.b, g.c, outside), (1.0, 1.0, 0.0));
+        let (g, outside) = space.gains(&[1.5, 0.5, 0.5, -0.25]);
+        assert!((g.kp - 100.0).abs() < 1e-9 && g.c == 0.0 && (outside - 0.75).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,519 @@
+//! The searches: Nelder-Mead, particle swarm, and swarm-then-Nelder-Mead,
+//! all through argmin's `Executor` on an [`AxisObjective`]. A thin solver
+//! wrapper stops each search at its rollout budget or when asked to (Ctrl-C),
+//! and observers record the convergence log and report progress; nothing in
+//! here prints.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+
+use argmin::core::observers::{Observe, ObserverMode};
+use argmin::core::{
+    CostFunction, Error as ArgminError, Executor, KV, Problem, Solver, State, TerminationReason,
+    TerminationStatus,
+};
+use argmin::solver::neldermead::NelderMead;
+use argmin::solver::particleswarm::{Particle, ParticleSwarm};
+use quadtune_sim::scenario::mix_seed;
+use quadtune_sim::{Axis, Gains, PidGains};
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::objective::AxisObjective;
+
+/// Which search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Method {
+    /// Nelder-Mead from a simplex around the seed gains.
+    #[serde(rename = "nm")]
+    NelderMead,
+    /// Particle swarm in the search box, the seed gains one of its particles.
+    #[serde(rename = "pso")]
+    ParticleSwarm,
+    /// The swarm with most of the budget, then Nelder-Mead from its best.
+    #[serde(rename = "pso+nm")]
+    SwarmThenNelderMead,
+}
+
+impl Method {
+    /// The name of flags and files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::NelderMead => "nm",
+            Method::ParticleSwarm => "pso",
+            Method::SwarmThenNelderMead => "pso+nm",
+        }
+    }
+
+    /// Parses a name.
+    pub fn from_name(s: &str) -> Option<Method> {
+        [
+            Method::NelderMead,
+            Method::ParticleSwarm,
+            Method::SwarmThenNelderMead,
+        ]
+        .into_iter()
+        .find(|m| m.name() == s)
+    }
+}
+
+/// Search settings; validated by [`SearchSettings::problems`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SearchSettings {
+    /// Which search.
+    pub method: Method,
+    /// Seed of the swarm's random numbers.
+    pub seed: u64,
+    /// Rollouts this axis's search may fly (the seed's scoring not included).
+    pub budget: usize,
+    /// Particles in each swarm (default 10).
+    pub particles: usize,
+    /// Fraction of the budget `pso+nm` gives the swarms (default 0.6).
+    pub swarm_share: f64,
+    /// Nelder-Mead stops when the spread of its simplex's costs falls below this (default 1e-4).
+    pub nm_sd_tolerance: f64,
+    /// Initial simplex edge in normalised coordinates (default 0.05; 0.02 after the swarm).
+    pub nm_initial_step: f64,
+    /// Nelder-Mead runs started from the swarms' best points (default 12).
+    pub nm_starts: usize,
+    /// Independent swarms sharing the swarm budget (default 12).
+    pub swarms: usize,
+}
+
+impl SearchSettings {
+    /// The defaults for `method`, `seed` and `budget`.
+    pub fn new(method: Method, seed: u64, budget: usize) -> Self {
+        Self {
+            method,
+            seed,
+            budget,
+            particles: 10,
+            swarm_share: 0.6,
+            nm_sd_tolerance: 1e-4,
+            nm_initial_step: 0.05,
+            nm_starts: 12,
+            swarms: 12,
+        }
+    }
+}
+
+/// Told after every iteration of a search.
+pub trait Progress: Send + Sync {
+    /// `axis` has flown `rollouts` of its budget and its best objective is `best`.
+    fn update(&self, axis: Axis, rollouts: usize, best: f64);
+}
+
+/// No progress reporting.
+pub struct Silent;
+
+impl Progress for Silent {
+    fn update(&self, _: Axis, _: usize, _: f64) {}
+}
+
+/// One axis's search result.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AxisTuning {
+    /// The axis.
+    pub axis: Axis,
+    /// The best gains found (the seed's if nothing beat them).
+    #[serde(skip)]
+    pub gains: PidGains,
+    /// Their objective value (step cost + penalties).
+    pub objective: f64,
+    /// The seed gains' objective value.
+    pub seed_objective: f64,
+    /// Rollouts the search flew.
+    pub rollouts: usize,
+    /// Why each stage stopped.
+    pub termination: Vec<String>,
+    /// Stopped by a request (Ctrl-C) before its budget.
+    pub interrupted: bool,
+    /// (rollouts, best objective) after each iteration, the seed's first.
+    pub convergence: Vec<(usize, f64)>,
+}
+
+/// Stops the inner solver at the rollout budget or on request.
+struct Budgeted<S> {
+    inner: S,
+    rollouts: Arc<AtomicUsize>,
+    /// Stop before an iteration that could fly more than this.
+    limit: usize,
+    /// Rollouts one iteration may fly at most.
+    per_iteration: usize,
+    stop: Arc<AtomicBool>,
+}
+
+impl<O, I: State, S: Solver<O, I>> Solver<O, I> for Budgeted<S> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn init(&mut self, problem: &mut Problem<O>, state: I) -> Result<(I, Option<KV>), ArgminError> {
+        self.inner.init(problem, state)
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &mut Problem<O>,
+        state: I,
+    ) -> Result<(I, Option<KV>), ArgminError> {
+        self.inner.next_iter(problem, state)
+    }
+
+    fn terminate(&mut self, state: &I) -> TerminationStatus {
+        if self.stop.load(Ordering::Relaxed) {
+            return TerminationStatus::Terminated(TerminationReason::Interrupt);
+        }
+        if self.rollouts.load(Ordering::Relaxed) + self.per_iteration > self.limit {
+            return TerminationStatus::Terminated(TerminationReason::SolverExit(
+                "rollout budget spent".into(),
+            ));
+        }
+        self.inner.terminate(state)
+    }
+}
+
+/// Records (rollouts, best) after every iteration and reports it.
+struct Recorder {
+    axis: Axis,
+    rollouts: Arc<AtomicUsize>,
+    log: Arc<Mutex<Vec<(usize, f64)>>>,
+    progress: Arc<dyn Progress>,
+}
+
+impl Recorder {
+    fn record(&self, best: f64) {
+        let n = self.rollouts.load(Ordering::Relaxed);
+        let mut log = self.log.lock().unwrap_or_else(|e| e.into_inner());
+        let best = log.last().map_or(best, |&(_, b)| b.min(best));
+        log.push((n, best));
+        self.progress.update(self.axis, n, best);
+    }
+}
+
+impl<I: State<Float = f64>> Observe<I> for Recorder {
+    fn observe_iter(&mut self, state: &I, _kv: &KV) -> Result<(), ArgminError> {
+        self.record(state.get_best_cost());
+        Ok(())
+    }
+}
+
+/// Tunes one axis.
+pub fn tune_axis(
+    objective: AxisObjective,
+    search: &SearchSettings,
+    progress: Arc<dyn Progress>,
+    stop: Arc<AtomicBool>,
+) -> Result<AxisTuning, ArgminError> {
+    let axis = objective.axis;
+    let (found, objective) = minimise(objective, axis, search, progress, stop)?;
+    let (gains, _) = objective.space.gains(&found.best);
+    Ok(AxisTuning {
+        axis,
+        gains,
+        objective: found.objective,
+        seed_objective: found.seed_objective,
+        rollouts: found.evaluations,
+        termination: found.termination,
+        interrupted: found.interrupted,
+        convergence: found.convergence,
+    })
+}
+
+/// What a search needs of its problem beyond its cost: coordinates in
+/// [0, 1]^dim, a start, and a shared count of the evaluations (rollouts)
+/// its costs take.
+pub trait SearchProblem:
+    CostFunction<Param = Vec<f64>, Output = f64> + argmin::core::SyncAlias
+{
+    /// Number of coordinates.
+    fn dim(&self) -> usize;
+    /// The start (the seed gains' coordinates).
+    fn start(&self) -> Vec<f64>;
+    /// Evaluations one cost takes (rollouts per candidate).
+    fn evaluations_per_candidate(&self) -> usize;
+    /// The running count of evaluations.
+    fn evaluations(&self) -> Arc<AtomicUsize>;
+}
+
+impl SearchProblem for AxisObjective {
+    fn dim(&self) -> usize {
+        self.space.dim()
+    }
+
+    fn start(&self) -> Vec<f64> {
+        self.space.coordinates(&self.space.start)
+    }
+
+    fn evaluations_per_candidate(&self) -> usize {
+        self.rollouts_per_candidate()
+    }
+
+    fn evaluations(&self) -> Arc<AtomicUsize> {
+        self.rollouts.clone()
+    }
+}
+
+/// The result of [`minimise`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Found {
+    /// Best coordinates.
+    pub best: Vec<f64>,
+    /// Their cost.
+    pub objective: f64,
+    /// The start's cost.
+    pub seed_objective: f64,
+    /// Evaluations the search made (the start's not included).
+    pub evaluations: usize,
+    /// Why each stage stopped.
+    pub termination: Vec<String>,
+    /// Stopped on request.
+    pub interrupted: bool,
+    /// (evaluations, best) after each iteration, the start's first.
+    pub convergence: Vec<(usize, f64)>,
+}
+
+/// Minimises `problem` with `search`'s method and budget; `label` names it to
+/// `progress`. Returns the problem too.
+pub fn minimise<P: SearchProblem>(
+    problem: P,
+    label: Axis,
+    search: &SearchSettings,
+    progress: Arc<dyn Progress>,
+    stop: Arc<AtomicBool>,
+) -> Result<(Found, P), ArgminError> {
+    let axis = label;
+    let objective = problem;
+    let rollouts = objective.evaluations();
+    let per = objective.evaluations_per_candidate();
+    let dim = objective.dim();
+    let seed_u = objective.start();
+    let seed_objective = objective.cost(&seed_u)?;
+    // The seed's scoring is not part of the search's budget.
+    let seed_rollouts = rollouts.load(Ordering::Relaxed);
+    let log = Arc::new(Mutex::new(vec![(0, seed_objective)]));
+    let recorder = || Recorder {
+        axis,
+        rollouts: rollouts.clone(),
+        log: log.clone(),
+        progress: progress.clone(),
+    };
+    let budget_end = seed_rollouts + search.budget;
+    let mut termination = Vec::new();
+    let mut interrupted = false;
+    let mut best = (seed_u.clone(), seed_objective);
+    let mut problem = Some(objective);
+
+    let swarm_budget = match search.method {
+        Method::NelderMead => 0,
+        Method::ParticleSwarm => search.budget,
+        Method::SwarmThenNelderMead => (search.budget as f64 * search.swarm_share) as usize,
+    };
+    // Independent swarms, each with its own random stream and the seed
+    // gains as one particle: one swarm often settles in one basin of this
+    // rugged cost, several rarely all pick a poor one.
+    let mut swarm_bests: Vec<(Vec<f64>, f64)> = Vec::new();
+    let swarms = if swarm_budget > 0 {
+        search.swarms.max(1)
+    } else {
+        0
+    };
+    for k in 0..swarms {
+        if interrupted {
+            break;
+        }
+        let p = problem.take().expect("problem present");
+        let particles = search.particles.max(2);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(mix_seed(
+            search.seed,
+            0x7475_6e65 + axis.index() as u64,
+            k as u64,
+        ));
+        let init = initial_swarm(&p, &seed_u, seed_objective, particles, &mut rng)?;
+        let solver = Budgeted {
+            inner: ParticleSwarm::new((vec![0.0; dim], vec![1.0; dim]), particles)
+                .with_rng_generator(rng),
+            rollouts: rollouts.clone(),
+            limit: seed_rollouts + swarm_budget * (k + 1) / swarms,
+            per_iteration: particles * per,
+            stop: stop.clone(),
+        };
+        let result = Executor::new(p, solver)
+            .configure(|s| s.population(init).max_iters(u64::MAX))
+            .add_observer(recorder(), ObserverMode::Always)
+            .run()?;
+        let state = result.state();
+        if let Some(b) = state.get_best_param() {
+            swarm_bests.push((b.position.clone(), state.get_best_cost()));
+            if state.get_best_cost() < best.1 {
+                best = (b.position.clone(), state.get_best_cost());
+            }
+        }
+        interrupted |= matches!(
+            state.get_termination_reason(),
+            Some(TerminationReason::Interrupt)
+        );
+        termination.push(format!(
+            "pso {}: {}",
+            k + 1,
+            reason(state.get_termination_reason())
+        ));
+        problem = Some(result.problem.problem.expect("argmin returns the problem"));
+    }
+    swarm_bests.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let swarm_starts: Vec<Vec<f64>> = swarm_bests
+        .into_iter()
+        .map(|b| b.0)
+        .filter(|x| *x != best.0)
+        .collect();
+    if search.method != Method::ParticleSwarm {
+        // Polish from the best point, then from the swarm's next-best
+        // particles, then restart around the best while the budget lasts: the
+        // step cost is rugged (settling time jumps where a ripple crosses the
+        // 2 % band), and a fresh simplex escapes the kinks one run stops at.
+        let mut starts: Vec<Vec<f64>> = vec![best.0.clone()];
+        starts.extend(
+            swarm_starts
+                .iter()
+                .take(search.nm_starts.saturating_sub(1))
+                .cloned(),
+        );
+        let mut step = if swarm_budget > 0 {
+            0.4 * search.nm_initial_step
+        } else {
+            search.nm_initial_step
+        };
+        let mut stale_restarts = 0;
+        while !interrupted && rollouts.load(Ordering::Relaxed) + (dim + 1) * per <= budget_end {
+            let start = if starts.is_empty() {
+                if stale_restarts >= 2 {
+                    break;
+                }
+                best.0.clone()
+            } else {
+                starts.remove(0)
+            };
+            let from_restart = starts.is_empty();
+            let p = problem.take().expect("problem present");
+            let solver = Budgeted {
+                inner: NelderMead::new(initial_simplex(&start, step))
+                    .with_sd_tolerance(search.nm_sd_tolerance)?,
+                rollouts: rollouts.clone(),
+                limit: budget_end,
+                // Reflection, then contraction or a shrink of the other d points.
+                per_iteration: (dim + 2) * per,
+                stop: stop.clone(),
+            };
+            let result = Executor::new(p, solver)
+                .configure(|s| s.max_iters(u64::MAX))
+                .add_observer(recorder(), ObserverMode::Always)
+                .run()?;
+            let state = result.state();
+            let improved = state.get_best_param().is_some() && state.get_best_cost() < best.1;
+            if improved {
+                best = (
+                    state.get_best_param().cloned().unwrap_or_default(),
+                    state.get_best_cost(),
+                );
+            }
+            if from_restart {
+                stale_restarts = if improved { 0 } else { stale_restarts + 1 };
+                step = search.nm_initial_step;
+            }
+            interrupted |= matches!(
+                state.get_termination_reason(),
+                Some(TerminationReason::Interrupt)
+            );
+            termination.push(format!("nm: {}", reason(state.get_termination_reason())));
+            problem = Some(result.problem.problem.expect("argmin returns the problem"));
+        }
+    }
+    let objective = problem.expect("problem present");
+    let convergence = log.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let found = Found {
+        objective: best.1,
+        best: best.0,
+        seed_objective,
+        evaluations: rollouts.load(Ordering::Relaxed) - seed_rollouts,
+        termination,
+        interrupted,
+        convergence,
+    };
+    Ok((found, objective))
+}
+
+fn reason(r: Option<&TerminationReason>) -> String {
+    match r {
+        Some(TerminationReason::SolverExit(s)) => s.clone(),
+        Some(r) => r.text().to_string(),
+        None => "not terminated".into(),
+    }
+}
+
+/// The seed point plus `particles - 1` uniform points of the box, with
+/// velocities uniform in [-1/2, 1/2] of the box; all scored in one batch.
+fn initial_swarm<P: SearchProblem>(
+    p: &P,
+    seed_u: &[f64],
+    seed_cost: f64,
+    particles: usize,
+    rng: &mut impl Rng,
+) -> Result<Vec<Particle<Vec<f64>, f64>>, ArgminError> {
+    let dim = seed_u.len();
+    let positions: Vec<Vec<f64>> = (1..particles)
+        .map(|_| (0..dim).map(|_| rng.random_range(0.0..1.0)).collect())
+        .collect();
+    let velocities: Vec<Vec<f64>> = (0..particles)
+        .map(|_| (0..dim).map(|_| rng.random_range(-0.5..0.5)).collect())
+        .collect();
+    let costs = p.bulk_cost(&positions)?;
+    let mut swarm = vec![Particle::new(
+        seed_u.to_vec(),
+        seed_cost,
+        velocities[0].clone(),
+    )];
+    for ((x, c), v) in positions
+        .into_iter()
+        .zip(costs)
+        .zip(velocities.into_iter().skip(1))
+    {
+        swarm.push(Particle::new(x, c, v));
+    }
+    Ok(swarm)
+}
+
+/// `start` and `start + step e_i` for each coordinate, stepping inward at the box's edge.
+fn initial_simplex(start: &[f64], step: f64) -> Vec<Vec<f64>> {
+    let mut simplex = vec![start.to_vec()];
+    for i in 0..start.len() {
+        let mut v = start.to_vec();
+        v[i] += if v[i] + step <= 1.0 { step } else { -step };
+        simplex.push(v);
+    }
+    simplex
+}
+
+/// Tunes several axes, each on its own objective, in parallel.
+pub fn tune_axes(
+    objectives: Vec<AxisObjective>,
+    search: &[SearchSettings],
+    progress: Arc<dyn Progress>,
+    stop: Arc<AtomicBool>,
+) -> Result<Vec<AxisTuning>, ArgminError> {
+    objectives
+        .into_par_iter()
+        .zip(search.par_iter())
+        .map(|(o, s)| tune_axis(o, s, progress.clone(), stop.clone()))
+        .collect()
+}
+
+/// `base` with each tuned axis's gains put in.
+pub fn combined(base: &Gains, tuned: &[AxisTuning]) -> Gains {
+    let mut g = *base;
+    for t in tuned {
+        *g.axis_mut(t.axis) = t.gains;
+    }
+    g
+}

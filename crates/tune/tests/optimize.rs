@@ -1,0 +1,207 @@
+//! The searches through the code path the tuner uses ([`minimise`]), on a
+//! function with a known minimum, and a real tuning run: budget, stop,
+//! determinism across thread counts, and a gain file that reads back.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use argmin::core::{CostFunction, Error};
+use quadtune_sim::{Axis, Gains, paper_scenario};
+use quadtune_tune::gains::GainFile;
+use quadtune_tune::objective::TuningSettings;
+use quadtune_tune::optimize::{Method, SearchProblem, SearchSettings, Silent, minimise};
+use quadtune_tune::session::{self, TuningRequest};
+
+/// Rosenbrock in log-space: x_i = log10 of a gain spanning 1e-2 .. 1e2, mapped
+/// from u in [0, 1]; minimum 0 at x = (1, 1, 1), i.e. u = 0.75.
+struct LogRosenbrock {
+    evaluations: Arc<AtomicUsize>,
+}
+
+impl CostFunction for LogRosenbrock {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, u: &Vec<f64>) -> Result<f64, Error> {
+        self.evaluations.fetch_add(1, Ordering::Relaxed);
+        let x: Vec<f64> = u.iter().map(|v| -2.0 + 4.0 * v).collect();
+        Ok(x.windows(2)
+            .map(|w| 100.0 * (w[1] - w[0] * w[0]).powi(2) + (1.0 - w[0]).powi(2))
+            .sum())
+    }
+}
+
+impl SearchProblem for LogRosenbrock {
+    fn dim(&self) -> usize {
+        3
+    }
+    fn start(&self) -> Vec<f64> {
+        vec![0.25, 0.25, 0.25] // x = -1: a long way round the valley
+    }
+    fn evaluations_per_candidate(&self) -> usize {
+        1
+    }
+    fn evaluations(&self) -> Arc<AtomicUsize> {
+        self.evaluations.clone()
+    }
+}
+
+fn search(method: Method, budget: usize, stop: bool) -> quadtune_tune::optimize::Found {
+    let problem = LogRosenbrock {
+        evaluations: Arc::new(AtomicUsize::new(0)),
+    };
+    let mut s = SearchSettings::new(method, 3, budget);
+    s.swarms = 4;
+    s.nm_starts = 4;
+    s.nm_sd_tolerance = 1e-12;
+    minimise(
+        problem,
+        Axis::Roll,
+        &s,
+        Arc::new(Silent),
+        Arc::new(AtomicBool::new(stop)),
+    )
+    .unwrap()
+    .0
+}
+
+#[test]
+fn every_method_finds_the_minimum_of_log_rosenbrock() {
+    for (method, tolerance) in [
+        (Method::NelderMead, 1e-8),
+        (Method::SwarmThenNelderMead, 1e-8),
+        (Method::ParticleSwarm, 1e-2),
+    ] {
+        let found = search(method, 6000, false);
+        assert!(
+            found.objective < tolerance,
+            "{method:?}: {}",
+            found.objective
+        );
+        for u in &found.best {
+            assert!((u - 0.75).abs() < 0.01, "{method:?}: {:?}", found.best);
+        }
+        assert!(
+            found.evaluations <= 6000,
+            "{method:?} used {}",
+            found.evaluations
+        );
+        // The log is monotone and ends at the result.
+        assert!(
+            found
+                .convergence
+                .windows(2)
+                .all(|w| w[1].1 <= w[0].1 && w[1].0 >= w[0].0)
+        );
+        assert_eq!(found.convergence.last().unwrap().1, found.objective);
+    }
+}
+
+#[test]
+fn a_search_keeps_within_its_budget_and_stops_when_asked() {
+    for method in [
+        Method::NelderMead,
+        Method::ParticleSwarm,
+        Method::SwarmThenNelderMead,
+    ] {
+        for budget in [37, 250] {
+            let found = search(method, budget, false);
+            assert!(
+                found.evaluations <= budget,
+                "{method:?}: {} > {budget}",
+                found.evaluations
+            );
+        }
+        let stopped = search(method, 6000, true);
+        assert!(stopped.interrupted, "{method:?}");
+        assert!(
+            stopped.evaluations < 100,
+            "{method:?}: {}",
+            stopped.evaluations
+        );
+    }
+}
+
+fn roll_request(budget: usize) -> TuningRequest {
+    let scenario = paper_scenario();
+    TuningRequest {
+        seed_gains: scenario.gains,
+        scenario: Arc::new(scenario),
+        scenario_source: "built-in".into(),
+        axes: vec![Axis::Roll],
+        seed_gains_source: "Table 2".into(),
+        settings: TuningSettings::default(),
+        fixed: Vec::new(),
+        method: Method::SwarmThenNelderMead,
+        seed: 7,
+        budget: Some(budget),
+    }
+}
+
+#[test]
+fn tuned_roll_beats_table_2_within_the_robustness_limit() {
+    let request = roll_request(1500);
+    let outcome =
+        session::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
+    let roll = outcome
+        .scores
+        .iter()
+        .find(|s| s.axis == Axis::Roll)
+        .unwrap();
+    let paper = outcome
+        .seed_scores
+        .iter()
+        .find(|s| s.axis == Axis::Roll)
+        .unwrap();
+    // Spec 4b: Table 2 costs 4.741 on roll, with Ms 3.46.
+    assert!((paper.cost - 4.741).abs() < 0.01 && (paper.ms - 3.46).abs() < 0.01);
+    assert!(
+        roll.cost < 0.6 * paper.cost,
+        "{} vs {}",
+        roll.cost,
+        paper.cost
+    );
+    assert!(roll.ms <= 2.0, "Ms {}", roll.ms);
+    assert_eq!(roll.objective, roll.cost, "inside the limit, no penalty");
+    assert!(outcome.assessment.is_stable());
+    assert!(outcome.tunings[0].rollouts <= 1500);
+    // Only roll changed.
+    assert_eq!(outcome.gains.pitch, request.seed_gains.pitch);
+    assert_ne!(outcome.gains.roll, request.seed_gains.roll);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_gain_file_on_one_thread_and_two() {
+    let file = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let request = roll_request(300);
+            let o =
+                session::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
+            serde_json::to_string(&o.gain_file(&request)).unwrap()
+        })
+    };
+    assert_eq!(file(1), file(2));
+}
+
+#[test]
+fn a_written_gain_file_reads_back_as_the_same_gains() {
+    let request = roll_request(100);
+    let outcome =
+        session::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
+    let text = serde_json::to_string_pretty(&outcome.gain_file(&request)).unwrap();
+    let read = GainFile::from_json(&text, Path::new("g.json")).unwrap();
+    let expected: Gains = outcome.gains;
+    assert_eq!(read.axes, expected);
+    assert_eq!(read.tuned, vec![Axis::Roll]);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["schema"], "quadtune.gains/1");
+    assert_eq!(v["provenance"]["seed"], 7);
+    assert_eq!(v["provenance"]["method"], "pso+nm");
+    assert!(v["assessment"]["axes"]["roll"]["ms"].is_f64());
+    assert!(v["convergence"]["roll"].as_array().unwrap().len() > 1);
+}

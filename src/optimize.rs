@@ -1,0 +1,286 @@
+//! `quadtune optimize`: tune loops, print the paper and tuned gains side by
+//! side, and write the gain file (atomically). Progress goes to stderr as a
+//! bar; Ctrl-C stops the search and keeps the best gains so far.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+use anyhow::{Context, Result, anyhow, bail};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use quadtune_sim::Axis;
+use quadtune_tune::objective::{Aggregate, Param, TuningSettings};
+use quadtune_tune::optimize::{Method, Progress};
+use quadtune_tune::session::{self, TuningOutcome, TuningRequest};
+
+use crate::{inputs, output};
+
+/// Flags of `quadtune optimize`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Loops to tune: roll, pitch, yaw, altitude, a comma list, or all.
+    #[arg(long, value_name = "AXIS")]
+    axis: String,
+    /// Search: nm (Nelder-Mead), pso (particle swarm) or pso+nm.
+    #[arg(long, default_value = "pso+nm", value_parser = ["nm", "pso", "pso+nm"])]
+    method: String,
+    /// Scenario file (default: the built-in paper suite).
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// Seed of the search's random numbers.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Rollouts for the whole run (default: the scenario's, else 8000 per axis and draw).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    budget: Option<u64>,
+    /// Gain file to write (default: SCENARIO-gains.json here).
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Print the gain file on stdout instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Robustness limit on Ms, or `none` (default: the scenario's, else 2.0).
+    #[arg(long, value_name = "X|none")]
+    max_ms: Option<String>,
+    /// Lower limit on each tuned loop's phase margin [deg].
+    #[arg(long, value_name = "DEG")]
+    min_phase_margin: Option<f64>,
+    /// How cases and draws combine: mean, worst or cvar:LEVEL.
+    #[arg(long, value_name = "AGG")]
+    aggregate: Option<String>,
+    /// Hold parameters fixed, e.g. b=1,c=1 (names kp, ki, kd, b, c).
+    #[arg(long, value_name = "P=V,...")]
+    fix: Option<String>,
+    /// Start from this gain file instead of the scenario's seed gains.
+    #[arg(long, value_name = "GAINS.json")]
+    seed_gains: Option<PathBuf>,
+}
+
+fn parse_axes(s: &str) -> Result<Vec<Axis>> {
+    if s == "all" {
+        return Ok(Axis::ALL.to_vec());
+    }
+    let mut axes = Vec::new();
+    for name in s.split(',') {
+        let axis = Axis::from_name(name.trim()).ok_or_else(|| {
+            anyhow!("--axis: unknown axis {name:?}; expected roll, pitch, yaw, altitude or all")
+        })?;
+        if !axes.contains(&axis) {
+            axes.push(axis);
+        }
+    }
+    Ok(axes)
+}
+
+fn parse_fix(s: &str) -> Result<Vec<(Param, f64)>> {
+    s.split(',')
+        .map(|item| {
+            let (name, value) = item
+                .split_once('=')
+                .ok_or_else(|| anyhow!("--fix: expected NAME=VALUE, got {item:?}"))?;
+            let param = Param::from_name(name.trim()).ok_or_else(|| {
+                anyhow!("--fix: unknown parameter {name:?}; expected kp, ki, kd, b or c")
+            })?;
+            let v: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| anyhow!("--fix: {name}: not a number: {value:?}"))?;
+            let ok = match param {
+                Param::B | Param::C => (0.0..=1.0).contains(&v),
+                _ => v.is_finite() && v > 0.0,
+            };
+            if !ok {
+                bail!("--fix: {name} = {v} is out of range (gains > 0, b and c in [0, 1])");
+            }
+            Ok((param, v))
+        })
+        .collect()
+}
+
+/// Applies the flags to the scenario's tuning settings.
+fn settings(args: &Args, mut s: TuningSettings) -> Result<TuningSettings> {
+    if let Some(ms) = &args.max_ms {
+        s.max_ms = match ms.as_str() {
+            "none" => None,
+            v => Some(
+                v.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite() && *x > 1.0)
+                    .ok_or_else(|| anyhow!("--max-ms: expected a number > 1 or none, got {v:?}"))?,
+            ),
+        };
+    }
+    if let Some(pm) = args.min_phase_margin {
+        if !(0.0..=90.0).contains(&pm) {
+            bail!("--min-phase-margin: expected degrees in [0, 90], got {pm}");
+        }
+        s.min_phase_margin_deg = Some(pm);
+    }
+    if let Some(a) = &args.aggregate {
+        s.aggregate = a
+            .parse::<Aggregate>()
+            .map_err(|e| anyhow!("--aggregate: {e}"))?;
+    }
+    Ok(s)
+}
+
+/// The progress bar: rollouts done across all axes, each axis's best objective.
+struct Bar {
+    bar: ProgressBar,
+    state: Mutex<[(usize, f64); 4]>,
+}
+
+impl Progress for Bar {
+    fn update(&self, axis: Axis, rollouts: usize, best: f64) {
+        let mut st = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        st[axis.index()] = (rollouts, best);
+        let done: usize = st.iter().map(|s| s.0).sum();
+        let msg: Vec<String> = Axis::ALL
+            .iter()
+            .filter(|a| st[a.index()].1.is_finite())
+            .map(|a| format!("{a} {:.3}", st[a.index()].1))
+            .collect();
+        self.bar.set_position(done as u64);
+        self.bar.set_message(format!("best {}", msg.join(" ")));
+    }
+}
+
+pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
+    let axes = parse_axes(&args.axis)?;
+    let method = Method::from_name(&args.method).expect("clap checked the method");
+    let fixed = match &args.fix {
+        Some(f) => parse_fix(f)?,
+        None => Vec::new(),
+    };
+    let loaded = inputs::scenario(args.scenario.as_deref())?;
+    let origin = args
+        .scenario
+        .clone()
+        .unwrap_or_else(|| "scenarios/paper.json".into());
+    let scenario_settings = TuningSettings::of(&loaded.scenario, &origin)?;
+    let settings = settings(args, scenario_settings)?;
+    let (seed_gains, seed_gains_source) =
+        inputs::gains(args.seed_gains.as_ref(), &loaded.scenario)?;
+    for &axis in &axes {
+        if !loaded.scenario.cases.iter().any(|c| c.step(axis).is_some()) {
+            bail!(
+                "--axis: no case of scenario {:?} steps {axis}, so there is nothing to tune it on",
+                loaded.scenario.name
+            );
+        }
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}-gains.json", loaded.scenario.name)));
+    output::check_writable(&out)?;
+
+    let request = TuningRequest {
+        scenario: Arc::new(loaded.scenario.clone()),
+        scenario_source: loaded.source.clone(),
+        axes: axes.clone(),
+        seed_gains,
+        seed_gains_source,
+        settings,
+        fixed,
+        method,
+        seed: args.seed,
+        budget: args.budget.map(|b| b as usize),
+    };
+    let bar =
+        ProgressBar::with_draw_target(Some(request.budget() as u64), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} rollouts ({per_sec}) {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let progress = Arc::new(Bar {
+        bar: bar.clone(),
+        state: Mutex::new([(0, f64::INFINITY); 4]),
+    });
+    let outcome = session::run(&request, progress, stop).map_err(|e| anyhow!("optimize: {e}"))?;
+    bar.finish_and_clear();
+
+    let file = outcome.gain_file(&request);
+    let text = serde_json::to_string_pretty(&file)? + "\n";
+    output::write_atomically(&out, |w| w.write_all(text.as_bytes()))
+        .with_context(|| "writing the gain file")?;
+    if args.json {
+        print!("{text}");
+    } else {
+        print!("{}", table(&request, &outcome));
+        println!("wrote {}", out.display());
+    }
+    if outcome.interrupted {
+        eprintln!(
+            "quadtune: interrupted: {} holds the best gains found so far",
+            out.display()
+        );
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
+    let mut s = format!(
+        "{} on {} ({}), seed {}, {} of {} rollouts\n\n",
+        request.method.name(),
+        request.scenario.name,
+        request.scenario_source,
+        request.seed,
+        o.tunings.iter().map(|t| t.rollouts).sum::<usize>(),
+        o.budget,
+    );
+    s += &format!(
+        "{:<9} {:<6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>8}   gains kp / ki / kd, b, c\n",
+        "axis", "", "rise_s", "os_%", "settle_s", "itae", "cost", "ms", "pm_deg", "ratio"
+    );
+    let num = |v: Option<f64>| v.map_or(format!("{:>8}", "-"), |x| format!("{x:>8.4}"));
+    for (t, p) in o.scores.iter().zip(&o.seed_scores) {
+        if !request.axes.contains(&t.axis) {
+            continue;
+        }
+        for (label, sc, g) in [
+            ("paper", p, request.seed_gains.axis(t.axis)),
+            ("tuned", t, o.gains.axis(t.axis)),
+        ] {
+            let m = |f: fn(&quadtune_tune::metrics::StepMetrics) -> Option<f64>| {
+                sc.metrics.as_ref().and_then(f)
+            };
+            let ratio = if label == "tuned" {
+                format!("{:>8.3}", t.cost / p.cost)
+            } else {
+                format!("{:>8}", "")
+            };
+            s += &format!(
+                "{:<9} {label:<6} {} {} {} {} {:>8.4} {:>8.3} {} {ratio}   {:.4} / {:.4} / {:.4}, {:.3}, {:.3}\n",
+                t.axis.name(),
+                num(m(|x| x.rise_time_s.ok())),
+                num(m(|x| x.overshoot_pct.ok())),
+                num(m(|x| x.settling_time_s.ok())),
+                num(m(|x| x.itae.ok())),
+                sc.cost,
+                sc.ms,
+                sc.phase_margin_deg
+                    .map_or(format!("{:>7}", "-"), |x| format!("{x:>7.2}")),
+                g.kp,
+                g.ki,
+                g.kd,
+                g.b,
+                g.c,
+            );
+        }
+    }
+    s += &format!(
+        "\njoint gains: {}\n",
+        if o.assessment.is_stable() {
+            "stable (continuous and sampled)"
+        } else {
+            "UNSTABLE"
+        }
+    );
+    s
+}
