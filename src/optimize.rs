@@ -22,9 +22,19 @@ pub struct Args {
     /// Loops to tune: roll, pitch, yaw, altitude, a comma list, or all.
     #[arg(long, value_name = "AXIS")]
     axis: String,
-    /// Search: nm (Nelder-Mead), pso (particle swarm) or pso+nm.
-    #[arg(long, default_value = "pso+nm", value_parser = ["nm", "pso", "pso+nm"])]
+    /// Search: nm (Nelder-Mead), pso (particle swarm), pso+nm, convex
+    /// (frequency-domain design, then b and c) or convex+nm.
+    #[arg(long, default_value = "pso+nm", value_parser = ["nm", "pso", "pso+nm", "convex", "convex+nm"])]
     method: String,
+    /// Convex design: the |S| limit.
+    #[arg(long, default_value_t = 1.4, value_name = "X")]
+    ms: f64,
+    /// Convex design: the |T| limit.
+    #[arg(long, default_value_t = 1.3, value_name = "X")]
+    mt: f64,
+    /// Convex design: the |C S| limit (default: each axis's actuator range / 0.01).
+    #[arg(long, value_name = "X")]
+    mks: Option<f64>,
     /// Scenario file (default: the built-in paper suite).
     #[arg(long, value_name = "FILE")]
     scenario: Option<PathBuf>,
@@ -153,6 +163,17 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         Some(f) => parse_fix(f)?,
         None => Vec::new(),
     };
+    if !(args.ms.is_finite() && args.ms > 1.0) {
+        bail!("--ms: expected a number > 1, got {}", args.ms);
+    }
+    if !(args.mt.is_finite() && args.mt > 1.0) {
+        bail!("--mt: expected a number > 1, got {}", args.mt);
+    }
+    if let Some(mks) = args.mks
+        && !(mks.is_finite() && mks > 0.0)
+    {
+        bail!("--mks: expected a number > 0, got {mks}");
+    }
     let loaded = inputs::scenario(args.scenario.as_deref())?;
     let origin = args
         .scenario
@@ -187,6 +208,9 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         method,
         seed: args.seed,
         budget: args.budget.map(|b| b as usize),
+        convex_ms: args.ms,
+        convex_mt: args.mt,
+        convex_mks: args.mks,
     };
     let bar =
         ProgressBar::with_draw_target(Some(request.budget() as u64), ProgressDrawTarget::stderr());
@@ -271,6 +295,23 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
                 g.kd,
                 g.b,
                 g.c,
+            );
+        }
+    }
+    for t in &o.tunings {
+        if let Some(c) = &t.convex {
+            s += &format!(
+                "\n{} convex design: ki {:.4} under Ms {}, Mt {}, Mks {:.1}; {} iterations, {} clarabel solves, {:.3} s; start = seed x {:.3}; {}",
+                t.axis,
+                c.ki,
+                c.limits.ms,
+                c.limits.mt,
+                c.limits.mks,
+                c.iterations,
+                c.solves,
+                c.elapsed_s,
+                c.start_scale,
+                c.termination
             );
         }
     }

@@ -497,3 +497,30 @@ fn ctrl_c_stops_optimize_and_keeps_the_best_gains_so_far() {
     assert!(evaluations > 0 && evaluations < 10_000_000);
     assert_eq!(files_in(dir.path()), ["g.json"]);
 }
+
+#[test]
+fn convex_method_designs_within_its_limits_and_records_the_solves() {
+    let dir = tempfile::tempdir().unwrap();
+    let ran = TestCommand::new(&[
+        "optimize", "--axis", "yaw", "--method", "convex", "--ms", "1.5", "--budget", "200",
+        "--out", "c.json",
+    ])
+    .current_dir(dir.path())
+    .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    assert!(ran.stdout.contains("clarabel solves"), "{}", ran.stdout);
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("c.json")).unwrap()).unwrap();
+    let convex = &file["provenance"]["searches"]["yaw"]["convex"];
+    assert!(convex["solves"].as_u64().unwrap() >= 2, "{convex}");
+    assert_eq!(convex["limits"]["ms"], 1.5);
+    assert_eq!(file["axes"]["yaw"]["ki"], convex["ki"]);
+    assert!(file["assessment"]["axes"]["yaw"]["ms"].as_f64().unwrap() <= 1.5);
+    assert_eq!(file["provenance"]["method"], "convex");
+    TestCommand::new(&[
+        "optimize", "--axis", "yaw", "--method", "convex", "--ms", "0.9",
+    ])
+    .current_dir(dir.path())
+    .run()
+    .assert_bad_input(&["--ms"]);
+}

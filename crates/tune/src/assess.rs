@@ -8,7 +8,7 @@
 //! exactly (the matrix is block triangular) and reported as uncontrolled,
 //! so the verdict is about the loops alone.
 
-use nalgebra::{Complex, DMatrix, DVector};
+use nalgebra::{Complex, DMatrix};
 use quadtune_sim::linearise::{ClosedLoopState, eigenvalues};
 use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, idx};
 use serde_json::{Value, json};
@@ -205,6 +205,11 @@ impl LoopModel {
         pid_response(gains.axis(axis), w) * self.axis_plants[axis.index()].response(w)
     }
 
+    /// P(jw) of one axis at hover.
+    pub fn plant_response(&self, axis: Axis, w: f64) -> Complex<f64> {
+        self.axis_plants[axis.index()].response(w)
+    }
+
     /// The margins of one axis's loop.
     pub fn margins(&self, gains: &Gains, axis: Axis) -> Margins {
         let g = gains.axis(axis);
@@ -232,17 +237,18 @@ impl LoopModel {
 
     /// Eigenvalues, verdicts, modes and margins of `gains`.
     pub fn assess(&self, gains: &Gains) -> Assessment {
-        let continuous = self.model.closed_loop(gains);
+        let continuous = mixer_coordinates(&self.model.closed_loop(gains));
         let (controlled, uncontrolled) = split_uncontrolled(&continuous);
-        let block = submatrix(&continuous, &controlled);
         // A QR iteration that does not converge counts as unstable: NaN poles.
         let nan = Complex::new(f64::NAN, f64::NAN);
-        let lambdas = eigenvalues(&block).unwrap_or_else(|| vec![nan; block.nrows()]);
-        let mut modes: Vec<Mode> = lambdas
+        let tagged = eigenvalues_by_component(&continuous, &controlled)
+            .unwrap_or_else(|| vec![(nan, Axis::Roll); controlled.len()]);
+        let lambdas: Vec<Complex<f64>> = tagged.iter().map(|t| t.0).collect();
+        let mut modes: Vec<Mode> = tagged
             .iter()
-            .map(|&l| Mode {
+            .map(|&(l, axis)| Mode {
                 eigenvalue: l,
-                axis: dominant_axis(&block, &controlled, l),
+                axis,
                 time_constant_s: if l.re < 0.0 {
                     -1.0 / l.re
                 } else {
@@ -266,11 +272,11 @@ impl LoopModel {
         eigenvalues.extend(uncontrolled.iter().map(|&(_, l)| l));
         eigenvalues.sort_by(|a, b| b.re.total_cmp(&a.re).then(b.im.total_cmp(&a.im)));
 
-        let sampled = self.model.sampled_closed_loop(gains, self.ts);
+        let sampled = mixer_coordinates(&self.model.sampled_closed_loop(gains, self.ts));
         let (d_controlled, d_uncontrolled) = split_uncontrolled(&sampled);
-        let d_block = submatrix(&sampled, &d_controlled);
-        let d_lambdas = quadtune_sim::linearise::eigenvalues(&d_block)
-            .unwrap_or_else(|| vec![nan; d_block.nrows()]);
+        let d_lambdas: Vec<Complex<f64>> = eigenvalues_by_component(&sampled, &d_controlled)
+            .map(|t| t.into_iter().map(|x| x.0).collect())
+            .unwrap_or_else(|| vec![nan; d_controlled.len()]);
         let discrete_spectral_radius = d_lambdas.iter().map(|z| z.norm()).fold(0.0, |a: f64, b| {
             if b.is_nan() { f64::NAN } else { a.max(b) }
         });
@@ -321,34 +327,85 @@ fn submatrix(m: &DMatrix<f64>, keep: &[usize]) -> DMatrix<f64> {
     DMatrix::from_fn(keep.len(), keep.len(), |i, j| m[(keep[i], keep[j])])
 }
 
-/// The axis whose states carry most of the eigenvector of `lambda`, found by
-/// one step of shifted inverse iteration on the controlled block.
-fn dominant_axis(block: &DMatrix<f64>, states: &[usize], lambda: Complex<f64>) -> Axis {
-    let n = block.nrows();
-    let shift = lambda + Complex::new(1e-9 * (1.0 + lambda.norm()), 1e-9 * (1.0 + lambda.norm()));
-    let m = DMatrix::from_fn(n, n, |i, j| {
-        Complex::new(block[(i, j)], 0.0)
-            - if i == j {
-                shift
-            } else {
-                Complex::new(0.0, 0.0)
-            }
-    });
-    let start = DVector::from_fn(n, |i, _| Complex::new(1.0 + 0.1 * i as f64, 0.3));
-    let v = m.lu().solve(&start).unwrap_or(start);
-    let mut weight = [0.0f64; 4];
-    for (k, &s) in states.iter().enumerate() {
-        if let Some(axis) = axis_of(ClosedLoopState::at(s)) {
-            weight[axis.index()] += v[k].norm_sqr();
+/// The closed loop with the four rotor speeds replaced by the mixer's
+/// coordinates (thrust, roll, pitch, yaw: the columns of eqs. 27-30, which
+/// are orthogonal), a similarity that leaves the eigenvalues alone and makes
+/// the axes decouple at hover.
+fn mixer_coordinates(m: &DMatrix<f64>) -> DMatrix<f64> {
+    const MIX: [[f64; 4]; 4] = [
+        [1.0, 1.0, 1.0, -1.0],
+        [1.0, -1.0, 1.0, 1.0],
+        [1.0, -1.0, -1.0, -1.0],
+        [1.0, 1.0, -1.0, 1.0],
+    ];
+    let n = m.nrows();
+    let mut t = DMatrix::identity(n, n);
+    let mut t_inv = DMatrix::identity(n, n);
+    for i in 0..4 {
+        for j in 0..4 {
+            t[(idx::OMEGA + i, idx::OMEGA + j)] = MIX[i][j];
+            t_inv[(idx::OMEGA + j, idx::OMEGA + i)] = MIX[i][j] / 4.0;
         }
     }
-    let best = (0..4)
-        .max_by(|&a, &b| weight[a].total_cmp(&weight[b]))
-        .unwrap_or(0);
-    Axis::ALL[best]
+    t_inv * m * t
 }
 
-/// The axis a closed-loop state belongs to; motors serve all four.
+/// Eigenvalues of the `states` block of `m`, component by component of its
+/// coupling graph (entries below 1e-12 of the largest count as zero), each
+/// tagged with the axis most of the component's states belong to. The
+/// identical roll and pitch blocks give repeated eigenvalues, on which one QR
+/// iteration over the whole block can stall; each block alone does not.
+fn eigenvalues_by_component(
+    m: &DMatrix<f64>,
+    states: &[usize],
+) -> Option<Vec<(Complex<f64>, Axis)>> {
+    let n = states.len();
+    let big = states
+        .iter()
+        .flat_map(|&i| states.iter().map(move |&j| m[(i, j)].abs()))
+        .fold(0.0f64, f64::max);
+    let linked = |a: usize, b: usize| {
+        let (i, j) = (states[a], states[b]);
+        m[(i, j)].abs() > 1e-12 * big || m[(j, i)].abs() > 1e-12 * big
+    };
+    let mut component = vec![usize::MAX; n];
+    let mut out = Vec::with_capacity(n);
+    for start in 0..n {
+        if component[start] != usize::MAX {
+            continue;
+        }
+        let mut members = vec![start];
+        component[start] = start;
+        let mut k = 0;
+        while k < members.len() {
+            let a = members[k];
+            for (b, c) in component.iter_mut().enumerate() {
+                if *c == usize::MAX && linked(a, b) {
+                    *c = start;
+                    members.push(b);
+                }
+            }
+            k += 1;
+        }
+        members.sort_unstable();
+        let keep: Vec<usize> = members.iter().map(|&a| states[a]).collect();
+        let mut votes = [0usize; 4];
+        for &s in &keep {
+            if let Some(axis) = axis_of(ClosedLoopState::at(s)) {
+                votes[axis.index()] += 1;
+            }
+        }
+        let axis = Axis::ALL[(0..4)
+            .max_by_key(|&a| (votes[a], usize::MAX - a))
+            .unwrap_or(0)];
+        for l in eigenvalues(&submatrix(m, &keep))? {
+            out.push((l, axis));
+        }
+    }
+    Some(out)
+}
+
+/// The axis a closed-loop state belongs to (motor states in mixer coordinates).
 fn axis_of(s: ClosedLoopState) -> Option<Axis> {
     match s {
         ClosedLoopState::Integral(a) | ClosedLoopState::Filter(a) => Some(a),
@@ -357,6 +414,11 @@ fn axis_of(s: ClosedLoopState) -> Option<Axis> {
             idx::THETA | idx::THETA_RATE => Some(Axis::Pitch),
             idx::PSI | idx::PSI_RATE => Some(Axis::Yaw),
             idx::Z | idx::VZ => Some(Axis::Altitude),
+            // In mixer coordinates: thrust, roll, pitch, yaw.
+            i if i == idx::OMEGA => Some(Axis::Altitude),
+            i if i == idx::OMEGA + 1 => Some(Axis::Roll),
+            i if i == idx::OMEGA + 2 => Some(Axis::Pitch),
+            i if i == idx::OMEGA + 3 => Some(Axis::Yaw),
             _ => None,
         },
     }

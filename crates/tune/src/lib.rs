@@ -16,6 +16,7 @@
 //! ```
 
 pub mod assess;
+pub mod convex;
 pub mod cost;
 pub mod evaluate;
 pub mod gains;

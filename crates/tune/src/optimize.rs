@@ -35,6 +35,12 @@ pub enum Method {
     /// The swarm with most of the budget, then Nelder-Mead from its best.
     #[serde(rename = "pso+nm")]
     SwarmThenNelderMead,
+    /// The convex-concave frequency-domain design, then b and c on the step cost.
+    #[serde(rename = "convex")]
+    Convex,
+    /// The convex design as the start of Nelder-Mead on the step cost.
+    #[serde(rename = "convex+nm")]
+    ConvexThenNelderMead,
 }
 
 impl Method {
@@ -44,6 +50,8 @@ impl Method {
             Method::NelderMead => "nm",
             Method::ParticleSwarm => "pso",
             Method::SwarmThenNelderMead => "pso+nm",
+            Method::Convex => "convex",
+            Method::ConvexThenNelderMead => "convex+nm",
         }
     }
 
@@ -53,13 +61,15 @@ impl Method {
             Method::NelderMead,
             Method::ParticleSwarm,
             Method::SwarmThenNelderMead,
+            Method::Convex,
+            Method::ConvexThenNelderMead,
         ]
         .into_iter()
         .find(|m| m.name() == s)
     }
 }
 
-/// Search settings; validated by [`SearchSettings::problems`].
+/// Search settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SearchSettings {
     /// Which search.
@@ -132,6 +142,8 @@ pub struct AxisTuning {
     pub interrupted: bool,
     /// (rollouts, best objective) after each iteration, the seed's first.
     pub convergence: Vec<(usize, f64)>,
+    /// The convex design this search started from, if any.
+    pub convex: Option<crate::convex::ConvexReport>,
 }
 
 /// Stops the inner solver at the rollout budget or on request.
@@ -219,6 +231,7 @@ pub fn tune_axis(
         termination: found.termination,
         interrupted: found.interrupted,
         convergence: found.convergence,
+        convex: None,
     })
 }
 
@@ -307,7 +320,7 @@ pub fn minimise<P: SearchProblem>(
     let mut problem = Some(objective);
 
     let swarm_budget = match search.method {
-        Method::NelderMead => 0,
+        Method::NelderMead | Method::Convex | Method::ConvexThenNelderMead => 0,
         Method::ParticleSwarm => search.budget,
         Method::SwarmThenNelderMead => (search.budget as f64 * search.swarm_share) as usize,
     };

@@ -10,8 +10,12 @@ use std::sync::atomic::{AtomicBool, AtomicUsize};
 use quadtune_sim::{Axis, Draw, Gains, Scenario};
 use serde_json::{Map, Value, json};
 
+use quadtune_sim::PidGains;
+
 use crate::assess::{Assessment, LoopModel, margins_json};
+use crate::convex::{ConvexLimits, ConvexProblem, default_mks};
 use crate::gains::GAINS_SCHEMA;
+use crate::margins::FrequencyGrid;
 use crate::metrics::StepMetrics;
 use crate::objective::{AxisObjective, Param, SearchSpace, TuningSettings};
 use crate::optimize::{
@@ -44,7 +48,26 @@ pub struct TuningRequest {
     pub seed: u64,
     /// Rollouts for the whole run (split evenly across the tuned axes).
     pub budget: Option<usize>,
+    /// The convex design's |S| limit (default 1.4).
+    pub convex_ms: f64,
+    /// The convex design's |T| limit (default 1.3).
+    pub convex_mt: f64,
+    /// The convex design's |C S| limit (default: [`default_mks`] per axis).
+    pub convex_mks: Option<f64>,
 }
+
+/// Candidates the short search for b and c after a convex design gets.
+const SETPOINT_SEARCH_CANDIDATES: usize = 100;
+
+/// The design grid of the convex method: 1e-2 .. 1e3 rad/s, 100 a decade
+/// (the loops cross over at 1-20 rad/s; their lower gain margins sit near 0.1).
+pub fn convex_grid() -> Vec<f64> {
+    FrequencyGrid::log(1e-2, 1e3, 100).w
+}
+
+/// The limits are tightened by this fraction for the design, so that the
+/// peaks between grid points stay within the limits asked for.
+const GRID_MARGIN: f64 = 2e-3;
 
 impl TuningRequest {
     /// The Monte Carlo draws every candidate flies.
@@ -129,6 +152,97 @@ pub struct TuningOutcome {
     pub interrupted: bool,
 }
 
+/// The convex-method tuning of one axis: the design, the short search for b
+/// and c on the step cost with the loop fixed, and for `convex+nm` Nelder-Mead
+/// on all parameters from there.
+fn convex_axis(
+    request: &TuningRequest,
+    axis: Axis,
+    loops: &Arc<LoopModel>,
+    budget: usize,
+    progress: Arc<dyn Progress>,
+    stop: Arc<AtomicBool>,
+) -> Result<AxisTuning, argmin::core::Error> {
+    let seed = *request.seed_gains.axis(axis);
+    let limits = ConvexLimits {
+        ms: request.convex_ms,
+        mt: request.convex_mt,
+        mks: request
+            .convex_mks
+            .unwrap_or_else(|| default_mks(&request.scenario.vehicle, axis)),
+    };
+    let stable = |g: &PidGains| {
+        let mut gains = request.seed_gains;
+        *gains.axis_mut(axis) = *g;
+        loops.axis_stable(&gains, axis)
+    };
+    let plant = |w: f64| loops.plant_response(axis, w);
+    let tightened = ConvexLimits {
+        ms: limits.ms * (1.0 - GRID_MARGIN),
+        mt: limits.mt * (1.0 - GRID_MARGIN),
+        mks: limits.mks * (1.0 - GRID_MARGIN),
+    };
+    let problem = ConvexProblem::new(&plant, seed.n, &convex_grid(), tightened, [1e6; 3], &stable)?;
+    let design = problem.design(&seed, 100)?;
+    let mut fixed = vec![
+        (Param::Kp, design.gains.kp),
+        (Param::Ki, design.gains.ki),
+        (Param::Kd, design.gains.kd),
+    ];
+    fixed.extend(
+        request
+            .fixed
+            .iter()
+            .filter(|(p, _)| matches!(p, Param::B | Param::C)),
+    );
+    let mut o = request.objective(axis, &request.seed_gains, loops);
+    let per = o.rollouts_per_candidate();
+    o.space = SearchSpace::new(design.gains, &fixed, request.settings.bounds_decades);
+    let short = if request.method == Method::Convex {
+        budget
+    } else {
+        budget.min(SETPOINT_SEARCH_CANDIDATES * per)
+    };
+    let mut t = tune_axis(
+        o,
+        &SearchSettings::new(Method::NelderMead, request.seed, short),
+        progress.clone(),
+        stop.clone(),
+    )?;
+    if request.method == Method::ConvexThenNelderMead && !t.interrupted {
+        let mut o = request.objective(axis, &request.seed_gains, loops);
+        o.space = SearchSpace::new(t.gains, &request.fixed, request.settings.bounds_decades);
+        let rest = budget.saturating_sub(t.rollouts);
+        let p = tune_axis(
+            o,
+            &SearchSettings::new(Method::NelderMead, request.seed, rest),
+            progress,
+            stop,
+        )?;
+        t.termination.push(format!(
+            "nm from the convex design at {:.4}:",
+            p.seed_objective
+        ));
+        append(&mut t, p);
+    }
+    t.termination
+        .insert(0, format!("convex: {}", design.termination));
+    t.convex = Some(design.report(limits));
+    Ok(t)
+}
+
+/// Folds a later stage's search into `t`: its gains and log, rollouts added.
+fn append(t: &mut AxisTuning, p: AxisTuning) {
+    t.gains = p.gains;
+    t.objective = p.objective;
+    t.rollouts += p.rollouts;
+    t.interrupted |= p.interrupted;
+    t.termination.extend(p.termination);
+    let offset = t.convergence.last().map_or(0, |c| c.0);
+    t.convergence
+        .extend(p.convergence.into_iter().map(|(r, c)| (r + offset, c)));
+}
+
 /// Runs the searches and scores the result.
 pub fn run(
     request: &TuningRequest,
@@ -163,7 +277,20 @@ pub fn run(
             s
         })
         .collect();
-    let mut tunings = tune_axes(objectives, &searches, progress.clone(), stop.clone())?;
+    let convex = matches!(
+        request.method,
+        Method::Convex | Method::ConvexThenNelderMead
+    );
+    let mut tunings = if convex {
+        use rayon::prelude::*;
+        request
+            .axes
+            .par_iter()
+            .map(|&a| convex_axis(request, a, &loops, first, progress.clone(), stop.clone()))
+            .collect::<Result<Vec<_>, _>>()?
+    } else {
+        tune_axes(objectives, &searches, progress.clone(), stop.clone())?
+    };
     if joint && !tunings.iter().any(|t| t.interrupted) {
         // Gauss-Seidel: one axis at a time, each with the others at their
         // latest gains; altitude first, since the thrust it commands sets the
@@ -179,19 +306,24 @@ pub fn run(
             let current = combined(&request.seed_gains, &tunings);
             let t = &mut tunings[i];
             let mut o = request.objective(t.axis, &current, &loops);
+            if request.method == Method::Convex {
+                // The designed loop stays; only b and c follow the others.
+                let g = t.gains;
+                let mut fixed = vec![(Param::Kp, g.kp), (Param::Ki, g.ki), (Param::Kd, g.kd)];
+                fixed.extend(
+                    request
+                        .fixed
+                        .iter()
+                        .filter(|(p, _)| matches!(p, Param::B | Param::C)),
+                );
+                o.space = SearchSpace::new(g, &fixed, request.settings.bounds_decades);
+            }
             o.space.start = t.gains;
             let search = SearchSettings::new(Method::NelderMead, request.seed, second);
             let p = tune_axis(o, &search, progress.clone(), stop.clone())?;
-            t.gains = p.gains;
-            t.objective = p.objective;
-            t.rollouts += p.rollouts;
-            t.interrupted |= p.interrupted;
             t.termination
                 .push(format!("joint pass from {:.4}:", p.seed_objective));
-            t.termination.extend(p.termination);
-            let offset = t.convergence.last().map_or(0, |c| c.0);
-            t.convergence
-                .extend(p.convergence.into_iter().map(|(r, c)| (r + offset, c)));
+            append(t, p);
         }
     }
     let gains = combined(&request.seed_gains, &tunings);
@@ -276,7 +408,12 @@ impl TuningOutcome {
             .map(|t| {
                 (
                     t.axis.name().to_string(),
-                    json!({ "rollouts": t.rollouts, "termination": t.termination, "interrupted": t.interrupted }),
+                    json!({
+                        "rollouts": t.rollouts,
+                        "termination": t.termination,
+                        "interrupted": t.interrupted,
+                        "convex": t.convex,
+                    }),
                 )
             })
             .collect();

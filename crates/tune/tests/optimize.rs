@@ -136,6 +136,9 @@ fn roll_request(budget: usize) -> TuningRequest {
         method: Method::SwarmThenNelderMead,
         seed: 7,
         budget: Some(budget),
+        convex_ms: 1.4,
+        convex_mt: 1.3,
+        convex_mks: None,
     }
 }
 
