@@ -12,6 +12,7 @@ mod assess;
 mod inputs;
 mod optimize;
 mod output;
+mod report;
 mod simulate;
 
 /// PID auto-tuning for quadcopters: simulate, assess and optimise the roll,
@@ -29,6 +30,10 @@ enum Command {
     Simulate(simulate::Args),
     /// Tune loops and write a gain file (Ctrl-C stops and keeps the best so far).
     Optimize(optimize::Args),
+    /// Re-score every gain file of a directory against the paper gains: REPORT.md and plots (--check: CI gate).
+    Report(report::ReportArgs),
+    /// Two gain files side by side on one suite.
+    Compare(report::CompareArgs),
     /// Linearise at hover: closed-loop eigenvalues, modes and margins per axis (exit 1 if unstable).
     Assess(assess::Args),
 }
@@ -56,6 +61,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(&args),
         Command::Assess(args) => assess::run(&args),
+        Command::Report(args) => report::run_report(&args),
+        Command::Compare(args) => report::run_compare(&args),
         Command::Optimize(args) => optimize::run(&args, interrupt_flag()),
     };
     match result {

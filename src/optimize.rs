@@ -62,6 +62,9 @@ pub struct Args {
     /// Hold parameters fixed, e.g. b=1,c=1 (names kp, ki, kd, b, c).
     #[arg(long, value_name = "P=V,...")]
     fix: Option<String>,
+    /// Write the pictures of each tuned axis (step, motors, Monte Carlo envelope, convergence) here.
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
     /// Start from this gain file instead of the scenario's seed gains.
     #[arg(long, value_name = "GAINS.json")]
     seed_gains: Option<PathBuf>,
@@ -196,6 +199,9 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("{}-gains.json", loaded.scenario.name)));
     output::check_writable(&out)?;
+    if let Some(dir) = &args.plot {
+        output::check_writable(&dir.join("probe"))?;
+    }
 
     let request = TuningRequest {
         scenario: Arc::new(loaded.scenario.clone()),
@@ -232,6 +238,27 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
     let text = serde_json::to_string_pretty(&file)? + "\n";
     output::write_atomically(&out, |w| w.write_all(text.as_bytes()))
         .with_context(|| "writing the gain file")?;
+    if let Some(dir) = &args.plot {
+        let stem = out
+            .file_stem()
+            .map_or_else(|| "gains".to_string(), |s| s.to_string_lossy().into_owned());
+        for &axis in &request.axes {
+            let log = file.pointer(&format!("/convergence/{axis}"));
+            let pictures = quadtune_tune::report::pictures(
+                &stem,
+                &request.scenario,
+                &request.settings,
+                &request.seed_gains,
+                &outcome.gains,
+                axis,
+                log,
+            )
+            .map_err(|e| anyhow!(e))?;
+            for (name, svg) in pictures {
+                output::write_atomically(&dir.join(name), |w| w.write_all(svg.as_bytes()))?;
+            }
+        }
+    }
     if args.json {
         print!("{text}");
     } else {

@@ -31,6 +31,10 @@ pub struct Args {
     /// Write the trajectory CSV here (with several cases, one file each, the case name added).
     #[arg(long, value_name = "TRAJ.csv")]
     out: Option<PathBuf>,
+    /// Draw each stepped axis's response (with the reference and its 2 % band) as SVG here
+    /// (with several cases or axes, one file each, the case and axis added).
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
     /// Print one JSON document on stdout instead of the table.
     #[arg(long)]
     json: bool,
@@ -43,8 +47,11 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
-    if args.samples.is_some() && args.out.is_some() {
-        bail!("--out records one rollout per case and cannot be combined with --samples");
+    if args.samples.is_some() && (args.out.is_some() || args.plot.is_some()) {
+        bail!("--out and --plot record one rollout per case and cannot be combined with --samples");
+    }
+    for path in args.out.iter().chain(&args.plot) {
+        output::check_writable(path)?;
     }
     let loaded = inputs::scenario(args.scenario.as_deref())?;
     let scenario = &loaded.scenario;
@@ -54,8 +61,8 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let weights = CostWeights::default();
     let samples = args.samples.map(|k| k as usize);
 
-    let outcomes = match &args.out {
-        Some(out) => {
+    let outcomes = if args.out.is_some() || args.plot.is_some() {
+        {
             let mut outcomes = Vec::new();
             let mut trajectory = Trajectory::default();
             for &c in &cases {
@@ -68,13 +75,37 @@ pub fn run(args: &Args) -> Result<ExitCode> {
                     &weights,
                     Some(&mut trajectory),
                 );
-                let path = trajectory_path(out, &scenario.cases[c].name, cases.len() > 1);
-                output::write_atomically(&path, |w| trajectory.write_csv(w))?;
+                let case = &scenario.cases[c];
+                if let Some(out) = &args.out {
+                    let path = trajectory_path(out, &case.name, cases.len() > 1);
+                    output::write_atomically(&path, |w| trajectory.write_csv(w))?;
+                }
+                if let Some(plot) = &args.plot {
+                    for step in &case.steps {
+                        let several = cases.len() > 1 || case.steps.len() > 1;
+                        let name = if case.steps.len() > 1 {
+                            format!("{}-{}", case.name, step.axis)
+                        } else {
+                            case.name.clone()
+                        };
+                        let path = trajectory_path(plot, &name, several);
+                        let title = format!("{}: {}, {gains_source}", case.name, step.axis);
+                        let svg = quadtune_tune::plots::step_response(
+                            &title,
+                            step.axis,
+                            step.value,
+                            &[("response", &trajectory)],
+                        )
+                        .map_err(|e| anyhow::anyhow!(e))?;
+                        output::write_atomically(&path, |w| w.write_all(svg.as_bytes()))?;
+                    }
+                }
                 outcomes.push(outcome);
             }
             outcomes
         }
-        None => evaluate_suite(scenario, &cases, &gains, &draws(samples), seed, &weights),
+    } else {
+        evaluate_suite(scenario, &cases, &gains, &draws(samples), seed, &weights)
     };
 
     let margins = quadtune_tune::assess::LoopModel::new(scenario);
@@ -96,7 +127,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `out` itself for one case; `stem-CASE.ext` beside it for several.
+/// `out` itself for one file; `stem-NAME.ext` beside it for several.
 fn trajectory_path(out: &Path, case: &str, several: bool) -> PathBuf {
     if !several {
         return out.to_path_buf();

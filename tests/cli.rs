@@ -524,3 +524,115 @@ fn convex_method_designs_within_its_limits_and_records_the_solves() {
     .run()
     .assert_bad_input(&["--ms"]);
 }
+
+/// A copy of results/ and scenarios/ in a scratch directory.
+fn results_copy() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for sub in ["results", "scenarios"] {
+        std::fs::create_dir_all(dir.path().join(sub)).unwrap();
+        for entry in std::fs::read_dir(repo().join(sub)).unwrap() {
+            let p = entry.unwrap().path();
+            if p.is_file() {
+                std::fs::copy(&p, dir.path().join(sub).join(p.file_name().unwrap())).unwrap();
+            }
+        }
+    }
+    dir
+}
+
+#[test]
+fn report_check_passes_on_the_committed_results_and_names_an_edited_number() {
+    let dir = results_copy();
+    let d = dir.path();
+    let ran = TestCommand::new(&["report", "--check"])
+        .current_dir(d)
+        .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    assert!(ran.stdout.contains("| roll | tuned |"), "{}", ran.stdout);
+    // Edit the claimed roll cost of the paper file by hand.
+    let path = d.join("results/paper-gains.json");
+    let original = std::fs::read_to_string(&path).unwrap();
+    let mut doc: serde_json::Value = serde_json::from_str(&original).unwrap();
+    let claimed = doc["score"]["axes"]["roll"]["cost"].as_f64().unwrap();
+    doc["score"]["axes"]["roll"]["cost"] = serde_json::json!(claimed * 0.9);
+    std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
+    let ran = TestCommand::new(&["report", "--check"])
+        .current_dir(d)
+        .run();
+    assert_eq!(ran.status, 1, "{}", ran.stderr);
+    assert!(
+        ran.stderr
+            .contains("results/paper-gains.json: roll: the file claims cost"),
+        "{}",
+        ran.stderr
+    );
+    // A gain edited by hand: the recomputed cost no longer matches its claim.
+    let mut doc: serde_json::Value = serde_json::from_str(&original).unwrap();
+    doc["axes"]["yaw"]["kd"] = serde_json::json!(doc["axes"]["yaw"]["kd"].as_f64().unwrap() * 1.5);
+    std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
+    let ran = TestCommand::new(&["report", "--check"])
+        .current_dir(d)
+        .run();
+    assert_eq!(ran.status, 1);
+    assert!(
+        ran.stderr.contains("results/paper-gains.json: yaw:"),
+        "{}",
+        ran.stderr
+    );
+    std::fs::write(&path, &original).unwrap();
+    assert_eq!(
+        TestCommand::new(&["report", "--check"])
+            .current_dir(d)
+            .run()
+            .status,
+        0
+    );
+}
+
+#[test]
+fn report_regenerates_byte_identically() {
+    let dir = results_copy();
+    let d = dir.path();
+    let before = std::fs::read(d.join("results/REPORT.md")).unwrap();
+    let ran = TestCommand::new(&["report"]).current_dir(d).run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    assert_eq!(std::fs::read(d.join("results/REPORT.md")).unwrap(), before);
+    for entry in std::fs::read_dir(repo().join("results/plots")).unwrap() {
+        let p = entry.unwrap().path();
+        let fresh = std::fs::read(d.join("results/plots").join(p.file_name().unwrap())).unwrap();
+        assert!(
+            fresh == std::fs::read(&p).unwrap(),
+            "{} differs",
+            p.display()
+        );
+    }
+}
+
+#[test]
+fn compare_puts_two_gain_files_side_by_side() {
+    let results = repo().join("results");
+    let (a, b) = (
+        results.join("paper-gains.json"),
+        results.join("robust-gains.json"),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let ran = TestCommand::new(&[
+        "compare",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--plot",
+        dir.path().to_str().unwrap(),
+    ])
+    .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    assert!(
+        ran.stdout.contains("| roll | A |") && ran.stdout.contains("| roll | B |"),
+        "{}",
+        ran.stdout
+    );
+    assert!(
+        files_in(dir.path())
+            .iter()
+            .any(|f| f == "compare-roll-step.svg")
+    );
+}

@@ -24,4 +24,6 @@ pub mod margins;
 pub mod metrics;
 pub mod objective;
 pub mod optimize;
+pub mod plots;
+pub mod report;
 pub mod session;

@@ -88,7 +88,7 @@ impl TuningRequest {
     }
 
     /// The objective of tuning `axis` with the other loops at `gains`.
-    fn objective(&self, axis: Axis, gains: &Gains, loops: &Arc<LoopModel>) -> AxisObjective {
+    pub fn objective(&self, axis: Axis, gains: &Gains, loops: &Arc<LoopModel>) -> AxisObjective {
         let cases = self
             .scenario
             .cases

@@ -1,0 +1,321 @@
+//! SVG pictures of results (plotters): step responses against the reference
+//! and its 2 % band, motor speeds against their limits, the Monte Carlo
+//! envelope, and an optimiser's convergence. Each returns the SVG text, so a
+//! caller writes it atomically; the same inputs give the same bytes.
+
+use plotters::prelude::*;
+use quadtune_sim::{Axis, Trajectory, Vehicle, idx};
+
+/// Picture size [px].
+const SIZE: (u32, u32) = (800, 480);
+
+/// Colours of the curves, in order (paper first).
+const COLOURS: [RGBColor; 4] = [
+    RGBColor(200, 60, 40),
+    RGBColor(30, 100, 200),
+    RGBColor(40, 150, 60),
+    RGBColor(140, 80, 170),
+];
+
+fn unit(axis: Axis) -> &'static str {
+    if axis == Axis::Altitude { "m" } else { "rad" }
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = 0.05 * (hi - lo).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+type Result<T> = std::result::Result<T, String>;
+
+fn err<E: std::fmt::Debug>(e: E) -> String {
+    format!("plotting failed: {e:?}")
+}
+
+/// The response of `axis` in each trajectory (label, trajectory), with the
+/// reference and the 2 % band around the step's target `r`.
+pub fn step_response(
+    title: &str,
+    axis: Axis,
+    r: f64,
+    series: &[(&str, &Trajectory)],
+) -> Result<String> {
+    let k = axis.state_index();
+    let t_end = series
+        .iter()
+        .filter_map(|(_, t)| t.rows.last())
+        .map(|r| r.t)
+        .fold(0.0, f64::max);
+    let (lo, hi) = range(
+        series
+            .iter()
+            .flat_map(|(_, t)| t.rows.iter().map(move |row| row.state[k]))
+            .chain([0.0, r * 1.02]),
+    );
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..t_end.max(1e-3), lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("time [s]")
+            .y_desc(format!("{axis} [{}]", unit(axis)))
+            .draw()
+            .map_err(err)?;
+        let band = 0.02 * r.abs();
+        for (edge, label) in [(r + band, Some("2 % band")), (r - band, None)] {
+            let s = chart
+                .draw_series(LineSeries::new(
+                    [(0.0, edge), (t_end, edge)],
+                    BLACK.mix(0.35),
+                ))
+                .map_err(err)?;
+            if let Some(l) = label {
+                s.label(l)
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.35)));
+            }
+        }
+        if let Some((_, t)) = series.first() {
+            let reference = t
+                .rows
+                .iter()
+                .map(|row| (row.t, row.reference[axis.index()]));
+            chart
+                .draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))
+                .map_err(err)?
+                .label("reference")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        }
+        for (i, (label, t)) in series.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    t.rows.iter().map(|row| (row.t, row.state[k])),
+                    colour.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(*label)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// The four rotor speeds of `t` with the vehicle's Omega_min and Omega_max.
+pub fn motor_speeds(title: &str, t: &Trajectory, vehicle: &Vehicle) -> Result<String> {
+    let t_end = t.rows.last().map_or(1.0, |r| r.t);
+    let (lo, hi) = range(
+        t.rows
+            .iter()
+            .flat_map(|r| r.state[idx::OMEGA..idx::OMEGA + 4].iter().copied())
+            .chain([vehicle.omega_min_rad_s, vehicle.omega_max_rad_s]),
+    );
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("time [s]")
+            .y_desc("rotor speed [rad/s]")
+            .draw()
+            .map_err(err)?;
+        for (limit, label) in [
+            (vehicle.omega_max_rad_s, "Omega_max"),
+            (vehicle.omega_min_rad_s, "Omega_min"),
+        ] {
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.0, limit), (t_end, limit)],
+                    BLACK.mix(0.5).stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(label)
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
+        }
+        for (m, &colour) in COLOURS.iter().enumerate() {
+            chart
+                .draw_series(LineSeries::new(
+                    t.rows.iter().map(|r| (r.t, r.state[idx::OMEGA + m])),
+                    colour,
+                ))
+                .map_err(err)?
+                .label(format!("omega{}", m + 1))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// The band between the lowest and highest response of `axis` over Monte
+/// Carlo draws (all sampled at the same times), with the nominal response.
+pub fn envelope(
+    title: &str,
+    axis: Axis,
+    nominal: &Trajectory,
+    draws: &[Trajectory],
+) -> Result<String> {
+    let k = axis.state_index();
+    let n = draws.iter().map(|d| d.rows.len()).min().unwrap_or(0);
+    let lows: Vec<(f64, f64)> = (0..n)
+        .map(|i| {
+            (
+                draws[0].rows[i].t,
+                draws
+                    .iter()
+                    .map(|d| d.rows[i].state[k])
+                    .fold(f64::INFINITY, f64::min),
+            )
+        })
+        .collect();
+    let highs: Vec<(f64, f64)> = (0..n)
+        .map(|i| {
+            (
+                draws[0].rows[i].t,
+                draws
+                    .iter()
+                    .map(|d| d.rows[i].state[k])
+                    .fold(f64::NEG_INFINITY, f64::max),
+            )
+        })
+        .collect();
+    let t_end = lows.last().map_or(1.0, |p| p.0);
+    let (lo, hi) = range(
+        lows.iter()
+            .chain(&highs)
+            .map(|p| p.1)
+            .chain(nominal.rows.iter().map(|r| r.state[k])),
+    );
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("time [s]")
+            .y_desc(format!("{axis} [{}]", unit(axis)))
+            .draw()
+            .map_err(err)?;
+        let mut polygon = lows.clone();
+        polygon.extend(highs.iter().rev());
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                polygon,
+                COLOURS[1].mix(0.25).filled(),
+            )))
+            .map_err(err)?
+            .label(format!("{} draws, min to max", draws.len()))
+            .legend(|(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 20, y + 5)], COLOURS[1].mix(0.25).filled())
+            });
+        chart
+            .draw_series(LineSeries::new(
+                nominal.rows.iter().map(|r| (r.t, r.state[k])),
+                COLOURS[1].stroke_width(2),
+            ))
+            .map_err(err)?
+            .label("nominal vehicle")
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], COLOURS[1].stroke_width(2))
+            });
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// Best objective against rollouts, log scale.
+pub fn convergence(title: &str, log: &[(f64, f64)]) -> Result<String> {
+    let positive: Vec<(f64, f64)> = log
+        .iter()
+        .copied()
+        .filter(|p| p.1 > 0.0 && p.1.is_finite())
+        .collect();
+    let x_end = positive.last().map_or(1.0, |p| p.0).max(1.0);
+    let (lo, hi) = positive
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.1), hi.max(p.1))
+        });
+    let (lo, hi) = if lo.is_finite() {
+        (lo * 0.9, hi * 1.1)
+    } else {
+        (0.1, 10.0)
+    };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..x_end, (lo..hi).log_scale())
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("rollouts")
+            .y_desc("best objective")
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(positive, COLOURS[1].stroke_width(2)))
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
