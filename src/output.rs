@@ -65,3 +65,32 @@ pub fn write_atomically(
         .with_context(|| format!("{}: cannot write", path.display()))?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_write_leaves_the_old_file_whole_and_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.json");
+        std::fs::write(&path, "old contents").unwrap();
+        let result = write_atomically(&path, |w| {
+            w.write_all(b"half of the new")?;
+            Err(std::io::Error::other("disk full"))
+        });
+        let err = format!("{:#}", result.unwrap_err());
+        assert!(
+            err.contains("g.json: write failed") && err.contains("disk full"),
+            "{err}"
+        );
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "old contents");
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["g.json"]);
+        write_atomically(&path, |w| w.write_all(b"new contents")).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "new contents");
+    }
+}

@@ -636,3 +636,119 @@ fn compare_puts_two_gain_files_side_by_side() {
             .any(|f| f == "compare-roll-step.svg")
     );
 }
+
+#[test]
+fn kill_9_during_optimize_leaves_the_old_gain_file_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("g.json");
+    std::fs::write(&path, PAPER_GAINS).unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_quadtune"))
+        .args([
+            "optimize", "--axis", "all", "--budget", "10000000", "--out", "g.json",
+        ])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1200));
+    child.kill().unwrap(); // SIGKILL: no handler runs
+    child.wait().unwrap();
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), PAPER_GAINS);
+    assert_eq!(files_in(dir.path()), ["g.json"]);
+    // And the file still reads as the gains it held.
+    TestCommand::new(&["simulate", "--gains", "g.json", "--case", "roll-step"])
+        .current_dir(dir.path())
+        .run();
+}
+
+#[test]
+fn every_kind_of_bad_input_exits_2_with_its_file_field_and_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let paper = quadtune_sim_paper();
+    let write = |name: &str, text: &str| std::fs::write(d.join(name), text).unwrap();
+    write("empty.json", "");
+    write(
+        "huge.json",
+        &paper.replacen("\"mass_kg\": 1.34", "\"mass_kg\": 1e999", 1),
+    );
+    write("notjson.json", "mass = 1.34\n");
+    write(
+        "tuning.json",
+        &paper.replacen(
+            "\"cases\": [",
+            "\"tuning\": {\"max_ms\": 0.5, \"budget\": 0}, \"cases\": [",
+            1,
+        ),
+    );
+    write(
+        "tuning-field.json",
+        &paper.replacen(
+            "\"cases\": [",
+            "\"tuning\": {\"max_mss\": 2}, \"cases\": [",
+            1,
+        ),
+    );
+    write(
+        "noaxis.json",
+        r#"{"schema": "quadtune.gains/1", "axes": {"roll": {"kp": 1, "ki": 0, "kd": 1}}}"#,
+    );
+    write("gains-as-scenario.json", PAPER_GAINS);
+    std::fs::create_dir(d.join("adir.json")).unwrap();
+    let cases: [(&[&str], &[&str]); 9] = [
+        (
+            &["simulate", "--scenario", "empty.json"],
+            &["empty.json", "EOF while parsing", "line 1"],
+        ),
+        (
+            &["simulate", "--scenario", "huge.json"],
+            &["huge.json", "number out of range"],
+        ),
+        (
+            &["simulate", "--scenario", "notjson.json"],
+            &["notjson.json", "line 1, column 1"],
+        ),
+        (
+            &["optimize", "--axis", "roll", "--scenario", "tuning.json"],
+            &[
+                "tuning.json: tuning.max_ms: must be > 1",
+                "tuning.json: tuning.budget: must be at least 1",
+            ],
+        ),
+        (
+            &[
+                "optimize",
+                "--axis",
+                "roll",
+                "--scenario",
+                "tuning-field.json",
+            ],
+            &["tuning-field.json: tuning.max_mss", "unknown field"],
+        ),
+        (
+            &["simulate", "--gains", "noaxis.json"],
+            &["noaxis.json: axes: missing field `pitch`"],
+        ),
+        (
+            &["simulate", "--scenario", "gains-as-scenario.json"],
+            &[
+                "gains-as-scenario.json: schema: expected \"quadtune.scenario/1\", got \"quadtune.gains/1\"",
+            ],
+        ),
+        (
+            &["simulate", "--scenario", "adir.json"],
+            &["adir.json: cannot read"],
+        ),
+        (
+            &["report", "--dir", "nowhere"],
+            &["nowhere: cannot read the directory"],
+        ),
+    ];
+    for (args, expected) in cases {
+        TestCommand::new(args)
+            .current_dir(d)
+            .run()
+            .assert_bad_input(expected);
+    }
+}

@@ -12,15 +12,15 @@ use crate::validate::Problems;
 #[non_exhaustive]
 pub enum Error {
     /// The file could not be read.
-    #[error("{}: cannot read: {source}", path.display())]
+    #[error("{}: cannot read: {cause}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message; not a separate source, so it prints once).
+        cause: std::io::Error,
     },
     /// Not JSON, or JSON of the wrong shape (a missing, unknown or mistyped field).
-    #[error("{}: {}{message} (line {line}, column {column})", path.display(), field_prefix(field))]
+    #[error("{}: {}{message}{}", path.display(), field_prefix(field), position(*line, *column))]
     Parse {
         /// The file.
         path: PathBuf,
@@ -28,9 +28,9 @@ pub enum Error {
         field: String,
         /// What the parser said.
         message: String,
-        /// 1-based line.
+        /// 1-based line (0 when the field was read from an already-parsed value).
         line: usize,
-        /// 1-based column.
+        /// 1-based column (0 likewise).
         column: usize,
     },
     /// A `schema` this version does not know.
@@ -58,6 +58,14 @@ fn field_prefix(field: &str) -> String {
         String::new()
     } else {
         format!("{field}: ")
+    }
+}
+
+fn position(line: usize, column: usize) -> String {
+    if line == 0 {
+        String::new()
+    } else {
+        format!(" (line {line}, column {column})")
     }
 }
 

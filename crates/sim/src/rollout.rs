@@ -259,10 +259,11 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
-    /// Empties the buffer and reserves room for a case of `samples` samples.
+    /// Empties the buffer and reserves room for a case of `samples` samples
+    /// (at most a million up front; a longer case grows the buffer as it goes).
     pub fn reset(&mut self, samples: usize) {
         self.rows.clear();
-        self.rows.reserve(samples);
+        self.rows.reserve(samples.min(1 << 20));
     }
 
     /// The CSV header of spec section 6, plus the rotation matrix of eq. 1 (r11..r33).

@@ -26,9 +26,9 @@ pub struct GainFile {
 impl GainFile {
     /// Reads, parses and validates a gain file.
     pub fn from_file(path: &Path) -> Result<GainFile, Error> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| Error::Io {
             path: path.to_path_buf(),
-            source,
+            cause,
         })?;
         GainFile::from_json(&text, path)
     }
