@@ -87,6 +87,26 @@ impl fmt::Display for Located<'_> {
     }
 }
 
+/// The text of `path`, or an error naming it.
+pub fn read_text(path: &Path) -> Result<String, Error> {
+    std::fs::read_to_string(path).map_err(|cause| Error::Io {
+        path: path.to_path_buf(),
+        cause,
+    })
+}
+
+/// `value` if `problems` is empty, else every problem, located in `origin`.
+pub fn validated<T>(value: T, origin: &Path, problems: Problems) -> Result<T, Error> {
+    if problems.is_empty() {
+        Ok(value)
+    } else {
+        Err(Error::Invalid {
+            path: origin.to_path_buf(),
+            problems,
+        })
+    }
+}
+
 /// Parses `text` as JSON of type `T` whose top-level `schema` must equal
 /// `schema`, with errors naming `origin` and the field path.
 pub fn parse_json<T: DeserializeOwned>(

@@ -319,25 +319,14 @@ const NOISE_STREAM: u64 = 2;
 impl Scenario {
     /// Reads, parses and validates a scenario file.
     pub fn from_file(path: &Path) -> Result<Scenario, Error> {
-        let text = std::fs::read_to_string(path).map_err(|cause| Error::Io {
-            path: path.to_path_buf(),
-            cause,
-        })?;
-        Scenario::from_json(&text, path)
+        Scenario::from_json(&crate::error::read_text(path)?, path)
     }
 
     /// Parses and validates scenario JSON; `origin` names it in errors.
     pub fn from_json(text: &str, origin: &Path) -> Result<Scenario, Error> {
         let scenario: Scenario = crate::error::parse_json(text, origin, SCENARIO_SCHEMA)?;
         let problems = scenario.problems();
-        if problems.is_empty() {
-            Ok(scenario)
-        } else {
-            Err(Error::Invalid {
-                path: origin.to_path_buf(),
-                problems,
-            })
-        }
+        crate::error::validated(scenario, origin, problems)
     }
 
     /// Every physical and structural problem of this scenario.

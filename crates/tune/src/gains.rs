@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use quadtune_sim::error::parse_json;
+use quadtune_sim::error::{parse_json, read_text, validated};
 use quadtune_sim::{Axis, Error, Gains};
 use serde::Deserialize;
 
@@ -26,11 +26,7 @@ pub struct GainFile {
 impl GainFile {
     /// Reads, parses and validates a gain file.
     pub fn from_file(path: &Path) -> Result<GainFile, Error> {
-        let text = std::fs::read_to_string(path).map_err(|cause| Error::Io {
-            path: path.to_path_buf(),
-            cause,
-        })?;
-        GainFile::from_json(&text, path)
+        GainFile::from_json(&read_text(path)?, path)
     }
 
     /// Parses and validates gain-file JSON; `origin` names it in errors.
@@ -38,14 +34,7 @@ impl GainFile {
         let file: GainFile = parse_json(text, origin, GAINS_SCHEMA)?;
         let mut problems = quadtune_sim::Problems::default();
         file.axes.validate("axes", &mut problems);
-        if problems.is_empty() {
-            Ok(file)
-        } else {
-            Err(Error::Invalid {
-                path: origin.to_path_buf(),
-                problems,
-            })
-        }
+        validated(file, origin, problems)
     }
 }
 

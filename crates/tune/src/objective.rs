@@ -142,14 +142,7 @@ impl TuningSettings {
             })?,
         };
         let problems = settings.problems();
-        if problems.is_empty() {
-            Ok(settings)
-        } else {
-            Err(quadtune_sim::Error::Invalid {
-                path: origin.to_path_buf(),
-                problems,
-            })
-        }
+        quadtune_sim::error::validated(settings, origin, problems)
     }
 
     /// Every problem of these settings, with paths below `tuning`.

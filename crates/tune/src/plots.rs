@@ -3,6 +3,7 @@
 //! envelope, and an optimiser's convergence. Each returns the SVG text, so a
 //! caller writes it atomically; the same inputs give the same bytes.
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use quadtune_sim::{Axis, Trajectory, Vehicle, idx};
 
@@ -36,6 +37,48 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 type Result<T> = std::result::Result<T, String>;
 
+/// A chart on linear axes: draws the frame, lets `body` add the series, then
+/// the legend at `legend`; returns the SVG.
+fn linear_chart(
+    title: &str,
+    x: (f64, f64),
+    y: (f64, f64),
+    labels: (&str, &str),
+    legend: SeriesLabelPosition,
+    body: impl FnOnce(
+        &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    ) -> Result<()>,
+) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x.0..x.1, y.0..y.1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(labels.0)
+            .y_desc(labels.1)
+            .draw()
+            .map_err(err)?;
+        body(&mut chart)?;
+        chart
+            .configure_series_labels()
+            .position(legend)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
 fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("plotting failed: {e:?}")
 }
@@ -53,138 +96,107 @@ pub fn step_response(
         .iter()
         .filter_map(|(_, t)| t.rows.last())
         .map(|r| r.t)
-        .fold(0.0, f64::max);
-    let (lo, hi) = range(
+        .fold(0.0, f64::max)
+        .max(1e-3);
+    let y = range(
         series
             .iter()
             .flat_map(|(_, t)| t.rows.iter().map(move |row| row.state[k]))
             .chain([0.0, r * 1.02]),
     );
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_end.max(1e-3), lo..hi)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("time [s]")
-            .y_desc(format!("{axis} [{}]", unit(axis)))
-            .draw()
-            .map_err(err)?;
-        let band = 0.02 * r.abs();
-        for (edge, label) in [(r + band, Some("2 % band")), (r - band, None)] {
-            let s = chart
-                .draw_series(LineSeries::new(
-                    [(0.0, edge), (t_end, edge)],
-                    BLACK.mix(0.35),
-                ))
-                .map_err(err)?;
-            if let Some(l) = label {
-                s.label(l)
-                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.35)));
+    let y_desc = format!("{axis} [{}]", unit(axis));
+    linear_chart(
+        title,
+        (0.0, t_end),
+        y,
+        ("time [s]", &y_desc),
+        SeriesLabelPosition::LowerRight,
+        |chart| {
+            let band = 0.02 * r.abs();
+            for (edge, label) in [(r + band, Some("2 % band")), (r - band, None)] {
+                let s = chart
+                    .draw_series(LineSeries::new(
+                        [(0.0, edge), (t_end, edge)],
+                        BLACK.mix(0.35),
+                    ))
+                    .map_err(err)?;
+                if let Some(l) = label {
+                    s.label(l).legend(|(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.35))
+                    });
+                }
             }
-        }
-        if let Some((_, t)) = series.first() {
-            let reference = t
-                .rows
-                .iter()
-                .map(|row| (row.t, row.reference[axis.index()]));
-            chart
-                .draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))
-                .map_err(err)?
-                .label("reference")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-        }
-        for (i, (label, t)) in series.iter().enumerate() {
-            let colour = COLOURS[i % COLOURS.len()];
-            chart
-                .draw_series(LineSeries::new(
-                    t.rows.iter().map(|row| (row.t, row.state[k])),
-                    colour.stroke_width(2),
-                ))
-                .map_err(err)?
-                .label(*label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
+            if let Some((_, t)) = series.first() {
+                let reference = t
+                    .rows
+                    .iter()
+                    .map(|row| (row.t, row.reference[axis.index()]));
+                chart
+                    .draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))
+                    .map_err(err)?
+                    .label("reference")
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+            }
+            for (i, (label, t)) in series.iter().enumerate() {
+                let colour = COLOURS[i % COLOURS.len()];
+                chart
+                    .draw_series(LineSeries::new(
+                        t.rows.iter().map(|row| (row.t, row.state[k])),
+                        colour.stroke_width(2),
+                    ))
+                    .map_err(err)?
+                    .label(*label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                    });
+            }
+            Ok(())
+        },
+    )
 }
 
 /// The four rotor speeds of `t` with the vehicle's Omega_min and Omega_max.
 pub fn motor_speeds(title: &str, t: &Trajectory, vehicle: &Vehicle) -> Result<String> {
     let t_end = t.rows.last().map_or(1.0, |r| r.t);
-    let (lo, hi) = range(
+    let y = range(
         t.rows
             .iter()
             .flat_map(|r| r.state[idx::OMEGA..idx::OMEGA + 4].iter().copied())
             .chain([vehicle.omega_min_rad_s, vehicle.omega_max_rad_s]),
     );
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_end, lo..hi)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("time [s]")
-            .y_desc("rotor speed [rad/s]")
-            .draw()
-            .map_err(err)?;
-        for (limit, label) in [
-            (vehicle.omega_max_rad_s, "Omega_max"),
-            (vehicle.omega_min_rad_s, "Omega_min"),
-        ] {
-            chart
-                .draw_series(LineSeries::new(
-                    [(0.0, limit), (t_end, limit)],
-                    BLACK.mix(0.5).stroke_width(2),
-                ))
-                .map_err(err)?
-                .label(label)
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
-        }
-        for (m, &colour) in COLOURS.iter().enumerate() {
-            chart
-                .draw_series(LineSeries::new(
-                    t.rows.iter().map(|r| (r.t, r.state[idx::OMEGA + m])),
-                    colour,
-                ))
-                .map_err(err)?
-                .label(format!("omega{}", m + 1))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
+    linear_chart(
+        title,
+        (0.0, t_end),
+        y,
+        ("time [s]", "rotor speed [rad/s]"),
+        SeriesLabelPosition::UpperRight,
+        |chart| {
+            for (limit, label) in [
+                (vehicle.omega_max_rad_s, "Omega_max"),
+                (vehicle.omega_min_rad_s, "Omega_min"),
+            ] {
+                chart
+                    .draw_series(LineSeries::new(
+                        [(0.0, limit), (t_end, limit)],
+                        BLACK.mix(0.5).stroke_width(2),
+                    ))
+                    .map_err(err)?
+                    .label(label)
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
+            }
+            for (m, &colour) in COLOURS.iter().enumerate() {
+                chart
+                    .draw_series(LineSeries::new(
+                        t.rows.iter().map(|r| (r.t, r.state[idx::OMEGA + m])),
+                        colour,
+                    ))
+                    .map_err(err)?
+                    .label(format!("omega{}", m + 1))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+            }
+            Ok(())
+        },
+    )
 }
 
 /// The band between the lowest and highest response of `axis` over Monte
@@ -197,84 +209,60 @@ pub fn envelope(
 ) -> Result<String> {
     let k = axis.state_index();
     let n = draws.iter().map(|d| d.rows.len()).min().unwrap_or(0);
-    let lows: Vec<(f64, f64)> = (0..n)
-        .map(|i| {
-            (
-                draws[0].rows[i].t,
-                draws
-                    .iter()
-                    .map(|d| d.rows[i].state[k])
-                    .fold(f64::INFINITY, f64::min),
-            )
-        })
-        .collect();
-    let highs: Vec<(f64, f64)> = (0..n)
-        .map(|i| {
-            (
-                draws[0].rows[i].t,
-                draws
-                    .iter()
-                    .map(|d| d.rows[i].state[k])
-                    .fold(f64::NEG_INFINITY, f64::max),
-            )
-        })
-        .collect();
+    let extreme = |pick: fn(f64, f64) -> f64, start: f64| -> Vec<(f64, f64)> {
+        (0..n)
+            .map(|i| {
+                (
+                    draws[0].rows[i].t,
+                    draws.iter().map(|d| d.rows[i].state[k]).fold(start, pick),
+                )
+            })
+            .collect()
+    };
+    let (lows, highs) = (
+        extreme(f64::min, f64::INFINITY),
+        extreme(f64::max, f64::NEG_INFINITY),
+    );
     let t_end = lows.last().map_or(1.0, |p| p.0);
-    let (lo, hi) = range(
+    let y = range(
         lows.iter()
             .chain(&highs)
             .map(|p| p.1)
             .chain(nominal.rows.iter().map(|r| r.state[k])),
     );
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_end, lo..hi)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("time [s]")
-            .y_desc(format!("{axis} [{}]", unit(axis)))
-            .draw()
-            .map_err(err)?;
-        let mut polygon = lows.clone();
-        polygon.extend(highs.iter().rev());
-        chart
-            .draw_series(std::iter::once(Polygon::new(
-                polygon,
-                COLOURS[1].mix(0.25).filled(),
-            )))
-            .map_err(err)?
-            .label(format!("{} draws, min to max", draws.len()))
-            .legend(|(x, y)| {
-                Rectangle::new([(x, y - 5), (x + 20, y + 5)], COLOURS[1].mix(0.25).filled())
-            });
-        chart
-            .draw_series(LineSeries::new(
-                nominal.rows.iter().map(|r| (r.t, r.state[k])),
-                COLOURS[1].stroke_width(2),
-            ))
-            .map_err(err)?
-            .label("nominal vehicle")
-            .legend(|(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], COLOURS[1].stroke_width(2))
-            });
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
+    let y_desc = format!("{axis} [{}]", unit(axis));
+    linear_chart(
+        title,
+        (0.0, t_end),
+        y,
+        ("time [s]", &y_desc),
+        SeriesLabelPosition::LowerRight,
+        |chart| {
+            let mut polygon = lows.clone();
+            polygon.extend(highs.iter().rev());
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    polygon,
+                    COLOURS[1].mix(0.25).filled(),
+                )))
+                .map_err(err)?
+                .label(format!("{} draws, min to max", draws.len()))
+                .legend(|(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], COLOURS[1].mix(0.25).filled())
+                });
+            chart
+                .draw_series(LineSeries::new(
+                    nominal.rows.iter().map(|r| (r.t, r.state[k])),
+                    COLOURS[1].stroke_width(2),
+                ))
+                .map_err(err)?
+                .label("nominal vehicle")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], COLOURS[1].stroke_width(2))
+                });
+            Ok(())
+        },
+    )
 }
 
 /// Best objective against rollouts, log scale.
