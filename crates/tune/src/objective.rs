@@ -410,10 +410,9 @@ impl AxisObjective {
         let mut c = axis.cost;
         c += self.settings.saturation_weight_per_s * outcome.report.saturated_samples as f64 * ts;
         if let (Some(limit), Ok(os)) = (self.settings.max_overshoot_pct, axis.metrics.overshoot_pct)
+            && os > limit
         {
-            if os > limit {
-                c += LIMIT_PENALTY * (os / limit - 1.0) + LIMIT_STEP;
-            }
+            c += LIMIT_PENALTY * (os / limit - 1.0) + LIMIT_STEP;
         }
         c
     }
