@@ -9,14 +9,7 @@ use anyhow::{Context, Result, bail};
 /// Fails early, before long work, if `path`'s directory does not exist or is
 /// not writable.
 pub fn check_writable(path: &Path) -> Result<()> {
-    let dir = directory_of(path);
-    if !dir.is_dir() {
-        bail!(
-            "{}: cannot write: no directory {}",
-            path.display(),
-            dir.display()
-        );
-    }
+    let dir = existing_directory(path)?;
     tempfile::Builder::new()
         .prefix(".quadtune-probe-")
         .tempfile_in(dir)
@@ -24,19 +17,12 @@ pub fn check_writable(path: &Path) -> Result<()> {
     Ok(())
 }
 
-fn directory_of(path: &Path) -> &Path {
-    match path.parent() {
+/// The directory `path` would be written in, which must exist.
+fn existing_directory(path: &Path) -> Result<&Path> {
+    let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
-    }
-}
-
-/// Writes `path` atomically with `write`, which gets a buffered writer.
-pub fn write_atomically(
-    path: &Path,
-    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-) -> Result<()> {
-    let dir = directory_of(path);
+    };
     if !dir.is_dir() {
         bail!(
             "{}: cannot write: no directory {}",
@@ -44,6 +30,15 @@ pub fn write_atomically(
             dir.display()
         );
     }
+    Ok(dir)
+}
+
+/// Writes `path` atomically with `write`, which gets a buffered writer.
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<()> {
+    let dir = existing_directory(path)?;
     let tmp = tempfile::Builder::new()
         .prefix(".quadtune-")
         .suffix(".tmp")

@@ -184,20 +184,9 @@ fn convex_axis(
     };
     let problem = ConvexProblem::new(&plant, seed.n, &convex_grid(), tightened, [1e6; 3], &stable)?;
     let design = problem.design(&seed, 100)?;
-    let mut fixed = vec![
-        (Param::Kp, design.gains.kp),
-        (Param::Ki, design.gains.ki),
-        (Param::Kd, design.gains.kd),
-    ];
-    fixed.extend(
-        request
-            .fixed
-            .iter()
-            .filter(|(p, _)| matches!(p, Param::B | Param::C)),
-    );
     let mut o = request.objective(axis, &request.seed_gains, loops);
     let per = o.rollouts_per_candidate();
-    o.space = SearchSpace::new(design.gains, &fixed, request.settings.bounds_decades);
+    o.space = setpoint_space(request, &design.gains);
     let short = if request.method == Method::Convex {
         budget
     } else {
@@ -231,6 +220,19 @@ fn convex_axis(
     Ok(t)
 }
 
+/// The search space of b and c alone, the loop held at `g` (and any b or c
+/// the request fixes held too): the convex methods keep their designed loop.
+fn setpoint_space(request: &TuningRequest, g: &PidGains) -> SearchSpace {
+    let mut fixed = vec![(Param::Kp, g.kp), (Param::Ki, g.ki), (Param::Kd, g.kd)];
+    fixed.extend(
+        request
+            .fixed
+            .iter()
+            .filter(|(p, _)| matches!(p, Param::B | Param::C)),
+    );
+    SearchSpace::new(*g, &fixed, request.settings.bounds_decades)
+}
+
 /// Folds a later stage's search into `t`: its gains and log, rollouts added.
 fn append(t: &mut AxisTuning, p: AxisTuning) {
     t.gains = p.gains;
@@ -254,29 +256,9 @@ pub fn run(
     let n = request.axes.len().max(1);
     // The loops are not independent (a tilt costs thrust, all four share the
     // rotors), so with several axes a second, Nelder-Mead pass polishes each
-    // with the others at their first-pass gains.
+    // with the others at their latest gains.
     let joint = n > 1;
     let first = if joint { budget * 8 / 10 } else { budget } / n;
-    let objectives: Vec<AxisObjective> = request
-        .axes
-        .iter()
-        .map(|&a| request.objective(a, &request.seed_gains, &loops))
-        .collect();
-    let searches: Vec<SearchSettings> = objectives
-        .iter()
-        .map(|o| {
-            let mut s = SearchSettings::new(request.method, request.seed, first);
-            // Many small swarms, each with some 40 iterations, each polished
-            // by Nelder-Mead: on this rugged cost, more reliable than one
-            // large swarm (measured on pitch: 6 seeds within 0.7 % of the
-            // best known at 8000 rollouts, where 4 swarms of 20 were 2-28 %).
-            let candidates = first / o.rollouts_per_candidate().max(1);
-            let swarm_candidates = (candidates as f64 * s.swarm_share) as usize;
-            s.swarms = (swarm_candidates / (s.particles * 40)).clamp(1, 12);
-            s.nm_starts = s.swarms;
-            s
-        })
-        .collect();
     let convex = matches!(
         request.method,
         Method::Convex | Method::ConvexThenNelderMead
@@ -289,6 +271,26 @@ pub fn run(
             .map(|&a| convex_axis(request, a, &loops, first, progress.clone(), stop.clone()))
             .collect::<Result<Vec<_>, _>>()?
     } else {
+        let objectives: Vec<AxisObjective> = request
+            .axes
+            .iter()
+            .map(|&a| request.objective(a, &request.seed_gains, &loops))
+            .collect();
+        let searches: Vec<SearchSettings> = objectives
+            .iter()
+            .map(|o| {
+                let mut s = SearchSettings::new(request.method, request.seed, first);
+                // Many small swarms, each with some 40 iterations, each polished
+                // by Nelder-Mead: on this rugged cost, more reliable than one
+                // large swarm (measured on pitch: 6 seeds within 0.7 % of the
+                // best known at 8000 rollouts, where 4 swarms of 20 were 2-28 %).
+                let candidates = first / o.rollouts_per_candidate().max(1);
+                let swarm_candidates = (candidates as f64 * s.swarm_share) as usize;
+                s.swarms = (swarm_candidates / (s.particles * 40)).clamp(1, 12);
+                s.nm_starts = s.swarms;
+                s
+            })
+            .collect();
         tune_axes(objectives, &searches, progress.clone(), stop.clone())?
     };
     if joint && !tunings.iter().any(|t| t.interrupted) {
@@ -308,15 +310,7 @@ pub fn run(
             let mut o = request.objective(t.axis, &current, &loops);
             if request.method == Method::Convex {
                 // The designed loop stays; only b and c follow the others.
-                let g = t.gains;
-                let mut fixed = vec![(Param::Kp, g.kp), (Param::Ki, g.ki), (Param::Kd, g.kd)];
-                fixed.extend(
-                    request
-                        .fixed
-                        .iter()
-                        .filter(|(p, _)| matches!(p, Param::B | Param::C)),
-                );
-                o.space = SearchSpace::new(g, &fixed, request.settings.bounds_decades);
+                o.space = setpoint_space(request, &t.gains);
             }
             o.space.start = t.gains;
             let search = SearchSettings::new(Method::NelderMead, request.seed, second);
