@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use clap::{Parser, Subcommand};
 
 mod assess;
+mod bench;
 mod inputs;
 mod optimize;
 mod output;
@@ -36,6 +37,8 @@ enum Command {
     Compare(report::CompareArgs),
     /// Linearise at hover: closed-loop eigenvalues, modes and margins per axis (exit 1 if unstable).
     Assess(assess::Args),
+    /// Throughput of the simulator and the tuner on a scenario (--json for machines).
+    Bench(bench::Args),
 }
 
 /// Set by the first Ctrl-C: searches stop at their next iteration and keep the
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(&args),
         Command::Assess(args) => assess::run(&args),
+        Command::Bench(args) => bench::run(&args),
         Command::Report(args) => report::run_report(&args),
         Command::Compare(args) => report::run_compare(&args),
         Command::Optimize(args) => optimize::run(&args, interrupt_flag()),

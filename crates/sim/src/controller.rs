@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::Axis;
+use crate::lanes::{Lanes, Mask, and};
 use crate::mixer::Mixer;
 use crate::pid::{Pid, PidGains};
 use crate::validate::Problems;
@@ -85,23 +86,26 @@ impl Default for ControllerSettings {
 /// command (about 84 deg of combined tilt).
 const MIN_TILT_COSINE: f64 = 0.1;
 
-/// What the controller outputs at one sample.
+/// What the controller outputs at one sample (`T` is `f64`, or [`Lanes`]
+/// for a batch, with one saturation flag per lane in `M`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ControlOutput {
+pub struct ControlOutput<T = f64, M = bool> {
     /// PID outputs u_roll, u_pitch, u_yaw, u_alt (indexed by [`Axis::index`]).
-    pub loop_output: [f64; 4],
+    pub loop_output: [T; 4],
     /// Commanded generalised forces U1c, U2c, U3c, U4c [N, N m].
-    pub commanded: [f64; 4],
+    pub commanded: [T; 4],
     /// Rotor speed commands after clamping [rad/s].
-    pub omega_cmd: [f64; 4],
+    pub omega_cmd: [T; 4],
     /// Whether the mixer clamped any rotor.
-    pub saturated: bool,
+    pub saturated: M,
 }
 
-/// Four PID loops and a mixer, built on the controller's (nominal) vehicle.
+/// Four PID loops and a mixer, built on the controller's (nominal) vehicle,
+/// for each of `L` rollouts flown together (one, by default) that share the
+/// nominal vehicle and settings but not the gains.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FlightController {
-    loops: [Pid; 4],
+pub struct FlightController<const L: usize = 1> {
+    loops: [Pid<L>; 4],
     mixer: Mixer,
     hover_thrust_n: f64,
     tilt_compensation: bool,
@@ -110,7 +114,37 @@ pub struct FlightController {
 impl FlightController {
     /// A controller sampled every `ts` seconds, with zero loop states.
     pub fn new(vehicle: &Vehicle, gains: &Gains, settings: &ControllerSettings, ts: f64) -> Self {
-        let pid = |axis| Pid::new(*gains.axis(axis), ts, settings.anti_windup);
+        FlightController::lanes(vehicle, &[*gains], settings, ts)
+    }
+
+    /// One sample: references and measurements indexed by [`Axis::index`]
+    /// (roll, pitch, yaw [rad], altitude [m]).
+    #[inline]
+    pub fn update(&mut self, reference: &[f64; 4], measured: &[f64; 4]) -> ControlOutput {
+        let one = |v: &[f64; 4]| v.map(|x| Lanes([x]));
+        let out = self.update_lanes(&one(reference), &one(measured));
+        let scalar = |v: [Lanes<1>; 4]| v.map(|x| x.0[0]);
+        ControlOutput {
+            loop_output: scalar(out.loop_output),
+            commanded: scalar(out.commanded),
+            omega_cmd: scalar(out.omega_cmd),
+            saturated: out.saturated[0],
+        }
+    }
+}
+
+impl<const L: usize> FlightController<L> {
+    /// One controller per lane, lane i with `gains[i]`.
+    pub fn lanes(
+        vehicle: &Vehicle,
+        gains: &[Gains; L],
+        settings: &ControllerSettings,
+        ts: f64,
+    ) -> Self {
+        let pid = |axis| {
+            let g: [PidGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
+            Pid::lanes(&g, ts, settings.anti_windup)
+        };
         Self {
             loops: Axis::ALL.map(pid),
             mixer: Mixer::new(vehicle),
@@ -119,26 +153,24 @@ impl FlightController {
         }
     }
 
-    /// The loop of one axis.
-    pub fn pid(&self, axis: Axis) -> &Pid {
-        &self.loops[axis.index()]
-    }
-
-    /// One sample: references and measurements indexed by [`Axis::index`]
-    /// (roll, pitch, yaw [rad], altitude [m]).
-    #[inline]
-    pub fn update(&mut self, reference: &[f64; 4], measured: &[f64; 4]) -> ControlOutput {
-        let mut loop_output = [0.0; 4];
-        let mut errors = [0.0; 4];
+    /// [`FlightController::update`] of every lane.
+    #[inline(always)]
+    pub fn update_lanes(
+        &mut self,
+        reference: &[Lanes<L>; 4],
+        measured: &[Lanes<L>; 4],
+    ) -> ControlOutput<Lanes<L>, Mask<L>> {
+        let mut loop_output = [Lanes::splat(0.0); 4];
+        let mut errors = [Lanes::splat(0.0); 4];
         for i in 0..4 {
-            let out = self.loops[i].output(reference[i], measured[i]);
+            let out = self.loops[i].output_lanes(reference[i], measured[i]);
             loop_output[i] = out.u;
             errors[i] = out.error;
         }
         let mut thrust = self.hover_thrust_n + loop_output[Axis::Altitude.index()];
         if self.tilt_compensation {
             let tilt = measured[Axis::Roll.index()].cos() * measured[Axis::Pitch.index()].cos();
-            thrust /= tilt.max(MIN_TILT_COSINE);
+            thrust = thrust / tilt.max(Lanes::splat(MIN_TILT_COSINE));
         }
         let commanded = [
             thrust,
@@ -146,22 +178,17 @@ impl FlightController {
             loop_output[Axis::Pitch.index()],
             loop_output[Axis::Yaw.index()],
         ];
-        let mixed = self.mixer.mix(&commanded);
+        let mixed = self.mixer.mix_lanes(&commanded);
         for axis in Axis::ALL {
             let g = axis.generalised_force();
-            let shortfall = if mixed.clamped {
-                let s = commanded[g] - mixed.delivered[g];
-                // Rounding in eqs. 23-26 is not saturation.
-                if s.abs() > 1e-9 * (1.0 + commanded[g].abs()) {
-                    s
-                } else {
-                    0.0
-                }
-            } else {
-                0.0
-            };
+            let s = commanded[g] - mixed.delivered[g];
+            // Rounding in eqs. 23-26 is not saturation.
+            let real = s
+                .abs()
+                .test(1e-9 * (1.0 + commanded[g].abs()), |a, b| a > b);
+            let shortfall = Lanes::select(and(mixed.clamped, real), s, Lanes::splat(0.0));
             let i = axis.index();
-            self.loops[i].advance_integral(errors[i], shortfall);
+            self.loops[i].advance_integral_lanes(errors[i], shortfall);
         }
         ControlOutput {
             loop_output,

@@ -1,10 +1,15 @@
 //! The rigid-body dynamics of the paper's Euler-Lagrange model (eqs. 17-22),
 //! driven by the rotor speeds through eqs. 23-26, with first-order motors and
 //! external forces and torques. The state has 16 components (see [`idx`]).
+//! [`Plant::derivative`] is the straightforward form; [`PlantLanes`] steps a
+//! batch of plants with the same arithmetic rearranged for speed, and tests
+//! hold the two together.
 
 use nalgebra::Matrix3;
 
+use crate::lanes::Lanes;
 use crate::motors::{Rotors, motor_rate};
+use crate::trig;
 use crate::vehicle::{GyroModel, Vehicle};
 
 /// Indices into the 16-component [`State`].
@@ -152,6 +157,201 @@ impl Plant {
             dx[idx::OMEGA + i] = motor_rate(o[i], omega_cmd[i], self.inv_tau_m);
         }
         dx
+    }
+}
+
+/// The plants of `L` rollouts flown together (Monte Carlo draws, say), their
+/// constants lane by lane, and the fast RK4 step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantLanes<const L: usize> {
+    rotors: Rotors<Lanes<L>>,
+    inv_mass: Lanes<L>,
+    gravity: Lanes<L>,
+    inv_ix: Lanes<L>,
+    inv_iy: Lanes<L>,
+    inv_iz: Lanes<L>,
+    iy_minus_iz_over_ix: Lanes<L>,
+    iz_minus_ix_over_iy: Lanes<L>,
+    ix_minus_iy_over_iz: Lanes<L>,
+    i_rotor: Lanes<L>,
+    inv_tau_m: Lanes<L>,
+    gyro: GyroModel,
+}
+
+/// A batch's state: component i of every lane in `x[i]`.
+pub type StateLanes<const L: usize> = [Lanes<L>; STATE_LEN];
+
+/// The attitude block of the state: angles, rates and rotor speeds, from
+/// [`idx::PHI`] on.
+const ATTITUDE_LEN: usize = STATE_LEN - idx::PHI;
+type Attitude<const L: usize> = [Lanes<L>; ATTITUDE_LEN];
+
+impl<const L: usize> PlantLanes<L> {
+    /// Lane i flies `plants[i]`; all must share one gyroscopic model.
+    pub fn new(plants: &[Plant; L]) -> Self {
+        let gyro = plants[0].gyro;
+        assert!(
+            plants.iter().all(|p| p.gyro == gyro),
+            "the plants of a batch share one gyroscopic model"
+        );
+        let lane = |f: fn(&Plant) -> f64| Lanes::from_fn(|i| f(&plants[i]));
+        Self {
+            rotors: Rotors {
+                b: lane(|p| p.rotors.b),
+                bl: lane(|p| p.rotors.bl),
+                d: lane(|p| p.rotors.d),
+            },
+            inv_mass: lane(|p| p.inv_mass),
+            gravity: lane(|p| p.gravity),
+            inv_ix: lane(|p| p.inv_ix),
+            inv_iy: lane(|p| p.inv_iy),
+            inv_iz: lane(|p| p.inv_iz),
+            iy_minus_iz_over_ix: lane(|p| p.iy_minus_iz_over_ix),
+            iz_minus_ix_over_iy: lane(|p| p.iz_minus_ix_over_iy),
+            ix_minus_iy_over_iz: lane(|p| p.ix_minus_iy_over_iz),
+            i_rotor: lane(|p| p.i_rotor),
+            inv_tau_m: lane(|p| p.inv_tau_m),
+            gyro,
+        }
+    }
+
+    /// One RK4 step of length `h`, lane by lane the step that
+    /// [`crate::integrator::rk4_step`] over [`Plant::derivative`] takes, in
+    /// two passes. Position and velocity feed nothing back, so the attitude,
+    /// rates and rotors (eqs. 17-19, the motors) are stepped first; their four
+    /// stage values then give all twelve sines and cosines in one vectorised
+    /// call ([`trig::sin_cos`]), and the translation (eqs. 20-22) is stepped
+    /// with them. Each component sees the one-pass step's operations in the
+    /// same order, so only the sines and cosines (within a few ulp of libm's)
+    /// can differ.
+    #[inline(always)]
+    pub fn rk4_step(
+        &self,
+        x: &mut StateLanes<L>,
+        h: f64,
+        omega_cmd: &[Lanes<L>; 4],
+        ext: &External,
+    ) {
+        let half = 0.5 * h;
+        let mut att = [Lanes::splat(0.0); ATTITUDE_LEN];
+        att.copy_from_slice(&x[idx::PHI..]);
+        let stage = |k: &Attitude<L>, c: f64| -> Attitude<L> {
+            let mut s = att;
+            for i in 0..ATTITUDE_LEN {
+                s[i] = att[i] + c * k[i];
+            }
+            s
+        };
+        let (k1, t1) = self.attitude_derivative(&att, omega_cmd, ext);
+        let s2 = stage(&k1, half);
+        let (k2, t2) = self.attitude_derivative(&s2, omega_cmd, ext);
+        let s3 = stage(&k2, half);
+        let (k3, t3) = self.attitude_derivative(&s3, omega_cmd, ext);
+        let s4 = stage(&k3, h);
+        let (k4, t4) = self.attitude_derivative(&s4, omega_cmd, ext);
+
+        // The Euler angles of the four stages, then their sines and cosines.
+        let mut angles = [[0.0; L]; 12];
+        for (j, st) in [&att, &s2, &s3, &s4].into_iter().enumerate() {
+            for i in 0..3 {
+                angles[3 * j + i] = st[i].0;
+            }
+        }
+        let (mut sin, mut cos) = ([[0.0; L]; 12], [[0.0; L]; 12]);
+        trig::sin_cos(&angles, &mut sin, &mut cos);
+
+        // Translation: (position, velocity), stage derivatives (velocity, acceleration).
+        let mut tr = [Lanes::splat(0.0); 6];
+        tr.copy_from_slice(&x[..idx::PHI]);
+        let derivative = |t: &[Lanes<L>; 6], j: usize, thrust_acc: Lanes<L>| {
+            let a = self.acceleration(&sin[3 * j..], &cos[3 * j..], thrust_acc, ext);
+            [t[3], t[4], t[5], a[0], a[1], a[2]]
+        };
+        let offset = |k: &[Lanes<L>; 6], c: f64| -> [Lanes<L>; 6] {
+            let mut s = tr;
+            for i in 0..6 {
+                s[i] = tr[i] + c * k[i];
+            }
+            s
+        };
+        let l1 = derivative(&tr, 0, t1);
+        let l2 = derivative(&offset(&l1, half), 1, t2);
+        let l3 = derivative(&offset(&l2, half), 2, t3);
+        let l4 = derivative(&offset(&l3, h), 3, t4);
+
+        let sixth = h / 6.0;
+        for i in 0..idx::PHI {
+            x[i] += sixth * (l1[i] + 2.0 * (l2[i] + l3[i]) + l4[i]);
+        }
+        for i in 0..ATTITUDE_LEN {
+            x[idx::PHI + i] += sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }
+    }
+
+    /// The derivative of the attitude block (angles, rates, rotor speeds;
+    /// eqs. 17-19 and the motor lag) and the thrust acceleration U1 / m.
+    #[inline(always)]
+    fn attitude_derivative(
+        &self,
+        a: &Attitude<L>,
+        omega_cmd: &[Lanes<L>; 4],
+        ext: &External,
+    ) -> (Attitude<L>, Lanes<L>) {
+        const RATE: usize = idx::PHI_RATE - idx::PHI;
+        const OMEGA: usize = idx::OMEGA - idx::PHI;
+        let o = [a[OMEGA], a[OMEGA + 1], a[OMEGA + 2], a[OMEGA + 3]];
+        let u =
+            self.rotors
+                .generalised_forces(&[o[0] * o[0], o[1] * o[1], o[2] * o[2], o[3] * o[3]]);
+        let (p, q, r) = (a[RATE], a[RATE + 1], a[RATE + 2]);
+
+        let (gyro_x, gyro_y) = match self.gyro {
+            GyroModel::Paper => (
+                self.i_rotor * q * (o[0] + o[3] - o[1] - o[2]) * self.inv_ix,
+                self.i_rotor * p * (o[0] + o[1] - o[2] - o[3]) * self.inv_iy,
+            ),
+            GyroModel::Standard => {
+                let omega_r = o[1] + o[3] - o[0] - o[2];
+                (
+                    -self.i_rotor * q * omega_r * self.inv_ix,
+                    self.i_rotor * p * omega_r * self.inv_iy,
+                )
+            }
+            GyroModel::Off => (Lanes::splat(0.0), Lanes::splat(0.0)),
+        };
+
+        let mut d = [Lanes::splat(0.0); ATTITUDE_LEN];
+        d[0] = p;
+        d[1] = q;
+        d[2] = r;
+        d[RATE] =
+            (u[1] + ext.torque_n_m[0]) * self.inv_ix + self.iy_minus_iz_over_ix * q * r + gyro_x;
+        d[RATE + 1] =
+            (u[2] + ext.torque_n_m[1]) * self.inv_iy + self.iz_minus_ix_over_iy * r * p + gyro_y;
+        d[RATE + 2] = (u[3] + ext.torque_n_m[2]) * self.inv_iz + self.ix_minus_iy_over_iz * q * p;
+        for i in 0..4 {
+            d[OMEGA + i] = motor_rate(o[i], omega_cmd[i], self.inv_tau_m);
+        }
+        (d, u[0] * self.inv_mass)
+    }
+
+    /// Eqs. 20-22 from the sines and cosines of (phi, theta, psi), the
+    /// first three of `s` and `c`, and U1 / m.
+    #[inline(always)]
+    fn acceleration(
+        &self,
+        s: &[[f64; L]],
+        c: &[[f64; L]],
+        thrust_acc: Lanes<L>,
+        ext: &External,
+    ) -> [Lanes<L>; 3] {
+        let (s_phi, s_theta, s_psi) = (Lanes(s[0]), Lanes(s[1]), Lanes(s[2]));
+        let (c_phi, c_theta, c_psi) = (Lanes(c[0]), Lanes(c[1]), Lanes(c[2]));
+        [
+            (c_phi * c_psi * s_theta + s_phi * s_psi) * thrust_acc + ext.force_n[0] * self.inv_mass,
+            (c_phi * s_psi * s_theta - s_phi * c_psi) * thrust_acc + ext.force_n[1] * self.inv_mass,
+            c_phi * c_theta * thrust_acc - self.gravity + ext.force_n[2] * self.inv_mass,
+        ]
     }
 }
 

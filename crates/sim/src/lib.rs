@@ -20,25 +20,29 @@ pub mod controller;
 pub mod dynamics;
 pub mod error;
 pub mod integrator;
+pub mod lanes;
 pub mod linearise;
 pub mod mixer;
 pub mod motors;
 pub mod pid;
 pub mod rollout;
 pub mod scenario;
+pub mod trig;
 pub mod validate;
 pub mod vehicle;
 
 pub use axis::Axis;
 pub use controller::{ControlOutput, ControllerSettings, FlightController, Gains};
-pub use dynamics::{External, Plant, STATE_LEN, State, idx, rotation_matrix};
+pub use dynamics::{
+    External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx, rotation_matrix,
+};
 pub use error::Error;
 pub use linearise::{AxisPlant, CLOSED_LOOP_LEN, ClosedLoopState, HoverModel};
 pub use mixer::{Mixer, MixerOutput};
 pub use pid::{Pid, PidGains};
 pub use rollout::{
-    Divergence, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample, Trajectory,
-    TrajectoryRow, run,
+    Divergence, Fast, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample, Stepper,
+    Straightforward, Trajectory, TrajectoryRow, run, run_batch, run_batch_portable, run_batch_with,
 };
 pub use scenario::{
     Case, Draw, MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON, SCENARIO_SCHEMA, Scenario,

@@ -2,6 +2,9 @@
 //! U1c..U4c into rotor speed commands, clamped to the motors' range, and
 //! reports what the clamped speeds deliver so the PID loops can stop winding up.
 
+use std::ops::{Add, Mul, Sub};
+
+use crate::lanes::{self, Lanes, Mask};
 use crate::motors::Rotors;
 use crate::vehicle::Vehicle;
 
@@ -16,15 +19,16 @@ pub struct Mixer {
     w_max: f64,
 }
 
-/// What the mixer commands and what that delivers.
+/// What the mixer commands and what that delivers (`T` is `f64`, or
+/// [`Lanes`] for a batch).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct MixerOutput {
+pub struct MixerOutput<T = f64, M = bool> {
     /// Rotor speed commands Omega_i,cmd [rad/s].
-    pub omega_cmd: [f64; 4],
+    pub omega_cmd: [T; 4],
     /// Generalised forces the clamped commands give back by eqs. 23-26.
-    pub delivered: [f64; 4],
+    pub delivered: [T; 4],
     /// Whether any rotor command was clamped.
-    pub clamped: bool,
+    pub clamped: M,
 }
 
 impl Mixer {
@@ -43,8 +47,11 @@ impl Mixer {
 
     /// Squared rotor speeds of eqs. 27-30 before clamping, for commanded
     /// `u = [U1c, U2c, U3c, U4c]`.
-    #[inline]
-    pub fn unclamped(&self, u: &[f64; 4]) -> [f64; 4] {
+    #[inline(always)]
+    pub fn unclamped<T>(&self, u: &[T; 4]) -> [T; 4]
+    where
+        T: Copy + Add<Output = T> + Sub<Output = T> + Mul<f64, Output = T>,
+    {
         let t = u[0] * self.inv_4b;
         let r = u[1] * self.inv_4bl;
         let p = u[2] * self.inv_4bl;
@@ -55,21 +62,34 @@ impl Mixer {
     /// Mixes, clamps and reports the delivered generalised forces.
     #[inline]
     pub fn mix(&self, u: &[f64; 4]) -> MixerOutput {
+        let out = self.mix_lanes(&u.map(|v| Lanes([v])));
+        MixerOutput {
+            omega_cmd: out.omega_cmd.map(|w| w.0[0]),
+            delivered: out.delivered.map(|d| d.0[0]),
+            clamped: out.clamped[0],
+        }
+    }
+
+    /// [`Mixer::mix`] of each lane.
+    #[inline(always)]
+    pub fn mix_lanes<const L: usize>(&self, u: &[Lanes<L>; 4]) -> MixerOutput<Lanes<L>, Mask<L>> {
         let mut w = self.unclamped(u);
-        let mut clamped = false;
+        let mut clamped = [false; L];
         for wi in &mut w {
             // `clamp` would pass a NaN through; max/min map it to the bounds.
-            let c = wi.max(self.w_min).min(self.w_max);
-            clamped |= c != *wi;
+            let c = wi
+                .max(Lanes::splat(self.w_min))
+                .min(Lanes::splat(self.w_max));
+            clamped = lanes::or(clamped, c.test(*wi, |a, b| a != b));
             *wi = c;
         }
-        let delivered = if clamped {
-            self.rotors.generalised_forces(&w)
-        } else {
-            *u
-        };
+        let forces = self.rotors.generalised_forces(&w);
+        let mut delivered = *u;
+        for g in 0..4 {
+            delivered[g] = Lanes::select(clamped, forces[g], u[g]);
+        }
         MixerOutput {
-            omega_cmd: w.map(f64::sqrt),
+            omega_cmd: [w[0].sqrt(), w[1].sqrt(), w[2].sqrt(), w[3].sqrt()],
             delivered,
             clamped,
         }

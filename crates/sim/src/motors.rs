@@ -2,18 +2,21 @@
 //! (paper eqs. 23-26) and the first-order motor lag (eq. 9 as a lag with time
 //! constant tau_m).
 
+use std::ops::{Add, Mul, Sub};
+
 use crate::vehicle::Vehicle;
 
 /// The rotor geometry and coefficients that turn squared rotor speeds into
 /// the generalised forces U1..U4.
+/// `T` is `f64`, or [`crate::lanes::Lanes`] for a batch of vehicles.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Rotors {
+pub struct Rotors<T = f64> {
     /// Thrust coefficient b [N s^2/rad^2].
-    pub b: f64,
+    pub b: T,
     /// b l [N m s^2/rad^2].
-    pub bl: f64,
+    pub bl: T,
     /// Drag coefficient d [N m s^2/rad^2].
-    pub d: f64,
+    pub d: T,
 }
 
 impl Rotors {
@@ -25,11 +28,17 @@ impl Rotors {
             d: vehicle.drag_coeff,
         }
     }
+}
 
+impl<T: Copy> Rotors<T> {
     /// Eqs. 23-26: `[U1, U2, U3, U4]` (N, N m, N m, N m) from the squared rotor
     /// speeds `w = [Omega_1^2, .., Omega_4^2]`.
-    #[inline]
-    pub fn generalised_forces(&self, w: &[f64; 4]) -> [f64; 4] {
+    #[inline(always)]
+    pub fn generalised_forces<W>(&self, w: &[W; 4]) -> [W; 4]
+    where
+        W: Copy + Add<Output = W> + Sub<Output = W>,
+        T: Mul<W, Output = W>,
+    {
         [
             self.b * (w[0] + w[1] + w[2] + w[3]),
             self.bl * (w[0] - w[1] - w[2] + w[3]),
@@ -40,8 +49,11 @@ impl Rotors {
 }
 
 /// Motor speed rate of the first-order lag, `(Omega_cmd - Omega) / tau_m` [rad/s^2].
-#[inline]
-pub fn motor_rate(omega: f64, omega_cmd: f64, inv_tau_m: f64) -> f64 {
+#[inline(always)]
+pub fn motor_rate<W>(omega: W, omega_cmd: W, inv_tau_m: W) -> W
+where
+    W: Sub<Output = W> + Mul<Output = W>,
+{
     (omega_cmd - omega) * inv_tau_m
 }
 

@@ -5,6 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::lanes::{self, Lanes, and};
 use crate::validate::Problems;
 
 /// Gains of one loop: `u = Kp (b r - y) + Ki int(e) + Kd N s/(s+N) (c r - y)`.
@@ -60,49 +61,42 @@ impl PidGains {
     }
 }
 
-/// One loop's discrete-time state.
+/// One loop's discrete-time state, for each of `L` rollouts flown together
+/// (one, by default).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pid {
-    gains: PidGains,
+pub struct Pid<const L: usize = 1> {
+    kp: Lanes<L>,
+    ki: Lanes<L>,
+    kd: Lanes<L>,
+    b: Lanes<L>,
+    c: Lanes<L>,
+    d_scale: Lanes<L>,
     ts: f64,
-    d_scale: f64,
     anti_windup: bool,
     /// `Ts sum_{j<k} e_j`.
-    integral: f64,
+    integral: Lanes<L>,
     /// Derivative filter state f_{k-1}.
-    filter: f64,
+    filter: Lanes<L>,
 }
 
 /// The output of one sample and the error it was computed from.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PidOutput {
+pub struct PidOutput<T = f64> {
     /// Loop output u_k.
-    pub u: f64,
+    pub u: T,
     /// Error e_k = r_k - y_k.
-    pub error: f64,
+    pub error: T,
 }
 
 impl Pid {
     /// A loop sampled every `ts` seconds, starting from zero states.
     pub fn new(gains: PidGains, ts: f64, anti_windup: bool) -> Self {
-        Self {
-            gains,
-            ts,
-            d_scale: gains.n / (1.0 + gains.n * ts),
-            anti_windup,
-            integral: 0.0,
-            filter: 0.0,
-        }
-    }
-
-    /// The gains.
-    pub fn gains(&self) -> &PidGains {
-        &self.gains
+        Pid::lanes(&[gains], ts, anti_windup)
     }
 
     /// Integrator state `Ts sum e` and derivative filter state f.
     pub fn states(&self) -> (f64, f64) {
-        (self.integral, self.filter)
+        (self.integral.0[0], self.filter.0[0])
     }
 
     /// Computes u_k for reference `r` and measurement `y`, advancing the
@@ -110,12 +104,11 @@ impl Pid {
     /// once the mixer has said whether the output saturated.
     #[inline]
     pub fn output(&mut self, r: f64, y: f64) -> PidOutput {
-        let g = &self.gains;
-        let d = self.d_scale * (g.c * r - y - self.filter);
-        self.filter += self.ts * d;
-        let error = r - y;
-        let u = g.kp * (g.b * r - y) + g.ki * self.integral + g.kd * d;
-        PidOutput { u, error }
+        let out = self.output_lanes(Lanes([r]), Lanes([y]));
+        PidOutput {
+            u: out.u.0[0],
+            error: out.error.0[0],
+        }
     }
 
     /// Advances the integral by `Ts e`, unless anti-windup is on and the
@@ -123,12 +116,55 @@ impl Pid {
     /// direction the error would push further.
     #[inline]
     pub fn advance_integral(&mut self, error: f64, shortfall: f64) {
-        let pushes_further = shortfall != 0.0
-            && (self.gains.ki * error).signum() == shortfall.signum()
-            && self.gains.ki * error != 0.0;
-        if !(self.anti_windup && pushes_further) {
-            self.integral += self.ts * error;
+        self.advance_integral_lanes(Lanes([error]), Lanes([shortfall]));
+    }
+}
+
+impl<const L: usize> Pid<L> {
+    /// One loop per lane, lane i with `gains[i]`, all sampled every `ts` seconds.
+    pub fn lanes(gains: &[PidGains; L], ts: f64, anti_windup: bool) -> Self {
+        let lane = |f: fn(&PidGains) -> f64| Lanes::from_fn(|i| f(&gains[i]));
+        Self {
+            kp: lane(|g| g.kp),
+            ki: lane(|g| g.ki),
+            kd: lane(|g| g.kd),
+            b: lane(|g| g.b),
+            c: lane(|g| g.c),
+            d_scale: Lanes::from_fn(|i| gains[i].n / (1.0 + gains[i].n * ts)),
+            ts,
+            anti_windup,
+            integral: Lanes::splat(0.0),
+            filter: Lanes::splat(0.0),
         }
+    }
+
+    /// [`Pid::output`] of every lane.
+    #[inline(always)]
+    pub fn output_lanes(&mut self, r: Lanes<L>, y: Lanes<L>) -> PidOutput<Lanes<L>> {
+        let d = self.d_scale * (self.c * r - y - self.filter);
+        self.filter += self.ts * d;
+        let error = r - y;
+        let u = self.kp * (self.b * r - y) + self.ki * self.integral + self.kd * d;
+        PidOutput { u, error }
+    }
+
+    /// [`Pid::advance_integral`] of every lane.
+    #[inline(always)]
+    pub fn advance_integral_lanes(&mut self, error: Lanes<L>, shortfall: Lanes<L>) {
+        let push = self.ki * error;
+        // Same nonzero sign; NaN anywhere compares false, as signum's would.
+        let pushes_further = lanes::or(
+            and(
+                push.test(Lanes::splat(0.0), |p, z| p > z),
+                shortfall.test(Lanes::splat(0.0), |s, z| s > z),
+            ),
+            and(
+                push.test(Lanes::splat(0.0), |p, z| p < z),
+                shortfall.test(Lanes::splat(0.0), |s, z| s < z),
+            ),
+        );
+        let held = lanes::and(pushes_further, [self.anti_windup; L]);
+        self.integral = Lanes::select(held, self.integral, self.integral + self.ts * error);
     }
 }
 

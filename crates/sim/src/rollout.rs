@@ -2,7 +2,8 @@
 //! zero-order hold, the plant integrated by RK4. Samples go to an
 //! [`Observer`] (a metric accumulator, a [`Trajectory`] recorder, or both), so
 //! a rollout keeps only what its observer asks for. The step loop allocates
-//! nothing.
+//! nothing. Rollouts that share a case fly in batches, lane by lane in
+//! lock-step ([`run_batch`]), so that the arithmetic vectorises across them.
 
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -10,8 +11,9 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::Axis;
 use crate::controller::{ControlOutput, ControllerSettings, FlightController, Gains};
-use crate::dynamics::{Plant, STATE_LEN, State, idx};
+use crate::dynamics::{External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx};
 use crate::integrator::rk4_step;
+use crate::lanes::Lanes;
 use crate::scenario::{Case, Draw, Scenario, SimSettings};
 use crate::vehicle::Vehicle;
 
@@ -153,34 +155,200 @@ pub struct RolloutReport {
     pub saturated_samples: usize,
 }
 
+/// How a rollout advances its plants by one integrator step.
+pub trait Stepper {
+    /// Advances every lane of `x` by `h` with the rotor commands and
+    /// external loads held; `plants` and `each` are the lanes' plants.
+    fn step<const L: usize>(
+        plants: &PlantLanes<L>,
+        each: &[Plant; L],
+        x: &mut StateLanes<L>,
+        h: f64,
+        omega_cmd: &[Lanes<L>; 4],
+        ext: &External,
+    );
+}
+
+/// The fast step: [`PlantLanes::rk4_step`], all lanes at once.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Fast;
+
+impl Stepper for Fast {
+    #[inline(always)]
+    fn step<const L: usize>(
+        plants: &PlantLanes<L>,
+        _: &[Plant; L],
+        x: &mut StateLanes<L>,
+        h: f64,
+        omega_cmd: &[Lanes<L>; 4],
+        ext: &External,
+    ) {
+        plants.rk4_step(x, h, omega_cmd, ext);
+    }
+}
+
+/// The straightforward step the fast one must match: one lane at a time,
+/// [`rk4_step`] over the whole [`Plant::derivative`] (libm's `sin_cos` at
+/// every stage).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Straightforward;
+
+impl Stepper for Straightforward {
+    fn step<const L: usize>(
+        _: &PlantLanes<L>,
+        each: &[Plant; L],
+        x: &mut StateLanes<L>,
+        h: f64,
+        omega_cmd: &[Lanes<L>; 4],
+        ext: &External,
+    ) {
+        for (l, plant) in each.iter().enumerate() {
+            let mut xl: State = std::array::from_fn(|i| x[i].0[l]);
+            let cmd = omega_cmd.map(|w| w.0[l]);
+            rk4_step(&mut xl, 0.0, h, |_, xi| plant.derivative(xi, &cmd, ext));
+            for i in 0..STATE_LEN {
+                x[i].0[l] = xl[i];
+            }
+        }
+    }
+}
+
 /// Flies `spec`, feeding every sample to `observer`.
 pub fn run(spec: &RolloutSpec<'_>, observer: &mut impl Observer) -> RolloutReport {
-    let sim = &spec.sim;
+    let [report] = run_batch_with::<Fast, 1, _>(&[*spec], &mut [observer]);
+    report
+}
+
+/// Flies `L` rollouts in lock-step, lane i `specs[i]` observed by
+/// `observers[i]`: one structure-of-arrays pass whose arithmetic the
+/// compiler vectorises across the lanes. Lane i's samples and report are
+/// bit for bit those of [`run`] on `specs[i]` alone.
+///
+/// # Panics
+/// If the specs do not share one case, simulation and controller settings,
+/// nominal vehicle and gyroscopic model (they may differ in gains, plant
+/// draw and noise seed).
+pub fn run_batch<const L: usize, O: Observer>(
+    specs: &[RolloutSpec<'_>; L],
+    observers: &mut [O; L],
+) -> [RolloutReport; L] {
+    run_batch_with::<Fast, L, O>(specs, observers)
+}
+
+/// [`run_batch`] with the plants advanced by `S` (benchmarks and tests fly
+/// [`Straightforward`] beside [`Fast`]). On x86-64 CPUs with AVX2 the batch
+/// runs in code compiled for it; the results are the same to the bit,
+/// because the compiler does not fuse or reorder floating-point operations.
+pub fn run_batch_with<S: Stepper, const L: usize, O: Observer>(
+    specs: &[RolloutSpec<'_>; L],
+    observers: &mut [O; L],
+) -> [RolloutReport; L] {
+    #[cfg(target_arch = "x86_64")]
+    if L >= 8 && std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked just above.
+        return unsafe { fly_avx512::<S, L, O>(specs, observers) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { fly_avx2::<S, L, O>(specs, observers) };
+    }
+    fly::<S, L, O>(specs, observers)
+}
+
+/// [`run_batch_with`] compiled for the baseline instruction set only, with
+/// no dispatch: what tests hold the dispatched code to.
+pub fn run_batch_portable<S: Stepper, const L: usize, O: Observer>(
+    specs: &[RolloutSpec<'_>; L],
+    observers: &mut [O; L],
+) -> [RolloutReport; L] {
+    fly::<S, L, O>(specs, observers)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fly_avx2<S: Stepper, const L: usize, O: Observer>(
+    specs: &[RolloutSpec<'_>; L],
+    observers: &mut [O; L],
+) -> [RolloutReport; L] {
+    fly::<S, L, O>(specs, observers)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn fly_avx512<S: Stepper, const L: usize, O: Observer>(
+    specs: &[RolloutSpec<'_>; L],
+    observers: &mut [O; L],
+) -> [RolloutReport; L] {
+    fly::<S, L, O>(specs, observers)
+}
+
+#[inline(always)]
+fn fly<S: Stepper, const L: usize, O: Observer>(
+    specs: &[RolloutSpec<'_>; L],
+    observers: &mut [O; L],
+) -> [RolloutReport; L] {
+    let first = &specs[0];
+    assert!(
+        specs.iter().all(|s| s.case == first.case
+            && s.sim == first.sim
+            && s.controller == first.controller
+            && s.nominal == first.nominal),
+        "the rollouts of a batch share their case, settings and nominal vehicle"
+    );
+    let sim = &first.sim;
+    let case = first.case;
     let ts = sim.control_period_s();
     let h = ts / f64::from(sim.substeps);
-    let periods = sim.periods(spec.case.duration_s);
-    let plant = Plant::new(&spec.plant);
-    let mut controller = FlightController::new(&spec.nominal, &spec.gains, &spec.controller, ts);
+    let periods = sim.periods(case.duration_s);
+    let each: [Plant; L] = std::array::from_fn(|l| Plant::new(&specs[l].plant));
+    let plants = PlantLanes::new(&each);
+    let gains: [Gains; L] = std::array::from_fn(|l| specs[l].gains);
+    let mut controller = FlightController::lanes(&first.nominal, &gains, &first.controller, ts);
 
     // Reference schedule: (first sample, value) per axis; references start at 0.
     let mut schedule = [(usize::MAX, 0.0); 4];
-    for step in &spec.case.steps {
+    for step in &case.steps {
         schedule[step.axis.index()] = (sim.first_sample_at(step.time_s), step.value);
     }
-    let noise_std = spec.case.noise.std_devs();
-    let noisy = spec.case.noise.is_active();
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(spec.noise_seed);
+    let noise_std = case.noise.std_devs();
+    let noisy = case.noise.is_active();
+    let mut rngs: [Xoshiro256PlusPlus; L] =
+        std::array::from_fn(|l| Xoshiro256PlusPlus::seed_from_u64(specs[l].noise_seed));
 
-    let mut x: State = Plant::hover_state(spec.nominal.hover_omega_rad_s());
-    let mut saturated_samples = 0;
+    let hover = Plant::hover_state(first.nominal.hover_omega_rad_s());
+    let mut x: StateLanes<L> = hover.map(Lanes::splat);
+    let mut saturated_samples = [0; L];
+    let mut ended: [Option<RolloutReport>; L] = [None; L];
+    let mut flying = L;
     for k in 0..=periods {
         let t = k as f64 / sim.control_hz;
-        if let Some(reason) = divergence(&x) {
-            return RolloutReport {
-                status: RolloutStatus::Diverged { t_s: t, reason },
-                samples: k,
-                saturated_samples,
-            };
+        // A lane-wise screen first; the reason is worked out only for a lane
+        // that fails it (at most once per rollout).
+        let suspect = suspects(&x);
+        let mut states = [[0.0; STATE_LEN]; L];
+        for (l, state) in states.iter_mut().enumerate() {
+            for i in 0..STATE_LEN {
+                state[i] = x[i].0[l];
+            }
+            if suspect[l]
+                && ended[l].is_none()
+                && let Some(reason) = divergence(state)
+            {
+                ended[l] = Some(RolloutReport {
+                    status: RolloutStatus::Diverged { t_s: t, reason },
+                    samples: k,
+                    saturated_samples: saturated_samples[l],
+                });
+                flying -= 1;
+                // Park the lane at hover so that it costs the others nothing.
+                for i in 0..STATE_LEN {
+                    x[i].0[l] = hover[i];
+                }
+            }
+        }
+        if flying == 0 {
+            break;
         }
         let reference: [f64; 4] = std::array::from_fn(|i| {
             if k >= schedule[i].0 {
@@ -189,39 +357,73 @@ pub fn run(spec: &RolloutSpec<'_>, observer: &mut impl Observer) -> RolloutRepor
                 0.0
             }
         });
-        let mut measured: [f64; 4] = Axis::ALL.map(|a| x[a.state_index()]);
+        let mut measured = [Lanes::splat(0.0); 4];
+        for a in Axis::ALL {
+            measured[a.index()] = x[a.state_index()];
+        }
         if noisy {
-            for (m, s) in measured.iter_mut().zip(noise_std) {
-                let z: f64 = StandardNormal.sample(&mut rng);
-                *m += s * z;
+            for (l, rng) in rngs.iter_mut().enumerate() {
+                for (m, s) in measured.iter_mut().zip(noise_std) {
+                    let z: f64 = StandardNormal.sample(rng);
+                    m.0[l] += s * z;
+                }
             }
         }
-        let control = controller.update(&reference, &measured);
-        saturated_samples += usize::from(control.saturated);
-        observer.observe(&Sample {
-            k,
-            t,
-            state: &x,
-            reference: &reference,
-            control: &control,
-        });
+        let reference_lanes = [0, 1, 2, 3].map(|i| Lanes::splat(reference[i]));
+        let control = controller.update_lanes(&reference_lanes, &measured);
+        for (l, observer) in observers.iter_mut().enumerate() {
+            if ended[l].is_some() {
+                continue;
+            }
+            saturated_samples[l] += usize::from(control.saturated[l]);
+            let lane = |v: &[Lanes<L>; 4]| [v[0].0[l], v[1].0[l], v[2].0[l], v[3].0[l]];
+            observer.observe(&Sample {
+                k,
+                t,
+                state: &states[l],
+                reference: &reference,
+                control: &ControlOutput {
+                    loop_output: lane(&control.loop_output),
+                    commanded: lane(&control.commanded),
+                    omega_cmd: lane(&control.omega_cmd),
+                    saturated: control.saturated[l],
+                },
+            });
+        }
         if k == periods {
             break;
         }
         for j in 0..sim.substeps {
             // Disturbances change only on integrator steps, so RK4 never
             // straddles their edges.
-            let ext = spec.case.external_at(t + f64::from(j) * h);
-            rk4_step(&mut x, t, h, |_, xi| {
-                plant.derivative(xi, &control.omega_cmd, &ext)
-            });
+            let ext = case.external_at(t + f64::from(j) * h);
+            S::step(&plants, &each, &mut x, h, &control.omega_cmd, &ext);
         }
     }
-    RolloutReport {
-        status: RolloutStatus::Completed,
-        samples: periods + 1,
-        saturated_samples,
+    std::array::from_fn(|l| {
+        ended[l].unwrap_or(RolloutReport {
+            status: RolloutStatus::Completed,
+            samples: periods + 1,
+            saturated_samples: saturated_samples[l],
+        })
+    })
+}
+
+/// Lanes that may have diverged: exactly those for which [`divergence`] is
+/// `Some` (NaN fails every comparison, so it lands here too).
+#[inline(always)]
+fn suspects<const L: usize>(x: &StateLanes<L>) -> [bool; L] {
+    let mut ok = [true; L];
+    for (l, ok) in ok.iter_mut().enumerate() {
+        let finite = x.iter().fold(true, |f, xi| f & xi.0[l].is_finite());
+        let (x0, y0, z0) = (x[idx::X].0[l], x[idx::Y].0[l], x[idx::Z].0[l]);
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        *ok = finite
+            && x[idx::PHI].0[l].abs() <= half_pi
+            && x[idx::THETA].0[l].abs() <= half_pi
+            && (x0.powi(2) + y0.powi(2) + z0.powi(2)).sqrt() <= DIVERGED_DISTANCE_M;
     }
+    ok.map(|ok| !ok)
 }
 
 fn divergence(x: &State) -> Option<Divergence> {

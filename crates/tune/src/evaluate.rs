@@ -5,7 +5,7 @@
 
 use quadtune_sim::{
     Axis, Case, Draw, Gains, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample, Scenario,
-    SimSettings, Trajectory, run,
+    SimSettings, Trajectory, run, run_batch,
 };
 use rayon::prelude::*;
 
@@ -116,6 +116,16 @@ pub fn evaluate_case(
         }
         None => run(&spec, &mut observer),
     };
+    scored(case_index, draw, report, &observer, weights)
+}
+
+fn scored(
+    case_index: usize,
+    draw: Draw,
+    report: RolloutReport,
+    observer: &CaseObserver,
+    weights: &CostWeights,
+) -> CaseOutcome {
     let axes = observer
         .finish(report.status)
         .map(|(axis, metrics)| AxisOutcome {
@@ -130,6 +140,58 @@ pub fn evaluate_case(
         report,
         axes,
     }
+}
+
+/// Rollouts flown together in one [`run_batch`]: as many as AVX-512's
+/// registers hold (two AVX2 registers; where neither is available the
+/// batch is flown in SSE2's pairs).
+pub const LANES: usize = 8;
+
+/// One rollout to fly and score.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Job {
+    /// Index of the case in the scenario.
+    pub case_index: usize,
+    /// The gains that fly it.
+    pub gains: Gains,
+    /// Which plant flies.
+    pub draw: Draw,
+}
+
+/// Flies and scores every job, in parallel on rayon's pool: jobs of one case
+/// fly [`LANES`] at a time in lock-step (a shorter last batch flown in 1, 2
+/// or 4 lanes, padded with copies of its last job). Outcomes come back in job order and do not
+/// depend on the batching or the number of threads (a lane is bit for bit
+/// the rollout flown alone).
+pub fn evaluate_jobs(
+    scenario: &Scenario,
+    jobs: &[Job],
+    seed: u64,
+    weights: &CostWeights,
+) -> Vec<CaseOutcome> {
+    let mut order: Vec<usize> = (0..jobs.len()).collect();
+    order.sort_by_key(|&j| jobs[j].case_index);
+    let batches: Vec<&[usize]> = order
+        .chunk_by(|&a, &b| jobs[a].case_index == jobs[b].case_index)
+        .flat_map(|same_case| same_case.chunks(LANES))
+        .collect();
+    let flown: Vec<Vec<(usize, CaseOutcome)>> = batches
+        .par_iter()
+        .map(|batch| match batch.len() {
+            1 => fly_batch::<1>(scenario, jobs, batch, seed, weights),
+            2 => fly_batch::<2>(scenario, jobs, batch, seed, weights),
+            3 | 4 => fly_batch::<4>(scenario, jobs, batch, seed, weights),
+            _ => fly_batch::<LANES>(scenario, jobs, batch, seed, weights),
+        })
+        .collect();
+    let mut outcomes: Vec<Option<CaseOutcome>> = vec![None; jobs.len()];
+    for (j, outcome) in flown.into_iter().flatten() {
+        outcomes[j] = Some(outcome);
+    }
+    outcomes
+        .into_iter()
+        .map(|o| o.expect("every job flies"))
+        .collect()
 }
 
 /// The draws of an evaluation: the nominal plant, or Monte Carlo samples 0..n.
@@ -150,12 +212,49 @@ pub fn evaluate_suite(
     seed: u64,
     weights: &CostWeights,
 ) -> Vec<CaseOutcome> {
-    let jobs: Vec<(usize, Draw)> = cases
+    let jobs: Vec<Job> = cases
         .iter()
-        .flat_map(|&c| draws.iter().map(move |&d| (c, d)))
+        .flat_map(|&case_index| {
+            draws.iter().map(move |&draw| Job {
+                case_index,
+                gains: *gains,
+                draw,
+            })
+        })
         .collect();
-    jobs.par_iter()
-        .map(|&(c, d)| evaluate_case(scenario, c, gains, d, seed, weights, None))
+    evaluate_jobs(scenario, &jobs, seed, weights)
+}
+
+/// Flies the jobs `batch` (at most `L`, all of one case) in one batch of `L`
+/// lanes, padded with copies of the last job.
+fn fly_batch<const L: usize>(
+    scenario: &Scenario,
+    jobs: &[Job],
+    batch: &[usize],
+    seed: u64,
+    weights: &CostWeights,
+) -> Vec<(usize, CaseOutcome)> {
+    let job = |l: usize| &jobs[batch[l.min(batch.len() - 1)]];
+    let specs: [RolloutSpec<'_>; L] = std::array::from_fn(|l| {
+        let j = job(l);
+        RolloutSpec::new(scenario, j.case_index, &j.gains, j.draw, seed)
+    });
+    let mut observers: [CaseObserver; L] =
+        std::array::from_fn(|l| CaseObserver::new(specs[l].case, &specs[l].sim));
+    let reports = run_batch(&specs, &mut observers);
+    batch
+        .iter()
+        .enumerate()
+        .map(|(l, &j)| {
+            let outcome = scored(
+                jobs[j].case_index,
+                jobs[j].draw,
+                reports[l],
+                &observers[l],
+                weights,
+            );
+            (j, outcome)
+        })
         .collect()
 }
 

@@ -16,6 +16,7 @@
 //! ```
 
 pub mod assess;
+pub mod bench;
 pub mod convex;
 pub mod cost;
 pub mod evaluate;

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::assess::LoopModel;
 use crate::cost::CostWeights;
-use crate::evaluate::{AxisOutcome, CaseOutcome, evaluate_case};
+use crate::evaluate::{AxisOutcome, CaseOutcome, Job, evaluate_jobs};
 
 /// How the costs of an axis's rollouts (cases x draws) combine.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -443,11 +443,7 @@ impl AxisObjective {
     /// Scores complete gains (e.g. the seed's) in full, without counting
     /// rollouts against the budget.
     pub fn breakdown_of(&self, gains: &Gains, outside: f64) -> Breakdown {
-        let outcomes: Vec<CaseOutcome> = self
-            .jobs()
-            .par_iter()
-            .map(|&(c, d)| self.fly(gains, c, d))
-            .collect();
+        let outcomes = self.fly(&[*gains]);
         let mut b = self.summarise(gains, outside, &outcomes);
         b.outcomes = outcomes;
         b
@@ -460,15 +456,23 @@ impl AxisObjective {
             .collect()
     }
 
-    fn fly(&self, gains: &Gains, case: usize, draw: Draw) -> CaseOutcome {
-        evaluate_case(
+    /// Every rollout of each of `candidates`, candidate-major.
+    fn fly(&self, candidates: &[Gains]) -> Vec<CaseOutcome> {
+        let jobs: Vec<Job> = candidates
+            .iter()
+            .flat_map(|gains| {
+                self.jobs().into_iter().map(|(case_index, draw)| Job {
+                    case_index,
+                    gains: *gains,
+                    draw,
+                })
+            })
+            .collect();
+        evaluate_jobs(
             &self.scenario,
-            case,
-            gains,
-            draw,
+            &jobs,
             self.draw_seed,
             &self.settings.weights,
-            None,
         )
     }
 
@@ -499,15 +503,9 @@ impl AxisObjective {
     /// parallel map, then each candidate's margins, all in a fixed order.
     pub fn evaluate_batch(&self, us: &[&Vec<f64>]) -> Vec<f64> {
         let candidates: Vec<(Gains, f64)> = us.iter().map(|u| self.candidate(u)).collect();
-        let jobs = self.jobs();
-        let per = jobs.len();
-        let outcomes: Vec<CaseOutcome> = (0..candidates.len() * per)
-            .into_par_iter()
-            .map(|k| {
-                let (c, d) = jobs[k % per];
-                self.fly(&candidates[k / per].0, c, d)
-            })
-            .collect();
+        let per = self.jobs().len();
+        let gains: Vec<Gains> = candidates.iter().map(|c| c.0).collect();
+        let outcomes = self.fly(&gains);
         self.rollouts.fetch_add(outcomes.len(), Ordering::Relaxed);
         candidates
             .par_iter()

@@ -38,6 +38,10 @@ fn a_scored_rollout_allocates_nothing() {
             duration_s: Some(0.5),
             magnitude: 0.1,
         });
+    // The first rollout of a process asks the CPU once which vector
+    // instructions it has (std's feature detection may allocate for that).
+    let warm_up = RolloutSpec::new(&scenario, 0, &scenario.gains, Draw::Nominal, 0);
+    run(&warm_up, &mut ());
     for case in 0..scenario.cases.len() {
         let spec = RolloutSpec::new(&scenario, case, &scenario.gains, Draw::Nominal, 0);
         let mut observer = CaseObserver::new(spec.case, &spec.sim);

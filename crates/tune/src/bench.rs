@@ -1,0 +1,260 @@
+//! Throughput of the hot path, measured the same way by `cargo bench` and
+//! `quadtune bench`: one rollout (the fast step beside the straightforward
+//! one, and batched), batches across threads (parallel efficiency), one
+//! candidate of a Monte Carlo suite, a whole tuning run, and peak memory
+//! against rollout length. Each timing is the fastest of a few repetitions,
+//! which is the least disturbed by whatever else the machine does.
+
+use std::time::{Duration, Instant};
+
+use quadtune_sim::{
+    Draw, Fast, Gains, RolloutSpec, Scenario, Stepper, Straightforward, run_batch_with,
+};
+use rayon::ThreadPoolBuilder;
+use serde::Serialize;
+
+use crate::cost::CostWeights;
+use crate::evaluate::{CaseObserver, Job, LANES, draws, evaluate_jobs};
+
+/// Single-rollout timings of one case, all in one run so they compare.
+#[derive(Debug, Clone, Serialize)]
+pub struct RolloutBench {
+    /// The case flown.
+    pub case: String,
+    /// Control samples per rollout.
+    pub steps: usize,
+    /// Seconds per rollout, straightforward step (libm at every RK4 stage).
+    pub straightforward_s: f64,
+    /// Seconds per rollout, fast step, one rollout at a time.
+    pub fast_s: f64,
+    /// Seconds per rollout, fast step, [`LANES`] rollouts in lock-step.
+    pub batched_s: f64,
+    /// `straightforward_s / fast_s`.
+    pub speedup: f64,
+    /// `straightforward_s / batched_s`.
+    pub batched_speedup: f64,
+    /// Nanoseconds per control step (controller, mixer, motors, RK4 and
+    /// metrics), batched.
+    pub ns_per_step: f64,
+    /// Plant steps per second on one core, batched.
+    pub steps_per_s_per_core: f64,
+}
+
+/// Times case `case_index` of `scenario` flown by `gains`: `reps` blocks of
+/// `n` rollouts of each kind, interleaved, the fastest block of each kind.
+pub fn rollout(
+    scenario: &Scenario,
+    case_index: usize,
+    gains: &Gains,
+    n: usize,
+    reps: usize,
+) -> RolloutBench {
+    let spec = RolloutSpec::new(scenario, case_index, gains, Draw::Nominal, 0);
+    let observe = || CaseObserver::new(spec.case, &spec.sim);
+    let mut best = [f64::INFINITY; 3];
+    for _ in 0..reps.max(1) {
+        best[0] = best[0].min(per_rollout(n, || fly::<Straightforward, 1>(&spec, observe)));
+        best[1] = best[1].min(per_rollout(n, || fly::<Fast, 1>(&spec, observe)));
+        best[2] = best[2].min(
+            per_rollout(n.div_ceil(LANES), || fly::<Fast, LANES>(&spec, observe)) / LANES as f64,
+        );
+    }
+    let steps = spec.sim.periods(spec.case.duration_s) + 1;
+    RolloutBench {
+        case: spec.case.name.clone(),
+        steps,
+        straightforward_s: best[0],
+        fast_s: best[1],
+        batched_s: best[2],
+        speedup: best[0] / best[1],
+        batched_speedup: best[0] / best[2],
+        ns_per_step: best[2] * 1e9 / steps as f64,
+        steps_per_s_per_core: steps as f64 / best[2],
+    }
+}
+
+/// Flies `L` copies of `spec`; returns a sample count so the work is used.
+fn fly<S: Stepper, const L: usize>(
+    spec: &RolloutSpec<'_>,
+    observe: impl Fn() -> CaseObserver,
+) -> usize {
+    let mut observers: [CaseObserver; L] = std::array::from_fn(|_| observe());
+    let reports = run_batch_with::<S, L, _>(&[*spec; L], &mut observers);
+    reports.iter().map(|r| r.samples).sum()
+}
+
+/// Mean seconds per call of `f` over `n` calls.
+fn per_rollout(n: usize, mut f: impl FnMut() -> usize) -> f64 {
+    let n = n.max(1);
+    let start = Instant::now();
+    let mut work = 0;
+    for _ in 0..n {
+        work += f();
+    }
+    std::hint::black_box(work);
+    start.elapsed().as_secs_f64() / n as f64
+}
+
+/// A batch flown on one thread and on `threads`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ParallelBench {
+    /// Rollouts in the batch.
+    pub rollouts: usize,
+    /// Threads of the parallel run.
+    pub threads: usize,
+    /// Wall seconds on one thread.
+    pub one_thread_s: f64,
+    /// Wall seconds on `threads`.
+    pub parallel_s: f64,
+    /// `one_thread_s / parallel_s`.
+    pub speedup: f64,
+    /// `speedup / threads`.
+    pub efficiency: f64,
+    /// Rollouts per second on `threads`.
+    pub rollouts_per_s: f64,
+}
+
+/// Flies `rollouts` jobs (the scenario's cases in turn, its seed gains, the
+/// nominal plant) through [`evaluate_jobs`] on one thread and on `threads`.
+pub fn parallel(
+    scenario: &Scenario,
+    rollouts: usize,
+    threads: usize,
+    reps: usize,
+) -> ParallelBench {
+    let jobs: Vec<Job> = (0..rollouts)
+        .map(|k| Job {
+            case_index: k % scenario.cases.len(),
+            gains: scenario.gains,
+            draw: Draw::Nominal,
+        })
+        .collect();
+    let weights = CostWeights::default();
+    let time_on = |t: usize| {
+        let pool = ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .expect("a thread pool");
+        (0..reps.max(1))
+            .map(|_| {
+                let start = Instant::now();
+                std::hint::black_box(pool.install(|| evaluate_jobs(scenario, &jobs, 0, &weights)));
+                start.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let one = time_on(1);
+    let par = time_on(threads);
+    ParallelBench {
+        rollouts,
+        threads,
+        one_thread_s: one,
+        parallel_s: par,
+        speedup: one / par,
+        efficiency: one / par / threads as f64,
+        rollouts_per_s: rollouts as f64 / par,
+    }
+}
+
+/// One candidate scored on a whole suite: every case on every draw.
+#[derive(Debug, Clone, Serialize)]
+pub struct CandidateBench {
+    /// Rollouts per candidate (cases x draws).
+    pub rollouts: usize,
+    /// Wall seconds per candidate, on the global pool.
+    pub seconds: f64,
+    /// Rollouts per second.
+    pub rollouts_per_s: f64,
+}
+
+/// Scores the scenario's seed gains on all cases x all its Monte Carlo
+/// samples (the nominal plant if it has none).
+pub fn candidate(scenario: &Scenario, reps: usize) -> CandidateBench {
+    let mc = &scenario.monte_carlo;
+    let samples = mc.uncertainty.is_active().then_some(mc.samples);
+    let jobs: Vec<Job> = (0..scenario.cases.len())
+        .flat_map(|case_index| {
+            draws(samples).into_iter().map(move |draw| Job {
+                case_index,
+                gains: scenario.gains,
+                draw,
+            })
+        })
+        .collect();
+    let weights = CostWeights::default();
+    let seed = mc.seed;
+    let seconds = (0..reps.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            std::hint::black_box(evaluate_jobs(scenario, &jobs, seed, &weights));
+            start.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
+    CandidateBench {
+        rollouts: jobs.len(),
+        seconds,
+        rollouts_per_s: jobs.len() as f64 / seconds,
+    }
+}
+
+/// Peak resident memory of one rollout of each length, metrics only.
+#[derive(Debug, Clone, Serialize)]
+pub struct MemoryBench {
+    /// The short rollout's duration [s].
+    pub short_s: f64,
+    /// Peak resident set while it flew [KiB].
+    pub short_peak_kib: u64,
+    /// The long rollout's duration [s].
+    pub long_s: f64,
+    /// Peak resident set while it flew [KiB].
+    pub long_peak_kib: u64,
+}
+
+/// Flies case `case_index` for its own duration and for `long_s`, resetting
+/// the kernel's peak-RSS mark before each (Linux: /proc/self/clear_refs);
+/// `None` where /proc does not offer that.
+pub fn memory(scenario: &Scenario, case_index: usize, long_s: f64) -> Option<MemoryBench> {
+    let mut long = scenario.clone();
+    long.cases[case_index].duration_s = long_s;
+    let peak = |s: &Scenario| -> Option<u64> {
+        std::fs::write("/proc/self/clear_refs", "5").ok()?;
+        let spec = RolloutSpec::new(s, case_index, &s.gains, Draw::Nominal, 0);
+        let mut observer = CaseObserver::new(spec.case, &spec.sim);
+        std::hint::black_box(quadtune_sim::run(&spec, &mut observer));
+        peak_rss_kib()
+    };
+    Some(MemoryBench {
+        short_s: scenario.cases[case_index].duration_s,
+        short_peak_kib: peak(scenario)?,
+        long_s,
+        long_peak_kib: peak(&long)?,
+    })
+}
+
+/// The process's peak resident set since the last reset [KiB] (Linux).
+pub fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// How long a closure took, with its result.
+pub fn timed<T>(f: impl FnOnce() -> T) -> (T, Duration) {
+    let start = Instant::now();
+    let out = f();
+    (out, start.elapsed())
+}
+
+/// The instruction set a batch of [`LANES`] runs in on this CPU.
+pub fn instruction_set() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "x86-64 + AVX-512F";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            return "x86-64 + AVX2";
+        }
+    }
+    std::env::consts::ARCH
+}

@@ -1,0 +1,211 @@
+//! `quadtune bench`: the hot path's throughput on a scenario (the paper suite
+//! by default), printed as a table or as JSON. Progress goes to stderr.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Result, anyhow, bail};
+use quadtune_sim::Axis;
+use quadtune_tune::bench;
+use quadtune_tune::objective::TuningSettings;
+use quadtune_tune::optimize::{Method, Silent};
+use quadtune_tune::session::{self, TuningRequest};
+use serde_json::json;
+
+use crate::inputs;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Scenario file (default: the built-in paper suite).
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// Print the figures as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Rollouts per timing block of the single-rollout figures.
+    #[arg(long, default_value_t = 100, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    rollouts: u64,
+    /// Threads of the parallel figures (default: every core).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
+    threads: Option<u64>,
+    /// Skip the whole tuning run, the longest figure.
+    #[arg(long)]
+    no_optimize: bool,
+}
+
+/// Duration of the long rollout of the memory figure [s].
+const LONG_ROLLOUT_S: f64 = 1000.0;
+
+pub fn run(args: &Args) -> Result<ExitCode> {
+    let loaded = inputs::scenario(args.scenario.as_deref())?;
+    let scenario = &loaded.scenario;
+    let origin = args
+        .scenario
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("scenarios/paper.json"));
+    // The tuning block is read before anything is timed, so that a bad one
+    // fails at once.
+    let settings = TuningSettings::of(scenario, &origin)?;
+    let threads = match args.threads {
+        Some(t) => t as usize,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    if threads < 2 {
+        eprintln!("quadtune: bench: one thread only, so parallel efficiency is 1 by definition");
+    }
+    let n = args.rollouts as usize;
+    let reps = 5;
+
+    note("one rollout: straightforward, fast, and batched");
+    let rollout = bench::rollout(scenario, 0, &scenario.gains, n, reps);
+    note("batches of 64 and 1,024 rollouts on 1 thread and on all");
+    let parallel: Vec<_> = [64, 1024]
+        .into_iter()
+        .map(|k| bench::parallel(scenario, k, threads, 3))
+        .collect();
+    note("one candidate on every case and draw");
+    let candidate = bench::candidate(scenario, 3);
+    note("peak memory of a short and a 1,000 s rollout");
+    let memory = bench::memory(scenario, 0, LONG_ROLLOUT_S);
+    let optimize = if args.no_optimize {
+        None
+    } else {
+        note("optimize --axis all --method pso+nm at the default budget");
+        Some(optimize(scenario, &loaded.source, settings)?)
+    };
+
+    let report = json!({
+        "schema": "quadtune.bench/1",
+        "scenario": scenario.name,
+        "instruction_set": bench::instruction_set(),
+        "threads": threads,
+        "rollout": rollout,
+        "parallel": parallel,
+        "candidate": candidate,
+        "memory": memory,
+        "optimize": optimize,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", table(&report));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn note(what: &str) {
+    eprintln!("quadtune: bench: {what}");
+}
+
+/// The whole default tuning run: wall time, rollouts and the objective sum.
+fn optimize(
+    scenario: &quadtune_sim::Scenario,
+    source: &str,
+    settings: TuningSettings,
+) -> Result<serde_json::Value> {
+    let axes: Vec<Axis> = Axis::ALL
+        .into_iter()
+        .filter(|&a| scenario.cases.iter().any(|c| c.step(a).is_some()))
+        .collect();
+    if axes.is_empty() {
+        bail!("the scenario steps no axis, so there is nothing to tune");
+    }
+    let request = TuningRequest {
+        scenario: Arc::new(scenario.clone()),
+        scenario_source: source.to_string(),
+        axes,
+        seed_gains: scenario.gains,
+        seed_gains_source: "the scenario's seed gains".into(),
+        settings,
+        fixed: Vec::new(),
+        method: Method::SwarmThenNelderMead,
+        seed: 7,
+        budget: None,
+        convex_ms: 1.4,
+        convex_mt: 1.3,
+        convex_mks: None,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let (outcome, took) = bench::timed(|| session::run(&request, Arc::new(Silent), stop));
+    let outcome = outcome.map_err(|e| anyhow!("optimize: {e}"))?;
+    let rollouts: usize = outcome.tunings.iter().map(|t| t.rollouts).sum();
+    let seconds = took.as_secs_f64();
+    Ok(json!({
+        "budget": outcome.budget,
+        "rollouts": rollouts,
+        "seconds": seconds,
+        "rollouts_per_s": rollouts as f64 / seconds,
+        "cost": outcome.scores.iter().map(|s| s.cost).sum::<f64>(),
+    }))
+}
+
+fn table(r: &serde_json::Value) -> String {
+    let f = |p: &str| {
+        r.pointer(p)
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(f64::NAN)
+    };
+    let mut out = format!(
+        "scenario {}, {}, {} threads\n\n",
+        r["scenario"].as_str().unwrap_or("?"),
+        r["instruction_set"].as_str().unwrap_or("?"),
+        r["threads"]
+    );
+    out += &format!(
+        "one rollout ({}, {} steps, metrics only, one core):\n\
+         \x20 straightforward  {:8.3} ms\n\
+         \x20 fast            {:8.3} ms   x{:.2}\n\
+         \x20 fast, {} lanes   {:8.3} ms   x{:.2}   {:.1} ns/step, {:.2e} plant steps/s/core\n\n",
+        r["rollout"]["case"].as_str().unwrap_or("?"),
+        r["rollout"]["steps"],
+        1e3 * f("/rollout/straightforward_s"),
+        1e3 * f("/rollout/fast_s"),
+        f("/rollout/speedup"),
+        quadtune_tune::evaluate::LANES,
+        1e3 * f("/rollout/batched_s"),
+        f("/rollout/batched_speedup"),
+        f("/rollout/ns_per_step"),
+        f("/rollout/steps_per_s_per_core"),
+    );
+    out += "batch     1 thread   all threads   speed-up   efficiency   rollouts/s\n";
+    for p in r["parallel"].as_array().into_iter().flatten() {
+        let g = |k: &str| p[k].as_f64().unwrap_or(f64::NAN);
+        out += &format!(
+            "{:5}   {:8.3} s   {:9.3} s   {:8.2}   {:10.3}   {:10.0}\n",
+            p["rollouts"],
+            g("one_thread_s"),
+            g("parallel_s"),
+            g("speedup"),
+            g("efficiency"),
+            g("rollouts_per_s")
+        );
+    }
+    out += &format!(
+        "\none candidate, every case and draw: {} rollouts in {:.3} s ({:.0} rollouts/s)\n",
+        r["candidate"]["rollouts"],
+        f("/candidate/seconds"),
+        f("/candidate/rollouts_per_s")
+    );
+    if r["memory"].is_object() {
+        out += &format!(
+            "peak memory, metrics only: {} KiB for {} s, {} KiB for {} s\n",
+            r["memory"]["short_peak_kib"],
+            f("/memory/short_s"),
+            r["memory"]["long_peak_kib"],
+            f("/memory/long_s")
+        );
+    }
+    if r["optimize"].is_object() {
+        out += &format!(
+            "optimize --axis all (pso+nm, default budget {}): {:.1} s wall, {} rollouts ({:.0}/s), cost {:.4}\n",
+            r["optimize"]["budget"],
+            f("/optimize/seconds"),
+            r["optimize"]["rollouts"],
+            f("/optimize/rollouts_per_s"),
+            f("/optimize/cost")
+        );
+    }
+    out
+}
