@@ -7,10 +7,9 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Result, anyhow, bail};
-use quadtune_sim::Axis;
 use quadtune_tune::bench;
 use quadtune_tune::objective::TuningSettings;
-use quadtune_tune::optimize::{Method, Silent};
+use quadtune_tune::optimize::Silent;
 use quadtune_tune::session::{self, TuningRequest};
 use serde_json::json;
 
@@ -63,7 +62,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     note("batches of 64 and 1,024 rollouts on 1 thread and on all");
     let parallel: Vec<_> = [64, 1024]
         .into_iter()
-        .map(|k| bench::parallel(scenario, k, threads, 3))
+        .map(|k| bench::parallel(scenario, k, threads, if k < 256 { 10 } else { 3 }))
         .collect();
     note("one candidate on every case and draw");
     let candidate = bench::candidate(scenario, 3);
@@ -105,28 +104,10 @@ fn optimize(
     source: &str,
     settings: TuningSettings,
 ) -> Result<serde_json::Value> {
-    let axes: Vec<Axis> = Axis::ALL
-        .into_iter()
-        .filter(|&a| scenario.cases.iter().any(|c| c.step(a).is_some()))
-        .collect();
-    if axes.is_empty() {
+    let request = TuningRequest::defaults(Arc::new(scenario.clone()), source, settings);
+    if request.axes.is_empty() {
         bail!("the scenario steps no axis, so there is nothing to tune");
     }
-    let request = TuningRequest {
-        scenario: Arc::new(scenario.clone()),
-        scenario_source: source.to_string(),
-        axes,
-        seed_gains: scenario.gains,
-        seed_gains_source: "the scenario's seed gains".into(),
-        settings,
-        fixed: Vec::new(),
-        method: Method::SwarmThenNelderMead,
-        seed: 7,
-        budget: None,
-        convex_ms: 1.4,
-        convex_mt: 1.3,
-        convex_mks: None,
-    };
     let stop = Arc::new(AtomicBool::new(false));
     let (outcome, took) = bench::timed(|| session::run(&request, Arc::new(Silent), stop));
     let outcome = outcome.map_err(|e| anyhow!("optimize: {e}"))?;
@@ -169,12 +150,12 @@ fn table(r: &serde_json::Value) -> String {
         f("/rollout/ns_per_step"),
         f("/rollout/steps_per_s_per_core"),
     );
-    out += "batch     1 thread   all threads   speed-up   efficiency   rollouts/s\n";
+    out += "batch    1 thread   all threads   speed-up   efficiency   rollouts/s\n";
     for p in r["parallel"].as_array().into_iter().flatten() {
         let g = |k: &str| p[k].as_f64().unwrap_or(f64::NAN);
         out += &format!(
             "{:5}   {:8.3} s   {:9.3} s   {:8.2}   {:10.3}   {:10.0}\n",
-            p["rollouts"],
+            p["rollouts"].as_u64().unwrap_or(0),
             g("one_thread_s"),
             g("parallel_s"),
             g("speedup"),

@@ -95,6 +95,36 @@ fn per_rollout(n: usize, mut f: impl FnMut() -> usize) -> f64 {
     start.elapsed().as_secs_f64() / n as f64
 }
 
+/// `rollouts` jobs: the scenario's cases in turn, its seed gains, the
+/// nominal plant.
+pub fn cycling_jobs(scenario: &Scenario, rollouts: usize) -> Vec<Job> {
+    (0..rollouts)
+        .map(|k| Job {
+            case_index: k % scenario.cases.len(),
+            gains: scenario.gains,
+            draw: Draw::Nominal,
+        })
+        .collect()
+}
+
+/// The jobs of one candidate (the seed gains) on the whole suite: every case
+/// on every Monte Carlo draw (the nominal plant if nothing is uncertain),
+/// and the draws' seed.
+pub fn suite_jobs(scenario: &Scenario) -> (Vec<Job>, u64) {
+    let mc = &scenario.monte_carlo;
+    let samples = mc.uncertainty.is_active().then_some(mc.samples);
+    let jobs = (0..scenario.cases.len())
+        .flat_map(|case_index| {
+            draws(samples).into_iter().map(move |draw| Job {
+                case_index,
+                gains: scenario.gains,
+                draw,
+            })
+        })
+        .collect();
+    (jobs, mc.seed)
+}
+
 /// A batch flown on one thread and on `threads`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ParallelBench {
@@ -130,21 +160,27 @@ pub fn parallel(
         })
         .collect();
     let weights = CostWeights::default();
-    let time_on = |t: usize| {
-        let pool = ThreadPoolBuilder::new()
+    let pool = |t: usize| {
+        ThreadPoolBuilder::new()
             .num_threads(t)
             .build()
-            .expect("a thread pool");
-        (0..reps.max(1))
-            .map(|_| {
-                let start = Instant::now();
-                std::hint::black_box(pool.install(|| evaluate_jobs(scenario, &jobs, 0, &weights)));
-                start.elapsed().as_secs_f64()
-            })
-            .fold(f64::INFINITY, f64::min)
+            .expect("a thread pool")
     };
-    let one = time_on(1);
-    let par = time_on(threads);
+    let (single, many) = (pool(1), pool(threads));
+    let time_on = |pool: &rayon::ThreadPool| {
+        let start = Instant::now();
+        std::hint::black_box(pool.install(|| evaluate_jobs(scenario, &jobs, 0, &weights)));
+        start.elapsed().as_secs_f64()
+    };
+    // One untimed run each (the threads start and touch their stacks), then
+    // the two alternate, so that a drift of the machine's speed hits both.
+    time_on(&single);
+    time_on(&many);
+    let (mut one, mut par) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..reps.max(1) {
+        one = one.min(time_on(&single));
+        par = par.min(time_on(&many));
+    }
     ParallelBench {
         rollouts,
         threads,
@@ -170,19 +206,8 @@ pub struct CandidateBench {
 /// Scores the scenario's seed gains on all cases x all its Monte Carlo
 /// samples (the nominal plant if it has none).
 pub fn candidate(scenario: &Scenario, reps: usize) -> CandidateBench {
-    let mc = &scenario.monte_carlo;
-    let samples = mc.uncertainty.is_active().then_some(mc.samples);
-    let jobs: Vec<Job> = (0..scenario.cases.len())
-        .flat_map(|case_index| {
-            draws(samples).into_iter().map(move |draw| Job {
-                case_index,
-                gains: scenario.gains,
-                draw,
-            })
-        })
-        .collect();
+    let (jobs, seed) = suite_jobs(scenario);
     let weights = CostWeights::default();
-    let seed = mc.seed;
     let seconds = (0..reps.max(1))
         .map(|_| {
             let start = Instant::now();

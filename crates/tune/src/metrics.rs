@@ -251,14 +251,17 @@ impl StepAccumulator {
                 }
             }
         }
-        let finite = [itae, iae, ise, effort, cur.t - t0]
-            .iter()
-            .chain(t_lo.as_ref())
-            .chain(t_hi.as_ref())
-            .chain(settle_t.as_ref())
-            .all(|v| v.is_finite())
-            && dev.is_finite()
-            && e.is_finite();
+        // `&`, not `&&`: one branch for all of them.
+        let finite = itae.is_finite()
+            & iae.is_finite()
+            & ise.is_finite()
+            & effort.is_finite()
+            & (cur.t - t0).is_finite()
+            & t_lo.is_none_or(f64::is_finite)
+            & t_hi.is_none_or(f64::is_finite)
+            & settle_t.is_none_or(f64::is_finite)
+            & dev.is_finite()
+            & e.is_finite();
         if !finite {
             return false;
         }

@@ -70,6 +70,30 @@ pub fn convex_grid() -> Vec<f64> {
 const GRID_MARGIN: f64 = 2e-3;
 
 impl TuningRequest {
+    /// `optimize --axis all` with every default (pso+nm, seed 7, the default
+    /// budget), tuning each axis some case of `scenario` steps.
+    pub fn defaults(scenario: Arc<Scenario>, source: &str, settings: TuningSettings) -> Self {
+        let axes = Axis::ALL
+            .into_iter()
+            .filter(|&a| scenario.cases.iter().any(|c| c.step(a).is_some()))
+            .collect();
+        Self {
+            seed_gains: scenario.gains,
+            scenario,
+            scenario_source: source.to_string(),
+            axes,
+            seed_gains_source: "the scenario's seed gains".into(),
+            settings,
+            fixed: Vec::new(),
+            method: Method::SwarmThenNelderMead,
+            seed: 7,
+            budget: None,
+            convex_ms: 1.4,
+            convex_mt: 1.3,
+            convex_mks: None,
+        }
+    }
+
     /// The Monte Carlo draws every candidate flies.
     pub fn draws(&self) -> Vec<Draw> {
         let mc = &self.scenario.monte_carlo;
