@@ -1,7 +1,8 @@
 //! Rollouts scored: a [`CaseObserver`] accumulates the step metrics of every
-//! stepped axis while a case flies (no trajectory kept), and [`evaluate_suite`]
-//! flies cases x Monte Carlo draws in parallel with rayon, in a fixed order so
-//! that the result does not depend on the number of threads.
+//! stepped axis while a case flies (no trajectory kept), and [`evaluate_jobs`]
+//! (under [`evaluate_suite`] and the tuner's objective) flies many rollouts in
+//! lock-step batches of one case, the batches in parallel with rayon; the
+//! result does not depend on the batching or the number of threads.
 
 use quadtune_sim::{
     Axis, Case, Draw, Gains, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample, Scenario,
