@@ -236,9 +236,10 @@ pub fn run_batch<const L: usize, O: Observer>(
 }
 
 /// [`run_batch`] with the plants advanced by `S` (benchmarks and tests fly
-/// [`Straightforward`] beside [`Fast`]). On x86-64 CPUs with AVX2 the batch
-/// runs in code compiled for it; the results are the same to the bit,
-/// because the compiler does not fuse or reorder floating-point operations.
+/// [`Straightforward`] beside [`Fast`]). On x86-64 the batch runs in code
+/// compiled for AVX-512F (8 lanes or more) or AVX2 when the CPU has them
+/// (checked at run time); the results are the same to the bit, because the
+/// compiler neither fuses nor reorders floating-point operations.
 pub fn run_batch_with<S: Stepper, const L: usize, O: Observer>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
