@@ -11,22 +11,13 @@ use std::sync::atomic::AtomicBool;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use quadtune_sim::scenario::ROBUST_SCENARIO_JSON;
-use quadtune_sim::{
-    Draw, Fast, RolloutSpec, Scenario, Stepper, Straightforward, paper_scenario, run_batch_with,
-};
+use quadtune_sim::{Draw, Fast, RolloutSpec, Scenario, Straightforward, paper_scenario};
 use quadtune_tune::bench;
 use quadtune_tune::cost::CostWeights;
-use quadtune_tune::evaluate::{CaseObserver, LANES, evaluate_jobs};
+use quadtune_tune::evaluate::{LANES, evaluate_jobs};
 use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::optimize::Silent;
 use quadtune_tune::session::{self, TuningRequest};
-
-fn fly<S: Stepper, const L: usize>(spec: &RolloutSpec<'_>) -> usize {
-    let mut observers: [CaseObserver; L] =
-        std::array::from_fn(|_| CaseObserver::new(spec.case, &spec.sim));
-    let reports = run_batch_with::<S, L, _>(&[*spec; L], &mut observers);
-    reports.iter().map(|r| r.samples).sum()
-}
 
 fn rollout(c: &mut Criterion) {
     let scenario = paper_scenario();
@@ -35,12 +26,14 @@ fn rollout(c: &mut Criterion) {
     let mut g = c.benchmark_group("rollout");
     g.throughput(Throughput::Elements(steps));
     g.bench_function("straightforward", |b| {
-        b.iter(|| fly::<Straightforward, 1>(&spec))
+        b.iter(|| bench::fly::<Straightforward, 1>(&spec))
     });
-    g.bench_function("fast", |b| b.iter(|| fly::<Fast, 1>(&spec)));
+    g.bench_function("fast", |b| b.iter(|| bench::fly::<Fast, 1>(&spec)));
     // Throughput counts the steps of all lanes.
     g.throughput(Throughput::Elements(steps * LANES as u64));
-    g.bench_function("fast_batched", |b| b.iter(|| fly::<Fast, LANES>(&spec)));
+    g.bench_function("fast_batched", |b| {
+        b.iter(|| bench::fly::<Fast, LANES>(&spec))
+    });
     g.finish();
 }
 

@@ -50,14 +50,12 @@ pub fn rollout(
     reps: usize,
 ) -> RolloutBench {
     let spec = RolloutSpec::new(scenario, case_index, gains, Draw::Nominal, 0);
-    let observe = || CaseObserver::new(spec.case, &spec.sim);
     let mut best = [f64::INFINITY; 3];
     for _ in 0..reps.max(1) {
-        best[0] = best[0].min(per_rollout(n, || fly::<Straightforward, 1>(&spec, observe)));
-        best[1] = best[1].min(per_rollout(n, || fly::<Fast, 1>(&spec, observe)));
-        best[2] = best[2].min(
-            per_rollout(n.div_ceil(LANES), || fly::<Fast, LANES>(&spec, observe)) / LANES as f64,
-        );
+        best[0] = best[0].min(per_rollout(n, || fly::<Straightforward, 1>(&spec)));
+        best[1] = best[1].min(per_rollout(n, || fly::<Fast, 1>(&spec)));
+        best[2] = best[2]
+            .min(per_rollout(n.div_ceil(LANES), || fly::<Fast, LANES>(&spec)) / LANES as f64);
     }
     let steps = spec.sim.periods(spec.case.duration_s) + 1;
     RolloutBench {
@@ -73,12 +71,11 @@ pub fn rollout(
     }
 }
 
-/// Flies `L` copies of `spec`; returns a sample count so the work is used.
-fn fly<S: Stepper, const L: usize>(
-    spec: &RolloutSpec<'_>,
-    observe: impl Fn() -> CaseObserver,
-) -> usize {
-    let mut observers: [CaseObserver; L] = std::array::from_fn(|_| observe());
+/// Flies `L` copies of `spec` in one batch stepped by `S`, scored by the
+/// metric observer; returns the samples flown, so that the work is used.
+pub fn fly<S: Stepper, const L: usize>(spec: &RolloutSpec<'_>) -> usize {
+    let mut observers: [CaseObserver; L] =
+        std::array::from_fn(|_| CaseObserver::new(spec.case, &spec.sim));
     let reports = run_batch_with::<S, L, _>(&[*spec; L], &mut observers);
     reports.iter().map(|r| r.samples).sum()
 }

@@ -458,10 +458,11 @@ impl AxisObjective {
 
     /// Every rollout of each of `candidates`, candidate-major.
     fn fly(&self, candidates: &[Gains]) -> Vec<CaseOutcome> {
+        let each = self.jobs();
         let jobs: Vec<Job> = candidates
             .iter()
             .flat_map(|gains| {
-                self.jobs().into_iter().map(|(case_index, draw)| Job {
+                each.iter().map(|&(case_index, draw)| Job {
                     case_index,
                     gains: *gains,
                     draw,
