@@ -3,6 +3,7 @@
 //! envelope, and an optimiser's convergence. Each returns the SVG text, so a
 //! caller writes it atomically; the same inputs give the same bytes.
 
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use quadtune_sim::{Axis, Trajectory, Vehicle, idx};
@@ -49,6 +50,26 @@ fn linear_chart(
         &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
     ) -> Result<()>,
 ) -> Result<String> {
+    chart(title, x, y.0..y.1, labels, Some(legend), body)
+}
+
+/// The frame every picture shares, with a linear x axis and any y axis
+/// (linear or log): title, mesh and axis labels, then `body`'s series, then
+/// the legend at `legend` if there is one; returns the SVG.
+fn chart<Y>(
+    title: &str,
+    x: (f64, f64),
+    y: Y,
+    labels: (&str, &str),
+    legend: Option<SeriesLabelPosition>,
+    body: impl FnOnce(
+        &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<RangedCoordf64, Y::CoordDescType>>,
+    ) -> Result<()>,
+) -> Result<String>
+where
+    Y: AsRangedCoord<Value = f64>,
+    Y::CoordDescType: ValueFormatter<f64>,
+{
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
@@ -58,7 +79,7 @@ fn linear_chart(
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(70)
-            .build_cartesian_2d(x.0..x.1, y.0..y.1)
+            .build_cartesian_2d(x.0..x.1, y)
             .map_err(err)?;
         chart
             .configure_mesh()
@@ -67,13 +88,15 @@ fn linear_chart(
             .draw()
             .map_err(err)?;
         body(&mut chart)?;
-        chart
-            .configure_series_labels()
-            .position(legend)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        if let Some(position) = legend {
+            chart
+                .configure_series_labels()
+                .position(position)
+                .background_style(WHITE.mix(0.9))
+                .border_style(BLACK)
+                .draw()
+                .map_err(err)?;
+        }
         root.present().map_err(err)?;
     }
     Ok(svg)
@@ -283,27 +306,17 @@ pub fn convergence(title: &str, log: &[(f64, f64)]) -> Result<String> {
     } else {
         (0.1, 10.0)
     };
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..x_end, (lo..hi).log_scale())
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("rollouts")
-            .y_desc("best objective")
-            .draw()
-            .map_err(err)?;
-        chart
-            .draw_series(LineSeries::new(positive, COLOURS[1].stroke_width(2)))
-            .map_err(err)?;
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
+    chart(
+        title,
+        (0.0, x_end),
+        (lo..hi).log_scale(),
+        ("rollouts", "best objective"),
+        None,
+        |chart| {
+            chart
+                .draw_series(LineSeries::new(positive, COLOURS[1].stroke_width(2)))
+                .map_err(err)?;
+            Ok(())
+        },
+    )
 }
