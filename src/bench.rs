@@ -1,5 +1,6 @@
-//! `quadtune bench`: the hot path's throughput on a scenario (the paper suite
-//! by default), printed as a table or as JSON. Progress goes to stderr.
+//! `quadtune bench`: the hot path's throughput on a scenario (the flight
+//! suite, `optimize`'s default, unless named), printed as a table or as
+//! JSON. Progress goes to stderr.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -17,7 +18,7 @@ use crate::inputs;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Scenario file (default: the built-in paper suite).
+    /// Scenario file (default: the built-in flight suite, scenarios/flight.json).
     #[arg(long, value_name = "FILE")]
     scenario: Option<PathBuf>,
     /// Print the figures as JSON on stdout.
@@ -38,12 +39,12 @@ pub struct Args {
 const LONG_ROLLOUT_S: f64 = 1000.0;
 
 pub fn run(args: &Args) -> Result<ExitCode> {
-    let loaded = inputs::scenario(args.scenario.as_deref())?;
+    let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
     let scenario = &loaded.scenario;
     let origin = args
         .scenario
         .clone()
-        .unwrap_or_else(|| PathBuf::from("scenarios/paper.json"));
+        .unwrap_or_else(|| PathBuf::from("scenarios/flight.json"));
     // The tuning block is read before anything is timed, so that a bad one
     // fails at once.
     let settings = TuningSettings::of(scenario, &origin)?;
@@ -106,7 +107,7 @@ fn optimize(
 ) -> Result<serde_json::Value> {
     let request = TuningRequest::defaults(Arc::new(scenario.clone()), source, settings);
     if request.axes.is_empty() {
-        bail!("the scenario steps no axis, so there is nothing to tune");
+        bail!("the scenario steps or regulates no axis, so there is nothing to tune");
     }
     let stop = Arc::new(AtomicBool::new(false));
     let (outcome, took) = bench::timed(|| session::run(&request, Arc::new(Silent), stop));

@@ -1,10 +1,12 @@
-//! Loading what a command reads: the scenario (a file, or the built-in paper
-//! suite) and the gains (a gain file, or the scenario's seed gains).
+//! Loading what a command reads: the scenario (a file, or a built-in suite:
+//! the paper's for `simulate`, `assess` and `bench`, the flight suite for
+//! `optimize` and `front`) and the gains (a gain file, or the scenario's
+//! seed gains).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
-use quadtune_sim::{Gains, Scenario, paper_scenario};
+use quadtune_sim::{Gains, Scenario, flight_scenario, paper_scenario};
 use quadtune_tune::gains::GainFile;
 
 /// A scenario and where it came from.
@@ -15,16 +17,55 @@ pub struct LoadedScenario {
     pub source: String,
 }
 
+/// A suite compiled into the binary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BuiltIn {
+    /// `scenarios/paper.json`: the paper's experiment.
+    Paper,
+    /// `scenarios/flight.json`: the flight objective of spec 4d.
+    Flight,
+}
+
+impl BuiltIn {
+    /// The suite.
+    pub fn scenario(self) -> Scenario {
+        match self {
+            BuiltIn::Paper => paper_scenario(),
+            BuiltIn::Flight => flight_scenario(),
+        }
+    }
+
+    /// How provenance names it.
+    pub fn source(self) -> &'static str {
+        match self {
+            BuiltIn::Paper => "built-in paper suite",
+            BuiltIn::Flight => "built-in flight suite",
+        }
+    }
+
+    /// The built-in suite a provenance string names, if any.
+    pub fn named(source: &str) -> Option<BuiltIn> {
+        [BuiltIn::Paper, BuiltIn::Flight]
+            .into_iter()
+            .find(|b| b.source() == source)
+    }
+}
+
 /// The scenario at `path`, or the built-in paper suite.
 pub fn scenario(path: Option<&Path>) -> Result<LoadedScenario> {
+    scenario_or(path, BuiltIn::Paper)
+}
+
+/// The scenario at `path`, or the built-in suite `default`.
+pub fn scenario_or(path: Option<&Path>, default: BuiltIn) -> Result<LoadedScenario> {
     Ok(match path {
         Some(p) => LoadedScenario {
             scenario: Scenario::from_file(p)?,
             source: p.display().to_string(),
         },
         None => LoadedScenario {
-            scenario: paper_scenario(),
-            source: "built-in paper suite".to_string(),
+            scenario: default.scenario(),
+            source: default.source().to_string(),
         },
     })
 }

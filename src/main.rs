@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod assess;
 mod bench;
+mod front;
 mod inputs;
 mod optimize;
 mod output;
@@ -31,6 +32,8 @@ enum Command {
     Simulate(simulate::Args),
     /// Tune loops and write a gain file (Ctrl-C stops and keeps the best so far).
     Optimize(optimize::Args),
+    /// Tune each axis under a series of Ms limits: the robustness/performance front (JSON and SVG).
+    Front(front::Args),
     /// Re-score every gain file of a directory against the paper gains: REPORT.md and plots (--check: CI gate).
     Report(report::ReportArgs),
     /// Two gain files side by side on one suite.
@@ -68,6 +71,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run_report(&args),
         Command::Compare(args) => report::run_compare(&args),
         Command::Optimize(args) => optimize::run(&args, interrupt_flag()),
+        Command::Front(args) => front::run(&args, interrupt_flag()),
     };
     match result {
         Ok(code) => code,

@@ -35,7 +35,7 @@ pub struct Args {
     /// Convex design: the |C S| limit (default: each axis's actuator range / 0.01).
     #[arg(long, value_name = "X")]
     mks: Option<f64>,
-    /// Scenario file (default: the built-in paper suite).
+    /// Scenario file (default: the built-in flight suite, scenarios/flight.json).
     #[arg(long, value_name = "FILE")]
     scenario: Option<PathBuf>,
     /// Seed of the search's random numbers.
@@ -59,6 +59,11 @@ pub struct Args {
     /// How cases and draws combine: mean, worst or cvar:LEVEL.
     #[arg(long, value_name = "AGG")]
     aggregate: Option<String>,
+    /// The draws a suite without Monte Carlo draws is tuned on: FRACTION:DRAWS
+    /// (+/- FRACTION on m, Ix, Iy, Iz, b, d, tau_m; DRAWS with the nominal
+    /// first) or off (default: the scenario's, else 0.05:8).
+    #[arg(long, value_name = "F:N|off")]
+    neighbourhood: Option<String>,
     /// Hold parameters fixed, e.g. b=1,c=1 (names kp, ki, kd, b, c).
     #[arg(long, value_name = "P=V,...")]
     fix: Option<String>,
@@ -70,7 +75,7 @@ pub struct Args {
     seed_gains: Option<PathBuf>,
 }
 
-fn parse_axes(s: &str) -> Result<Vec<Axis>> {
+pub fn parse_axes(s: &str) -> Result<Vec<Axis>> {
     if s == "all" {
         return Ok(Axis::ALL.to_vec());
     }
@@ -130,6 +135,12 @@ fn settings(args: &Args, mut s: TuningSettings) -> Result<TuningSettings> {
         }
         s.min_phase_margin_deg = Some(pm);
     }
+    if let Some(n) = &args.neighbourhood {
+        s.neighbourhood = match n.as_str() {
+            "off" => None,
+            v => Some(v.parse().map_err(|e| anyhow!("--neighbourhood: {e}"))?),
+        };
+    }
     if let Some(a) = &args.aggregate {
         s.aggregate = a
             .parse::<Aggregate>()
@@ -177,19 +188,19 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
     {
         bail!("--mks: expected a number > 0, got {mks}");
     }
-    let loaded = inputs::scenario(args.scenario.as_deref())?;
+    let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
     let origin = args
         .scenario
         .clone()
-        .unwrap_or_else(|| "scenarios/paper.json".into());
+        .unwrap_or_else(|| "scenarios/flight.json".into());
     let scenario_settings = TuningSettings::of(&loaded.scenario, &origin)?;
     let settings = settings(args, scenario_settings)?;
     let (seed_gains, seed_gains_source) =
         inputs::gains(args.seed_gains.as_ref(), &loaded.scenario)?;
     for &axis in &axes {
-        if !loaded.scenario.cases.iter().any(|c| c.step(axis).is_some()) {
+        if session::measured_cases(&loaded.scenario, axis).is_empty() {
             bail!(
-                "--axis: no case of scenario {:?} steps {axis}, so there is nothing to tune it on",
+                "--axis: no case of scenario {:?} steps or regulates {axis}, so there is nothing to tune it on",
                 loaded.scenario.name
             );
         }
@@ -248,7 +259,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
                 &stem,
                 &request.scenario,
                 &request.settings,
-                &request.seed_gains,
+                &request.scenario.gains,
                 &outcome.gains,
                 axis,
                 log,
@@ -286,34 +297,38 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
         o.budget,
     );
     s += &format!(
-        "{:<9} {:<6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>8}   gains kp / ki / kd, b, c\n",
-        "axis", "", "rise_s", "os_%", "settle_s", "itae", "cost", "ms", "pm_deg", "ratio"
+        "{:<9} {:<6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>8}   gains kp / ki / kd, b, c\n",
+        "axis", "", "J_step", "J_reg", "cost", "penalty", "ms", "pm_deg", "ratio"
+    );
+    s += &format!(
+        "(J_step, J_reg: the nominal vehicle; cost: J_step + J_reg over {} draws, penalties beside it; ms, pm_deg: worst over the draws)\n",
+        o.tuning_draws
     );
     let num = |v: Option<f64>| v.map_or(format!("{:>8}", "-"), |x| format!("{x:>8.4}"));
-    for (t, p) in o.scores.iter().zip(&o.seed_scores) {
+    let paper = request.scenario.gains;
+    let seed = o.seed_scores.as_deref();
+    for (i, (t, p)) in o.scores.iter().zip(&o.paper_scores).enumerate() {
         if !request.axes.contains(&t.axis) {
             continue;
         }
-        for (label, sc, g) in [
-            ("paper", p, request.seed_gains.axis(t.axis)),
-            ("tuned", t, o.gains.axis(t.axis)),
-        ] {
-            let m = |f: fn(&quadtune_tune::metrics::StepMetrics) -> Option<f64>| {
-                sc.metrics.as_ref().and_then(f)
-            };
+        let mut rows = vec![("paper", p, paper.axis(t.axis))];
+        if let Some(seed) = seed {
+            rows.push(("seed", &seed[i], request.seed_gains.axis(t.axis)));
+        }
+        rows.push(("tuned", t, o.gains.axis(t.axis)));
+        for (label, sc, g) in rows {
             let ratio = if label == "tuned" {
                 format!("{:>8.3}", t.cost / p.cost)
             } else {
                 format!("{:>8}", "")
             };
             s += &format!(
-                "{:<9} {label:<6} {} {} {} {} {:>8.4} {:>8.3} {} {ratio}   {:.4} / {:.4} / {:.4}, {:.3}, {:.3}\n",
+                "{:<9} {label:<6} {} {} {:>8.4} {:>8.4} {:>8.3} {} {ratio}   {:.4} / {:.4} / {:.4}, {:.3}, {:.3}\n",
                 t.axis.name(),
-                num(m(|x| x.rise_time_s.ok())),
-                num(m(|x| x.overshoot_pct.ok())),
-                num(m(|x| x.settling_time_s.ok())),
-                num(m(|x| x.itae.ok())),
+                num(sc.step.as_ref().map(|r| r.nominal.cost)),
+                num(sc.regulation.as_ref().map(|r| r.nominal.cost)),
                 sc.cost,
+                sc.penalty,
                 sc.ms,
                 sc.phase_margin_deg
                     .map_or(format!("{:>7}", "-"), |x| format!("{x:>7.2}")),

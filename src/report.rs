@@ -7,10 +7,12 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{Context, Result, anyhow, bail};
-use quadtune_sim::{Axis, Gains, Scenario, paper_scenario};
+use quadtune_sim::{Axis, Gains, Scenario};
+use quadtune_tune::front::{FRONT_SCHEMA, Front};
 use quadtune_tune::gains::{GAINS_SCHEMA, GainFile};
 use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::report::{self, Comparison};
+use quadtune_tune::session::TuningRequest;
 use serde_json::Value;
 
 use crate::output;
@@ -19,8 +21,10 @@ use crate::output;
 #[derive(Debug, clap::Args)]
 pub struct ReportArgs {
     /// Recompute every file's claims and fail (exit 1) when one is off, a tuned
-    /// cost is not below the paper's, the gains are unstable, or REPORT.md is
-    /// stale; writes nothing.
+    /// cost (penalties left out) is not below the paper's, an Ms limit breaks
+    /// on some draw, a cost rises over 15 % on a plant a few percent off, the
+    /// gains are unstable, a front fails to dominate the paper gains at their
+    /// own Ms, or REPORT.md is stale; writes nothing.
     #[arg(long)]
     check: bool,
     /// The directory of gain files; REPORT.md and plots/ are written there.
@@ -71,11 +75,12 @@ fn scenario_of(file: &Loaded) -> Result<(Arc<Scenario>, PathBuf)> {
         .pointer("/provenance/scenario")
         .and_then(Value::as_str)
         .unwrap_or("built-in paper suite");
-    if named.starts_with("built-in") {
-        return Ok((
-            Arc::new(paper_scenario()),
-            PathBuf::from("scenarios/paper.json"),
-        ));
+    if let Some(built_in) = crate::inputs::BuiltIn::named(named) {
+        let path = match built_in {
+            crate::inputs::BuiltIn::Paper => "scenarios/paper.json",
+            crate::inputs::BuiltIn::Flight => "scenarios/flight.json",
+        };
+        return Ok((Arc::new(built_in.scenario()), PathBuf::from(path)));
     }
     let as_written = PathBuf::from(named);
     let beside = file
@@ -132,15 +137,48 @@ fn write_pictures(
     Ok(names)
 }
 
-pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
-    let dir = &args.dir;
+/// What a JSON file of the results directory is.
+enum ResultFile {
+    Gains(Box<Loaded>),
+    Front(PathBuf, Value),
+}
+
+/// Reads the gain and front files of `dir`, in name order; any other JSON
+/// is named on stderr and skipped.
+fn result_files(dir: &Path) -> Result<Vec<ResultFile>> {
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("{}: cannot read the directory", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "json"))
         .collect();
     paths.sort();
-    if paths.is_empty() {
+    let mut files = Vec::new();
+    for path in paths {
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
+        let doc: Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+        match doc.get("schema").and_then(Value::as_str) {
+            Some(GAINS_SCHEMA) => files.push(ResultFile::Gains(Box::new(load(&path)?))),
+            Some(FRONT_SCHEMA) => files.push(ResultFile::Front(path, doc)),
+            other => eprintln!(
+                "quadtune: skipping {}: not a gain or front file (schema {})",
+                path.display(),
+                other.map_or("missing".to_string(), |s| format!("{s:?}"))
+            ),
+        }
+    }
+    Ok(files)
+}
+
+/// Largest rise of a tuned axis's nominal cost on a plant a few percent off
+/// the model that `report --check` accepts (issue: claims must survive it).
+const PERTURBATION_TOLERANCE: f64 = 0.15;
+
+pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
+    let dir = &args.dir;
+    let files = result_files(dir)?;
+    if files.is_empty() {
         bail!("{}: no gain files (*.json) to report on", dir.display());
     }
     let plots = dir.join("plots");
@@ -151,65 +189,42 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
     let mut md = String::from(
         "# quadtune: tuned gains against the paper's\n\n\
          Every gain file in this directory, re-simulated on the suite it names and scored with the \
-         objective it records, beside the suite's seed gains (the paper's Table 2). Regenerate with \
-         `quadtune report`; `quadtune report --check` fails when a file's claims are off. `cost` is \
-         spec 4b's step cost, `objective` adds the robustness penalties the tuner minimised \
-         (100 (Ms/2 - 1) beyond Ms 2), and `ratio` is tuned cost / paper cost.\n",
+         objective it records, beside the suite's `gains` (the paper's Table 2) on the same cases and \
+         draws. Regenerate with `quadtune report`; `quadtune report --check` fails when a file's \
+         claims are off. `cost` is the tuning objective without penalties (spec 4d: J_step + J_reg, \
+         the mean over the draws; a suite without draws of its own is tuned on the +/-5 % \
+         neighbourhood, and its per-case figures stay nominal); the penalties (Ms beyond its limit, \
+         overshoot beyond its limit) stand beside it, never in a comparison; `ratio` is tuned cost / \
+         paper cost.\n",
     );
-    let mut failures = Vec::new();
-    for path in &paths {
-        let file = load(path)?;
-        if file.doc.get("schema").and_then(Value::as_str) != Some(GAINS_SCHEMA) {
-            continue;
+    md += "\n## Every gain file on the paper's steps and the flight gusts\n\n\
+           Nominal vehicle: J_step on `scenarios/paper.json` (spec 4b), J_reg on the gust cases of \
+           `scenarios/flight.json` (spec 4c). Gains tuned on steps alone are seen here failing gusts.\n\n\
+           | gains | roll J_step | roll J_reg | pitch J_step | pitch J_reg | yaw J_step | yaw J_reg | altitude J_step | altitude J_reg |\n\
+           |---|---|---|---|---|---|---|---|---|\n";
+    let row = |label: &str, g: &Gains| {
+        let cells: Vec<String> = report::steps_and_gusts(g)
+            .into_iter()
+            .flat_map(|(_, a, b)| [a, b])
+            .map(|v| v.map_or("-".into(), |x| format!("{x:.4}")))
+            .collect();
+        format!("| {label} | {} |\n", cells.join(" | "))
+    };
+    md += &row("paper (Table 2)", &Gains::PAPER);
+    for f in &files {
+        if let ResultFile::Gains(file) = f {
+            md += &row(&file_name(&file.path), &file.gains.axes);
         }
-        let (scenario, _) = scenario_of(&file)?;
-        let settings = settings_of(&file)?;
-        let c: Comparison = report::compare(
-            &scenario,
-            settings,
-            &scenario.gains,
-            &file.gains.axes,
-            &file.gains.tuned,
-        );
-        failures.extend(report::check(path, &file.doc, &c));
-        let name = path
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-        let stem = path
-            .file_stem()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-        md += &format!(
-            "\n## {name}\n\nSuite `{}`; {}; joint gains {} at hover.\n\n{}",
-            scenario.name,
-            report::provenance_line(&file.doc),
-            if c.stable { "stable" } else { "UNSTABLE" },
-            report::table(&c, "paper", "tuned")
-        );
-        let pics = write_pictures(
-            &plots,
-            &stem,
-            &scenario,
-            &settings,
-            &scenario.gains,
-            &file.gains.axes,
-            &file.gains.tuned,
-            Some(&file.doc),
-            !args.check,
-        )?;
-        md += "\nPictures:\n\n";
-        for (axis, names) in pics {
-            let links: Vec<String> = names
-                .iter()
-                .map(|n| {
-                    let label = n
-                        .to_string_lossy()
-                        .trim_start_matches(&format!("{stem}-{axis}-"))
-                        .trim_end_matches(".svg")
-                        .to_string();
-                    format!("[{label}](plots/{})", n.display())
-                })
-                .collect();
-            md += &format!("- {axis}: {}\n", links.join(" · "));
+    }
+    let mut failures = Vec::new();
+    for f in &files {
+        match f {
+            ResultFile::Gains(file) => {
+                md += &gains_section(file, &plots, args.check, &mut failures)?;
+            }
+            ResultFile::Front(path, doc) => {
+                md += &front_section(path, doc, &plots, args.check, &mut failures)?;
+            }
         }
     }
     print!("{md}");
@@ -230,8 +245,8 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
             return Ok(ExitCode::from(1));
         }
         eprintln!(
-            "quadtune: check passed: {} gain files, every claim recomputed",
-            paths.len()
+            "quadtune: check passed: {} result files, every claim recomputed",
+            files.len()
         );
     } else {
         output::write_atomically(&report_path, |w| w.write_all(md.as_bytes()))?;
@@ -240,6 +255,142 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+}
+
+/// A gain file's section of REPORT.md: the comparison on its suite, the
+/// perturbation check, the pictures; its check failures go to `failures`.
+fn gains_section(
+    file: &Loaded,
+    plots: &Path,
+    check: bool,
+    failures: &mut Vec<String>,
+) -> Result<String> {
+    let path = &file.path;
+    let (scenario, _) = scenario_of(file)?;
+    let settings = settings_of(file)?;
+    let c: Comparison = report::compare(
+        &scenario,
+        settings,
+        &scenario.gains,
+        &file.gains.axes,
+        &file.gains.tuned,
+    );
+    failures.extend(report::check(path, &file.doc, &c));
+    let name = file_name(path);
+    let stem = path
+        .file_stem()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let mut md = format!(
+        "\n## {name}\n\nSuite `{}`; {}; joint gains {} at hover.\n\n{}",
+        scenario.name,
+        report::provenance_line(&file.doc),
+        if c.stable { "stable" } else { "UNSTABLE" },
+        report::table(&c, "paper", "tuned")
+    );
+    let perturbed =
+        report::perturbation_check(&scenario, &settings, &file.gains.axes, &file.gains.tuned);
+    md += &format!(
+        "\nOn plants a few percent off the model, one parameter at a time (none of them a draw \
+         the tuner flew), nominal case costs of the tuned axes:\n\n{}",
+        report::perturbation_table(&perturbed)
+    );
+    for r in &perturbed {
+        if r.change() > PERTURBATION_TOLERANCE {
+            failures.push(format!(
+                "{}: {}: its {:?} cost rises {:.1} % (from {:.4} to {:.4}) on the plant {}, more than {:.0} %",
+                path.display(),
+                r.axis,
+                r.response,
+                100.0 * r.change(),
+                r.nominal,
+                r.worst,
+                r.worst_plant,
+                100.0 * PERTURBATION_TOLERANCE
+            ));
+        }
+    }
+    let pics = write_pictures(
+        plots,
+        &stem,
+        &scenario,
+        &settings,
+        &scenario.gains,
+        &file.gains.axes,
+        &file.gains.tuned,
+        Some(&file.doc),
+        !check,
+    )?;
+    md += "\nPictures:\n\n";
+    for (axis, names) in pics {
+        let links: Vec<String> = names
+            .iter()
+            .map(|n| {
+                let label = n
+                    .to_string_lossy()
+                    .trim_start_matches(&format!("{stem}-{axis}-"))
+                    .trim_end_matches(".svg")
+                    .to_string();
+                format!("[{label}](plots/{})", n.display())
+            })
+            .collect();
+        md += &format!("- {axis}: {}\n", links.join(" · "));
+    }
+    Ok(md)
+}
+
+/// A front file's section of REPORT.md: every point re-scored and checked,
+/// the table, what robustness costs, the pictures.
+fn front_section(
+    path: &Path,
+    doc: &Value,
+    plots: &Path,
+    check: bool,
+    failures: &mut Vec<String>,
+) -> Result<String> {
+    let front = Front::from_json(doc).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let loaded = Loaded {
+        path: path.to_path_buf(),
+        gains: GainFile {
+            schema: GAINS_SCHEMA.into(),
+            axes: Gains::PAPER,
+            tuned: Vec::new(),
+        },
+        doc: doc.clone(),
+    };
+    let (scenario, _) = scenario_of(&loaded)?;
+    let settings = settings_of(&loaded)?;
+    let template = TuningRequest::defaults(scenario.clone(), "", settings);
+    failures.extend(quadtune_tune::front::check(
+        &path.display().to_string(),
+        &front,
+        &template,
+        report::CHECK_TOLERANCE,
+    ));
+    let name = file_name(path);
+    let mut md = format!(
+        "\n## {name}: the robustness/performance front\n\n\
+         Each axis tuned alone (the other loops at the paper gains) on suite `{}` under each Ms \
+         limit (`paper`: the paper gains' own Ms, the worst over the draws); J_step and J_reg are \
+         the objective's parts over the draws. MATLAB PID Tuner's robustness slider, as a measured \
+         curve. {}.\n\n{}",
+        scenario.name,
+        report::provenance_line(doc),
+        report::front_table(&front)
+    );
+    md += "\nPictures:";
+    for (file, svg) in report::front_pictures(&front).map_err(|e| anyhow!(e))? {
+        if !check {
+            output::write_atomically(&plots.join(&file), |w| w.write_all(svg.as_bytes()))?;
+        }
+        md += &format!(" [{}](plots/{})", file.display(), file.display());
+    }
+    md += "\n";
+    Ok(md)
 }
 
 pub fn run_compare(args: &CompareArgs) -> Result<ExitCode> {

@@ -1,6 +1,7 @@
 //! `quadtune simulate`: fly a scenario's cases with some gains, print the
-//! metrics and cost of each stepped axis (a table, or one JSON document), and
-//! optionally write the trajectories as CSV.
+//! metrics and cost of each stepped axis and of each regulation case's axis
+//! (a table, or one JSON document), and optionally write the trajectories as
+//! CSV.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -9,9 +10,10 @@ use anyhow::{Result, bail};
 use quadtune_sim::{Axis, Draw, RolloutStatus, Scenario, Trajectory};
 use quadtune_tune::cost::CostWeights;
 use quadtune_tune::evaluate::{
-    CaseOutcome, Spread, axis_cost, draws, evaluate_case, evaluate_suite,
+    AxisOutcome, CaseOutcome, Response, Spread, axis_cost, draws, evaluate_case, evaluate_suite,
+    mean_cost,
 };
-use quadtune_tune::metrics::StepMetrics;
+use quadtune_tune::metrics::Metric;
 use serde_json::{Map, Value, json};
 
 use crate::{inputs, output};
@@ -154,7 +156,18 @@ struct Report<'a> {
     outcomes: &'a [CaseOutcome],
 }
 
-/// Column headings of the metrics table, with the metric keys they show.
+/// Column headings of the regulation table, with the metric keys they show.
+const REGULATION_COLUMNS: [(&str, &str); 7] = [
+    ("peak_dev", "peak_deviation"),
+    ("peak_%", "peak_deviation_pct"),
+    ("peak_t_s", "peak_time_s"),
+    ("iae", "iae"),
+    ("itae", "itae"),
+    ("recover_s", "recovery_time_s"),
+    ("final_err", "final_error"),
+];
+
+/// Column headings of the step table, with the metric keys they show.
 const COLUMNS: [(&str, &str); 10] = [
     ("rise_s", "rise_time_s"),
     ("os_%", "overshoot_pct"),
@@ -187,16 +200,20 @@ impl Report<'_> {
             })
             .collect();
         let mut axes = Map::new();
+        let mut total = 0.0;
         for axis in Axis::ALL {
-            if let Some(cost) = axis_cost(self.outcomes, axis) {
-                let margins = quadtune_tune::assess::margins_json(&self.margins[axis.index()]);
-                axes.insert(
-                    axis.name().into(),
-                    json!({ "cost": cost, "margins": margins }),
-                );
+            let step = axis_cost(self.outcomes, axis);
+            let regulation = mean_cost(self.outcomes, axis, Response::Regulation);
+            if step.is_none() && regulation.is_none() {
+                continue;
             }
+            total += step.unwrap_or(0.0) + regulation.unwrap_or(0.0);
+            let margins = quadtune_tune::assess::margins_json(&self.margins[axis.index()]);
+            axes.insert(
+                axis.name().into(),
+                json!({ "cost": step, "regulation_cost": regulation, "margins": margins }),
+            );
         }
-        let total: f64 = axes.values().filter_map(|v| v["cost"].as_f64()).sum();
         json!({
             "scenario": { "name": self.scenario.name, "source": self.scenario_source },
             "gains": self.gains_source,
@@ -211,7 +228,7 @@ impl Report<'_> {
     fn case_json(&self, o: &CaseOutcome) -> Value {
         let mut axes = Map::new();
         for a in &o.axes {
-            let mut m = a.metrics.to_json();
+            let mut m = a.metrics_json();
             m["cost"] = json!(a.cost);
             axes.insert(a.axis.name().into(), m);
         }
@@ -231,22 +248,18 @@ impl Report<'_> {
 
     fn spread_json(&self, group: &[CaseOutcome]) -> Value {
         let mut axes = Map::new();
-        for axis in Axis::ALL {
-            let per_draw: Vec<(&StepMetrics, f64)> = group
+        for (axis, response) in measured(group) {
+            let per_draw: Vec<&AxisOutcome> = group
                 .iter()
-                .filter_map(|o| o.axis(axis))
-                .map(|a| (&a.metrics, a.cost))
+                .filter_map(|o| o.measured(axis, response))
                 .collect();
-            if per_draw.is_empty() {
-                continue;
-            }
             let mut m = Map::new();
-            let costs: Vec<f64> = per_draw.iter().map(|p| p.1).collect();
+            let costs: Vec<f64> = per_draw.iter().map(|a| a.cost).collect();
             m.insert("cost".into(), spread_value(&costs, 0));
-            for (_, key) in COLUMNS {
-                let values: Vec<f64> = per_draw.iter().filter_map(|p| metric(p.0, key)).collect();
+            for (_, key) in columns(response) {
+                let values: Vec<f64> = per_draw.iter().filter_map(|a| metric(a, key)).collect();
                 m.insert(
-                    key.into(),
+                    (*key).into(),
                     spread_value(&values, per_draw.len() - values.len()),
                 );
             }
@@ -273,60 +286,19 @@ impl Report<'_> {
             None => s += &format!("nominal plant, noise seed {}\n\n", self.seed),
             Some(k) => s += &format!("{k} Monte Carlo draws per case, seed {}\n\n", self.seed),
         }
-        s += &format!("{:<16} {:<9} {:<10}", "case", "axis", "");
-        for (heading, _) in COLUMNS {
-            s += &format!(" {heading:>9}");
-        }
-        s += &format!(" {:>9}\n", "cost");
         let mut notes = Vec::new();
-        for group in self.by_case() {
-            let name = self.case_name(group);
-            for axis in Axis::ALL {
-                let per_draw: Vec<_> = group.iter().filter_map(|o| o.axis(axis)).collect();
-                if per_draw.is_empty() {
-                    continue;
-                }
-                if self.samples.is_none() {
-                    let a = per_draw[0];
-                    let status = match group[0].report.status {
-                        RolloutStatus::Completed => "completed".to_string(),
-                        RolloutStatus::Diverged { t_s, .. } => format!("div@{t_s:.3}s"),
-                    };
-                    s += &format!("{name:<16} {:<9} {status:<10}", axis.name());
-                    for (_, key) in COLUMNS {
-                        s += &format!(" {}", cell(metric(&a.metrics, key)));
-                    }
-                    s += &format!(" {}\n", cell(Some(a.cost)));
-                    for (key, m) in a.metrics.named() {
-                        if let Err(why) = m {
-                            notes.push(format!("{name} {axis} {key}: {why}"));
-                        }
-                    }
-                } else {
-                    for (label, pick) in [("median", 0), ("worst", 1)] {
-                        s += &format!("{name:<16} {:<9} {label:<10}", axis.name());
-                        for (_, key) in COLUMNS {
-                            let values: Vec<f64> = per_draw
-                                .iter()
-                                .filter_map(|a| metric(&a.metrics, key))
-                                .collect();
-                            s += &format!(" {}", cell(pick_spread(&values, pick)));
-                        }
-                        let costs: Vec<f64> = per_draw.iter().map(|a| a.cost).collect();
-                        s += &format!(" {}\n", cell(pick_spread(&costs, pick)));
-                    }
-                    let missing = per_draw
-                        .iter()
-                        .filter(|a| a.metrics.named().iter().any(|(_, m)| m.is_err()))
-                        .count();
-                    if missing > 0 {
-                        notes.push(format!(
-                            "{name} {axis}: {missing} of {} draws lack a metric (not in the spread)",
-                            per_draw.len()
-                        ));
-                    }
-                }
+        for response in [Response::Step, Response::Regulation] {
+            let groups: Vec<&[CaseOutcome]> = self
+                .by_case()
+                .filter(|g| measured(g).iter().any(|m| m.1 == response))
+                .collect();
+            if groups.is_empty() {
+                continue;
             }
+            if response == Response::Regulation {
+                s += "\nregulation (spec 4c; times from the first disturbance):\n";
+            }
+            s += &self.section(response, &groups, &mut notes);
         }
         s += "\nsuite cost:";
         let mut total = 0.0;
@@ -335,11 +307,19 @@ impl Report<'_> {
                 s += &format!(" {axis} {c:.3} ");
                 total += c;
             }
+            if let Some(c) = mean_cost(self.outcomes, axis, Response::Regulation) {
+                s += &format!(" {axis}-gust {c:.3} ");
+                total += c;
+            }
         }
         s += &format!(" total {total:.3}\n");
         let stepped: Vec<Axis> = Axis::ALL
             .into_iter()
-            .filter(|&a| axis_cost(self.outcomes, a).is_some())
+            .filter(|&a| {
+                self.outcomes
+                    .iter()
+                    .any(|o| o.axes.iter().any(|x| x.axis == a))
+            })
             .collect();
         s += &format!(
             "\nmargins at hover (nominal vehicle, loop broken at the plant input):\n{}",
@@ -353,13 +333,106 @@ impl Report<'_> {
         }
         s
     }
+
+    /// The rows of every case in `groups` for `response`, under a heading.
+    fn section(
+        &self,
+        response: Response,
+        groups: &[&[CaseOutcome]],
+        notes: &mut Vec<String>,
+    ) -> String {
+        let cols = columns(response);
+        let mut s = format!("{:<16} {:<9} {:<10}", "case", "axis", "");
+        for (heading, _) in cols {
+            s += &format!(" {heading:>9}");
+        }
+        s += &format!(" {:>9}\n", "cost");
+        for &group in groups {
+            let name = self.case_name(group);
+            for axis in Axis::ALL {
+                let per_draw: Vec<_> = group
+                    .iter()
+                    .filter_map(|o| o.measured(axis, response))
+                    .collect();
+                if per_draw.is_empty() {
+                    continue;
+                }
+                if self.samples.is_none() {
+                    let a = per_draw[0];
+                    let status = match group[0].report.status {
+                        RolloutStatus::Completed => "completed".to_string(),
+                        RolloutStatus::Diverged { t_s, .. } => format!("div@{t_s:.3}s"),
+                    };
+                    s += &format!("{name:<16} {:<9} {status:<10}", axis.name());
+                    for (_, key) in cols {
+                        s += &format!(" {}", cell(metric(a, key)));
+                    }
+                    s += &format!(" {}\n", cell(Some(a.cost)));
+                    for (key, m) in named(a) {
+                        if let Err(why) = m {
+                            notes.push(format!("{name} {axis} {key}: {why}"));
+                        }
+                    }
+                } else {
+                    for (label, pick) in [("median", 0), ("worst", 1)] {
+                        s += &format!("{name:<16} {:<9} {label:<10}", axis.name());
+                        for (_, key) in cols {
+                            let values: Vec<f64> =
+                                per_draw.iter().filter_map(|a| metric(a, key)).collect();
+                            s += &format!(" {}", cell(pick_spread(&values, pick)));
+                        }
+                        let costs: Vec<f64> = per_draw.iter().map(|a| a.cost).collect();
+                        s += &format!(" {}\n", cell(pick_spread(&costs, pick)));
+                    }
+                    let missing = per_draw
+                        .iter()
+                        .filter(|a| named(a).iter().any(|(_, m)| m.is_err()))
+                        .count();
+                    if missing > 0 {
+                        notes.push(format!(
+                            "{name} {axis}: {missing} of {} draws lack a metric (not in the spread)",
+                            per_draw.len()
+                        ));
+                    }
+                }
+            }
+        }
+        s
+    }
 }
 
-fn metric(m: &StepMetrics, key: &str) -> Option<f64> {
-    m.named()
-        .iter()
+/// The (axis, response) pairs a case's outcomes measure, in axis order.
+fn measured(group: &[CaseOutcome]) -> Vec<(Axis, Response)> {
+    group
+        .first()
+        .map(|o| o.axes.iter().map(|a| (a.axis, a.response)).collect())
+        .unwrap_or_default()
+}
+
+fn columns(response: Response) -> &'static [(&'static str, &'static str)] {
+    match response {
+        Response::Step => &COLUMNS,
+        Response::Regulation => &REGULATION_COLUMNS,
+    }
+}
+
+/// The metrics of an outcome with their JSON keys (step or regulation).
+fn named(a: &AxisOutcome) -> Vec<(&'static str, Metric)> {
+    match a.response {
+        Response::Step => a.metrics.named().map(|(k, m)| (k, *m)).to_vec(),
+        Response::Regulation => a
+            .regulation_metrics()
+            .named()
+            .map(|(k, m)| (k, *m))
+            .to_vec(),
+    }
+}
+
+fn metric(a: &AxisOutcome, key: &str) -> Option<f64> {
+    named(a)
+        .into_iter()
         .find(|(k, _)| *k == key)
-        .and_then(|(_, v)| v.as_ref().ok().copied())
+        .and_then(|(_, v)| v.ok())
 }
 
 fn pick_spread(values: &[f64], pick: usize) -> Option<f64> {

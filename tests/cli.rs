@@ -375,23 +375,53 @@ fn optimize_writes_a_gain_file_that_simulate_reproduces() {
     assert_eq!(file["schema"], "quadtune.gains/1");
     assert_eq!(file["tuned"], serde_json::json!(["roll"]));
     assert!(file["provenance"]["evaluations"].as_u64().unwrap() <= 400);
-    let claimed = file["score"]["axes"]["roll"]["cost"].as_f64().unwrap();
-    let paper = file["score"]["axes"]["roll"]["paper_cost"]
-        .as_f64()
-        .unwrap();
+    // The default suite is the flight suite: the objective over its 8 draws,
+    // penalties beside it, and the nominal figures of both cases.
+    assert_eq!(file["provenance"]["scenario"], "built-in flight suite");
+    assert_eq!(file["score"]["draws"], 8);
+    let roll = &file["score"]["axes"]["roll"];
+    let (claimed, paper) = (
+        roll["cost"].as_f64().unwrap(),
+        roll["paper_cost"].as_f64().unwrap(),
+    );
     assert!(claimed < paper, "{claimed} vs {paper}");
-    let sim = TestCommand::new(&[
-        "simulate",
-        "--gains",
-        "g.json",
-        "--case",
-        "roll-step",
-        "--json",
-    ])
-    .current_dir(dir.path())
-    .run()
-    .json();
-    assert_eq!(sim["axes"]["roll"]["cost"].as_f64().unwrap(), claimed);
+    let sum = roll["step_cost"].as_f64().unwrap() + roll["regulation_cost"].as_f64().unwrap();
+    assert!(
+        (sum - claimed).abs() < 1e-12 * claimed,
+        "{sum} vs {claimed}"
+    );
+    assert!(roll["penalty"].as_f64().unwrap() >= 0.0);
+    let flight = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/flight.json");
+    let sim = |case: &str| {
+        TestCommand::new(&[
+            "simulate",
+            "--scenario",
+            flight,
+            "--gains",
+            "g.json",
+            "--case",
+            case,
+            "--json",
+        ])
+        .current_dir(dir.path())
+        .run()
+        .json()
+    };
+    let step = sim("roll-step");
+    assert_eq!(
+        step["axes"]["roll"]["cost"].as_f64(),
+        roll["step"]["nominal"].as_f64()
+    );
+    let gust = sim("roll-gust");
+    assert_eq!(
+        gust["axes"]["roll"]["regulation_cost"].as_f64(),
+        roll["regulation"]["nominal"].as_f64()
+    );
+    assert_eq!(
+        gust["cases"][0]["axes"]["roll"]["recovery_time_s"],
+        roll["regulation"]["metrics"]["recovery_time_s"]
+    );
+    let sim = step;
     assert_eq!(
         file["assessment"]["axes"]["roll"]["ms"],
         sim["axes"]["roll"]["margins"]["ms"]
@@ -818,4 +848,140 @@ fn bench_refuses_bad_flags_and_files() {
     TestCommand::new(&["bench", "--scenario", "missing.json"])
         .run()
         .assert_bad_input(&["missing.json: cannot read"]);
+}
+
+const REGULATION_KEYS: [&str; 8] = [
+    "peak_deviation",
+    "peak_deviation_pct",
+    "peak_time_s",
+    "iae",
+    "itae",
+    "recovery_time_s",
+    "final_error",
+    "cost",
+];
+
+#[test]
+fn simulate_reports_a_gust_case_under_its_axis_with_the_regulation_keys() {
+    let flight = repo().join("scenarios/flight.json");
+    let doc = TestCommand::new(&[
+        "simulate",
+        "--scenario",
+        flight.to_str().unwrap(),
+        "--case",
+        "pitch-gust",
+        "--json",
+    ])
+    .run()
+    .json();
+    let m = &doc["cases"][0]["axes"]["pitch"];
+    for key in REGULATION_KEYS {
+        assert!(m.get(key).is_some(), "{key}: {m}");
+    }
+    // Spec 4c: the paper gains never recover from the offset.
+    assert!(m["recovery_time_s"].is_null());
+    assert!(m["missing"]["recovery_time_s"].is_string(), "{m}");
+    let cost = m["cost"].as_f64().unwrap();
+    assert!((cost - 19.44).abs() < 0.01, "{cost}");
+    assert_eq!(doc["axes"]["pitch"]["regulation_cost"], m["cost"]);
+    assert!(
+        doc["axes"]["pitch"]["cost"].is_null(),
+        "no pitch step flown"
+    );
+    let table = TestCommand::new(&["simulate", "--scenario", flight.to_str().unwrap()]).run();
+    assert!(
+        table.stdout.contains("regulation (spec 4c"),
+        "{}",
+        table.stdout
+    );
+    assert!(table.stdout.contains("pitch-gust"), "{}", table.stdout);
+}
+
+#[test]
+fn a_bad_neighbourhood_or_ms_list_is_refused_with_the_flag() {
+    for (flag, value, says) in [
+        (
+            "--neighbourhood",
+            "0.05",
+            "--neighbourhood: expected FRACTION:DRAWS",
+        ),
+        (
+            "--neighbourhood",
+            "0.9:8",
+            "neighbourhood.fraction: must be in [0.000001, 0.5]",
+        ),
+        (
+            "--neighbourhood",
+            "0.05:0",
+            "neighbourhood.draws: must be in [1, 10000]",
+        ),
+    ] {
+        let ran = TestCommand::new(&["optimize", "--axis", "roll", flag, value]).run();
+        assert_eq!(ran.status, 2, "{flag} {value}");
+        assert!(ran.stderr.contains(says), "{flag} {value}: {}", ran.stderr);
+    }
+    let ran = TestCommand::new(&["front", "--axis", "roll", "--ms", "1.4,0.9"]).run();
+    assert_eq!(ran.status, 2);
+    assert!(
+        ran.stderr
+            .contains("--ms: expected a number > 1 or paper, got \"0.9\""),
+        "{}",
+        ran.stderr
+    );
+}
+
+#[test]
+fn front_writes_its_points_and_a_picture_per_axis() {
+    let dir = tempfile::tempdir().unwrap();
+    let ran = TestCommand::new(&[
+        "front", "--axis", "yaw", "--ms", "2.5", "--budget", "160", "--out", "f.json",
+    ])
+    .current_dir(dir.path())
+    .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("f.json")).unwrap()).unwrap();
+    assert_eq!(doc["schema"], "quadtune.front/1");
+    let points = doc["points"].as_array().unwrap();
+    assert_eq!(points.len(), 1);
+    let p = &points[0];
+    assert_eq!(
+        (p["axis"].as_str(), p["limit"].as_str()),
+        (Some("yaw"), Some("2.5"))
+    );
+    for key in ["ms_limit", "j_step", "j_reg", "ms", "penalty"] {
+        assert!(p[key].is_f64(), "{key}: {p}");
+    }
+    for key in ["kp", "ki", "kd", "n", "b", "c"] {
+        assert!(p["gains"][key].is_f64(), "{key}: {p}");
+    }
+    assert!(doc["paper"]["yaw"]["ms"].as_f64().unwrap() > 2.25);
+    let svg = std::fs::read_to_string(dir.path().join("front-yaw.svg")).unwrap();
+    assert!(svg.starts_with("<svg"), "{}", &svg[..60.min(svg.len())]);
+    assert!(
+        ran.stdout.contains("| yaw | paper gains |"),
+        "{}",
+        ran.stdout
+    );
+}
+
+#[test]
+fn report_skips_json_that_is_neither_gains_nor_front() {
+    let dir = results_copy();
+    let d = dir.path();
+    std::fs::copy(
+        repo().join("scenarios/paper.json"),
+        d.join("results/scenario.json"),
+    )
+    .unwrap();
+    let ran = TestCommand::new(&["report", "--check"])
+        .current_dir(d)
+        .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    assert!(
+        ran.stderr
+            .contains("skipping results/scenario.json: not a gain or front file"),
+        "{}",
+        ran.stderr
+    );
 }

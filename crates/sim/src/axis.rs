@@ -52,6 +52,17 @@ impl Axis {
         }
     }
 
+    /// The paper suite's step of this axis (spec section 6): 0.2 rad roll
+    /// and pitch, 0.5 rad yaw, 1 m altitude; the default scale of a
+    /// regulation case (spec 4c).
+    pub const fn tracking_step(self) -> f64 {
+        match self {
+            Axis::Roll | Axis::Pitch => 0.2,
+            Axis::Yaw => 0.5,
+            Axis::Altitude => 1.0,
+        }
+    }
+
     /// Index of the generalised force U1..U4 (0-based) this axis commands.
     pub const fn generalised_force(self) -> usize {
         match self {

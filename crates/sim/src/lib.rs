@@ -45,8 +45,8 @@ pub use rollout::{
     Straightforward, Trajectory, TrajectoryRow, run, run_batch, run_batch_portable, run_batch_with,
 };
 pub use scenario::{
-    Case, Draw, MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON, SCENARIO_SCHEMA, Scenario,
-    SimSettings, paper_scenario,
+    Case, Draw, FLIGHT_SCENARIO_JSON, MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON,
+    Regulation, SCENARIO_SCHEMA, Scenario, SimSettings, flight_scenario, paper_scenario,
 };
 pub use validate::{Problem, Problems};
 pub use vehicle::{GyroModel, Vehicle};

@@ -115,6 +115,30 @@ pub struct Case {
     /// Noise on the measured angles and altitude.
     #[serde(default)]
     pub noise: SensorNoise,
+    /// Present in a regulation case (spec 4c): no reference steps, every
+    /// reference held at hover, the disturbances push this axis.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub regulation: Option<Regulation>,
+}
+
+/// What a regulation case measures: the deviation of `axis` from its hover
+/// reference after the first disturbance, in units of `scale`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Regulation {
+    /// The axis the disturbances push.
+    pub axis: Axis,
+    /// The scale A [rad, or m for altitude]; default the axis's tracking
+    /// step ([`Axis::tracking_step`]: 0.2 rad roll and pitch, 0.5 rad yaw, 1 m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
+}
+
+impl Regulation {
+    /// The scale A, the default where none is written.
+    pub fn scale(&self) -> f64 {
+        self.scale.unwrap_or_else(|| self.axis.tracking_step())
+    }
 }
 
 /// The reference of `axis` steps from 0 to `value` at `time_s`.
@@ -221,6 +245,9 @@ pub struct MonteCarlo {
     pub seed: u64,
     /// Relative +/- ranges of the plant's parameters.
     pub uncertainty: Uncertainty,
+    /// Whether the nominal vehicle is the first of the `samples` draws
+    /// (default false: every draw is random).
+    pub include_nominal: bool,
 }
 
 impl Default for MonteCarlo {
@@ -229,6 +256,44 @@ impl Default for MonteCarlo {
             samples: 1,
             seed: 0,
             uncertainty: Uncertainty::default(),
+            include_nominal: false,
+        }
+    }
+}
+
+impl MonteCarlo {
+    /// The draws an evaluation flies: the nominal vehicle alone without
+    /// uncertainty; else `samples` draws, the nominal one first if included.
+    pub fn draws(&self) -> Vec<Draw> {
+        if !self.uncertainty.is_active() {
+            return vec![Draw::Nominal];
+        }
+        let random = self.samples - usize::from(self.include_nominal);
+        let nominal = self.include_nominal.then_some(Draw::Nominal);
+        nominal
+            .into_iter()
+            .chain((0..random).map(Draw::Sample))
+            .collect()
+    }
+
+    /// A +/- `fraction` box on the parameters spec 4d names (m, Ix, Iy,
+    /// Iz, the thrust and drag coefficients, tau_m), `draws` draws with
+    /// the nominal vehicle first.
+    pub fn neighbourhood(fraction: f64, draws: usize, seed: u64) -> Self {
+        Self {
+            samples: draws,
+            seed,
+            uncertainty: Uncertainty {
+                mass: fraction,
+                ix: fraction,
+                iy: fraction,
+                iz: fraction,
+                thrust_coeff: fraction,
+                drag_coeff: fraction,
+                tau_m: fraction,
+                i_rotor: 0.0,
+            },
+            include_nominal: true,
         }
     }
 }
@@ -494,6 +559,23 @@ impl Case {
             }
             p.finite(&format!("{dp}.magnitude"), dist.magnitude);
         }
+        if let Some(reg) = &self.regulation {
+            if !self.steps.is_empty() {
+                p.push(
+                    format!("{path}.steps"),
+                    "a regulation case holds every reference at hover: it has no steps",
+                );
+            }
+            if self.disturbances.is_empty() {
+                p.push(
+                    format!("{path}.disturbances"),
+                    "a regulation case needs at least one disturbance to reject",
+                );
+            }
+            if let Some(a) = reg.scale {
+                p.positive(&format!("{path}.regulation.scale"), a);
+            }
+        }
         let n = &self.noise;
         for (field, value) in [
             ("roll_rad", n.roll_rad),
@@ -532,10 +614,24 @@ impl Case {
     pub fn step(&self, axis: Axis) -> Option<&ReferenceStep> {
         self.steps.iter().find(|s| s.axis == axis)
     }
+
+    /// The regulation of `axis`, if this is a regulation case of it.
+    pub fn regulates(&self, axis: Axis) -> Option<&Regulation> {
+        self.regulation.as_ref().filter(|r| r.axis == axis)
+    }
+
+    /// Start of the first disturbance t_d [s] (None without disturbances).
+    pub fn first_disturbance_s(&self) -> Option<f64> {
+        self.disturbances
+            .iter()
+            .map(|d| d.start_s)
+            .min_by(f64::total_cmp)
+    }
 }
 
 impl MonteCarlo {
-    fn validate(&self, vehicle: &Vehicle, p: &mut Problems) {
+    /// Every problem of these draws for `vehicle`, paths below `monte_carlo`.
+    pub fn validate(&self, vehicle: &Vehicle, p: &mut Problems) {
         if self.samples == 0 || self.samples > MAX_SAMPLES {
             p.push(
                 "monte_carlo.samples",
@@ -583,6 +679,16 @@ pub const PAPER_SCENARIO_JSON: &str = include_str!("../../../scenarios/paper.jso
 
 /// The robust suite, `scenarios/robust.json`, as compiled in.
 pub const ROBUST_SCENARIO_JSON: &str = include_str!("../../../scenarios/robust.json");
+
+/// The flight suite, `scenarios/flight.json`, as compiled in.
+pub const FLIGHT_SCENARIO_JSON: &str = include_str!("../../../scenarios/flight.json");
+
+/// The flight suite of spec 4d: the paper's steps and the gust cases of 4c
+/// on a +/-5 % neighbourhood of 8 draws; the default of `optimize`.
+pub fn flight_scenario() -> Scenario {
+    Scenario::from_json(FLIGHT_SCENARIO_JSON, Path::new("scenarios/flight.json"))
+        .expect("the built-in flight scenario is valid (tested)")
+}
 
 /// The paper suite: Table 1, Table 2 and the four step cases of spec section 6.
 pub fn paper_scenario() -> Scenario {

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use quadtune_sim::{Draw, RolloutSpec, RolloutStatus, Scenario, run};
+use quadtune_sim::{Axis, Draw, RolloutSpec, RolloutStatus, Scenario, run};
 
 fn shipped() -> Vec<std::path::PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
@@ -45,16 +45,30 @@ fn every_shipped_scenario_parses_and_flies() {
 fn robust_suite_is_what_its_issue_asks_for() {
     let s =
         Scenario::from_json(quadtune_sim::ROBUST_SCENARIO_JSON, "robust.json".as_ref()).unwrap();
-    assert_eq!(s.monte_carlo.samples, 32);
+    assert_eq!(s.monte_carlo.samples, 16);
+    assert_eq!(s.monte_carlo.draws()[0], Draw::Nominal);
     let u = s.monte_carlo.uncertainty;
     for f in [u.mass, u.ix, u.iy, u.iz, u.thrust_coeff, u.drag_coeff] {
         assert_eq!(f, 0.15);
     }
+    // Steps without gusts, and a separate gust case per axis; noise on all.
     for case in &s.cases {
-        assert!(
-            !case.disturbances.is_empty() && case.noise.is_active(),
+        assert!(case.noise.is_active(), "{}", case.name);
+        assert_eq!(
+            case.disturbances.is_empty(),
+            case.regulation.is_none(),
             "{}",
             case.name
+        );
+    }
+    for axis in Axis::ALL {
+        assert_eq!(s.cases.iter().filter(|c| c.step(axis).is_some()).count(), 1);
+        assert_eq!(
+            s.cases
+                .iter()
+                .filter(|c| c.regulates(axis).is_some())
+                .count(),
+            1
         );
     }
     // Draws stay inside +/-15 % and differ from each other.
@@ -219,5 +233,89 @@ fn inconsistent_times_and_cases_are_refused() {
     assert_refused(
         &edited(|v| v["cases"][0]["noise"] = serde_json::json!({"roll_rad": -0.1})),
         &["cases[0].noise.roll_rad: must be >= 0, got -0.1"],
+    );
+}
+
+#[test]
+fn the_flight_suite_has_four_steps_four_gusts_and_eight_common_draws() {
+    let s = quadtune_sim::flight_scenario();
+    let names: Vec<&str> = s.cases.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "roll-step",
+            "pitch-step",
+            "yaw-step",
+            "altitude-step",
+            "roll-gust",
+            "pitch-gust",
+            "yaw-gust",
+            "altitude-gust"
+        ]
+    );
+    let roll = s.case("roll-gust").unwrap();
+    let reg = roll.regulates(Axis::Roll).unwrap();
+    assert_eq!(reg.scale(), 0.2, "defaults to the roll step");
+    assert_eq!(roll.first_disturbance_s(), Some(0.5));
+    assert!(roll.steps.is_empty());
+    // Spec 4c: the pulse, and the offset that only integral action removes.
+    let before = roll.external_at(0.499).torque_n_m[0];
+    let pulse = roll.external_at(0.75).torque_n_m[0];
+    let between = roll.external_at(2.0).torque_n_m[0];
+    let offset = roll.external_at(7.9).torque_n_m[0];
+    assert_eq!((before, pulse, between, offset), (0.0, 0.05, 0.0, 0.01));
+    let alt = s.case("altitude-gust").unwrap();
+    assert_eq!(alt.regulates(Axis::Altitude).unwrap().scale(), 1.0);
+    assert_eq!(alt.external_at(0.6).force_n[2], -2.0);
+    assert_eq!(alt.external_at(5.0).force_n[2], -0.5);
+    // Eight draws, the nominal vehicle first, +/-5 % on the others.
+    let draws = s.monte_carlo.draws();
+    assert_eq!(draws.len(), 8);
+    assert_eq!(draws[0], Draw::Nominal);
+    assert_eq!(s.plant(draws[0], s.monte_carlo.seed), s.vehicle);
+    for &d in &draws[1..] {
+        let v = s.plant(d, s.monte_carlo.seed);
+        assert_ne!(v, s.vehicle);
+        for (got, nominal) in [
+            (v.mass_kg, s.vehicle.mass_kg),
+            (v.ix_kg_m2, s.vehicle.ix_kg_m2),
+            (v.tau_m_s, s.vehicle.tau_m_s),
+        ] {
+            assert!((got / nominal - 1.0).abs() <= 0.05 + 1e-12);
+        }
+        assert_eq!(v.i_rotor_kg_m2, s.vehicle.i_rotor_kg_m2);
+    }
+}
+
+#[test]
+fn a_bad_regulation_case_is_refused_with_its_field() {
+    let gust = serde_json::json!({
+        "name": "roll-gust",
+        "duration_s": 8.0,
+        "disturbances": [{"kind": "torque", "axis": "roll", "start_s": 0.5, "magnitude": 0.05}],
+        "regulation": {"axis": "roll"}
+    });
+    let with = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut g = gust.clone();
+        edit(&mut g);
+        edited(|v| v["cases"].as_array_mut().unwrap().push(g))
+    };
+    // As written it is valid.
+    Scenario::from_json(&with(&|_| {}), Path::new("ok.json")).unwrap();
+    assert_refused(
+        &with(&|g| g["steps"] = serde_json::json!([{"axis": "roll", "time_s": 1.0, "value": 0.1}])),
+        &["cases[4].steps: a regulation case holds every reference at hover: it has no steps"],
+    );
+    assert_refused(
+        &with(&|g| g["disturbances"] = serde_json::json!([])),
+        &["cases[4].disturbances: a regulation case needs at least one disturbance"],
+    );
+    assert_refused(
+        &with(&|g| g["regulation"]["scale"] = serde_json::json!(-0.2)),
+        &["cases[4].regulation.scale: must be > 0, got -0.2"],
+    );
+    assert_refused(
+        &with(&|g| g["regulation"]["axis"] = serde_json::json!("heave")),
+        &["cases[4].regulation.axis: unknown variant `heave`"],
     );
 }

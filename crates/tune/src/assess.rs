@@ -10,7 +10,7 @@
 
 use nalgebra::{Complex, DMatrix};
 use quadtune_sim::linearise::{ClosedLoopState, eigenvalues};
-use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, idx};
+use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, Vehicle, idx};
 use serde_json::{Value, json};
 
 use crate::margins::{FrequencyGrid, Margins, margins_on, pid_response};
@@ -178,9 +178,19 @@ impl LoopModel {
         Self::with_grid(scenario, FrequencyGrid::standard())
     }
 
+    /// The loops of `plant` (a draw of `scenario`'s vehicle) flown by the
+    /// controller built on the nominal vehicle, on the standard grid.
+    pub fn of_plant(scenario: &Scenario, plant: &Vehicle) -> Self {
+        Self::build(scenario, plant, FrequencyGrid::standard())
+    }
+
     /// As [`LoopModel::new`] on another grid.
     pub fn with_grid(scenario: &Scenario, grid: FrequencyGrid) -> Self {
-        let model = HoverModel::at_hover(&scenario.vehicle, &scenario.vehicle);
+        Self::build(scenario, &scenario.vehicle, grid)
+    }
+
+    fn build(scenario: &Scenario, plant: &Vehicle, grid: FrequencyGrid) -> Self {
+        let model = HoverModel::at_hover(plant, &scenario.vehicle);
         let axis_plants = Axis::ALL.map(|a| model.axis_plant(a));
         let plant = Axis::ALL.map(|a| {
             let p = &axis_plants[a.index()];

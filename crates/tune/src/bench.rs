@@ -14,7 +14,7 @@ use rayon::ThreadPoolBuilder;
 use serde::Serialize;
 
 use crate::cost::CostWeights;
-use crate::evaluate::{CaseObserver, Job, LANES, draws, evaluate_jobs};
+use crate::evaluate::{CaseObserver, Job, LANES, evaluate_jobs};
 
 /// Single-rollout timings of one case, all in one run so they compare.
 #[derive(Debug, Clone, Serialize)]
@@ -109,10 +109,9 @@ pub fn cycling_jobs(scenario: &Scenario, rollouts: usize) -> Vec<Job> {
 /// and the draws' seed.
 pub fn suite_jobs(scenario: &Scenario) -> (Vec<Job>, u64) {
     let mc = &scenario.monte_carlo;
-    let samples = mc.uncertainty.is_active().then_some(mc.samples);
     let jobs = (0..scenario.cases.len())
         .flat_map(|case_index| {
-            draws(samples).into_iter().map(move |draw| Job {
+            mc.draws().into_iter().map(move |draw| Job {
                 case_index,
                 gains: scenario.gains,
                 draw,

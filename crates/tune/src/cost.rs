@@ -1,18 +1,19 @@
-//! The default tuning cost of spec section 4b: a weighted sum of rise time,
-//! settling time, overshoot and ITAE (and optionally control effort) of one
-//! stepped axis of one rollout, with finite fallbacks for missing metrics and
-//! a penalty for diverged rollouts, so that every rollout has a finite cost.
+//! The default tuning costs: spec 4b's weighted sum of rise time, settling
+//! time, overshoot and ITAE (and optionally control effort) of one stepped
+//! axis of one rollout, and spec 4c's regulation cost of recovery time, peak
+//! deviation and ITAE, each with finite fallbacks for missing metrics and a
+//! penalty for diverged rollouts, so that every rollout has a finite cost.
 
-use crate::metrics::{Missing, StepMetrics};
+use crate::metrics::{BAND, Missing, RegulationMetrics, StepMetrics};
 
 /// Base of the diverged penalty: J = DIVERGED_BASE + DIVERGED_BASE (1 - f).
 const DIVERGED_BASE: f64 = 1000.0;
 /// Cap of the settling-time fallback's error factor.
 const SETTLE_CAP: f64 = 10.0;
-/// Settling band as a fraction of |A|.
-const BAND: f64 = 0.02;
 
 /// Weights of the default cost J = w_rise t_r + w_settle t_s + w_overshoot OS + w_itae ITAE/|A| (+ w_effort * effort), spec 4b.
+/// The regulation cost of 4c weighs its recovery time by `settling`, its
+/// peak deviation [% of A] by `overshoot` and ITAE/A by `itae`.
 ///
 /// Deserialises strictly (unknown fields refused); absent fields take their
 /// default. A zero weight drops its term, missing metric or not.
@@ -62,7 +63,6 @@ pub fn diverged_cost(t_div_s: f64, t0: f64, window_s: f64) -> f64 {
 /// that would otherwise be non-finite (non-finite weights, a weighted metric
 /// missing for another reason, overflow) costs the largest penalty, 2000.
 pub fn step_cost(m: &StepMetrics, w: &CostWeights) -> f64 {
-    let worst = 2.0 * DIVERGED_BASE;
     if let Some(t_div) = diverged_at(m) {
         return diverged_cost(t_div, m.t0, m.window_s);
     }
@@ -74,9 +74,7 @@ pub fn step_cost(m: &StepMetrics, w: &CostWeights) -> f64 {
     };
     let t_s = match m.settling_time_s {
         Ok(v) => v,
-        Err(Missing::NeverSettled { .. }) => {
-            tw * (1.0 + (m.final_error / BAND - 1.0).clamp(0.0, SETTLE_CAP))
-        }
+        Err(Missing::NeverSettled { .. }) => unsettled_time(tw, m.final_error),
         Err(_) => f64::NAN,
     };
     let value = |x: &crate::metrics::Metric| x.unwrap_or(f64::NAN);
@@ -87,12 +85,50 @@ pub fn step_cost(m: &StepMetrics, w: &CostWeights) -> f64 {
         (w.itae, value(&m.itae) / m.amplitude.abs()),
         (w.effort, value(&m.effort)),
     ];
+    weighted_sum(&terms)
+}
+
+/// The time-to-band fallback of 4b and 4c for a response still outside the
+/// 2 % band at the end: T_w (1 + min(10, max(0, final_error/0.02 - 1))).
+fn unsettled_time(window_s: f64, final_error: f64) -> f64 {
+    window_s * (1.0 + (final_error / BAND - 1.0).clamp(0.0, SETTLE_CAP))
+}
+
+/// The regulation cost of one rollout (spec 4c), always finite:
+/// J_reg = t_rec + peak_pct/20 + ITAE/A with the default weights, t_rec
+/// falling back as 4b's settling time when the loop has not recovered at T,
+/// and a diverged rollout scored as in 4b.
+pub fn regulation_cost(m: &RegulationMetrics, w: &CostWeights) -> f64 {
+    if let Some(t_div) = m.diverged_at_s {
+        return diverged_cost(t_div, m.t_d, m.window_s);
+    }
+    let t_rec = match m.recovery_time_s {
+        Ok(v) => v,
+        Err(Missing::NeverRecovered { final_error }) => unsettled_time(m.window_s, final_error),
+        Err(_) => f64::NAN,
+    };
+    let value = |x: &crate::metrics::Metric| x.unwrap_or(f64::NAN);
+    let terms = [
+        (w.settling, t_rec),
+        (w.overshoot, value(&m.peak_deviation_pct)),
+        (w.itae, value(&m.itae) / m.scale),
+    ];
+    weighted_sum(&terms)
+}
+
+/// The sum of the weighted terms with a non-zero weight; the largest
+/// penalty, 2000, if it is not finite.
+fn weighted_sum(terms: &[(f64, f64)]) -> f64 {
     let j: f64 = terms
         .iter()
         .filter(|(wt, _)| *wt != 0.0)
         .map(|(wt, x)| wt * x)
         .sum();
-    if j.is_finite() { j } else { worst }
+    if j.is_finite() {
+        j
+    } else {
+        2.0 * DIVERGED_BASE
+    }
 }
 
 /// When the rollout diverged: `diverged_at_s`, or the time of a

@@ -1,5 +1,6 @@
 //! Rollouts scored: a [`CaseObserver`] accumulates the step metrics of every
-//! stepped axis while a case flies (no trajectory kept), and [`evaluate_jobs`]
+//! stepped axis, or the regulation metrics of a regulation case's axis,
+//! while a case flies (no trajectory kept), and [`evaluate_jobs`]
 //! (under [`evaluate_suite`] and the tuner's objective) flies many rollouts in
 //! lock-step batches of one case, the batches in parallel with rayon; the
 //! result does not depend on the batching or the number of threads.
@@ -10,31 +11,57 @@ use quadtune_sim::{
 };
 use rayon::prelude::*;
 
-use crate::cost::{CostWeights, step_cost};
-use crate::metrics::{StepAccumulator, StepMetrics, StepSpec};
+use crate::cost::{CostWeights, regulation_cost, step_cost};
+use crate::metrics::{RegulationMetrics, StepAccumulator, StepMetrics, StepSpec};
 
-/// Accumulates the metrics of each axis a case steps.
+/// What an axis outcome measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Response {
+    /// A reference step (spec 4, cost 4b).
+    Step,
+    /// Holding the reference against disturbances (spec 4c).
+    Regulation,
+}
+
+/// Accumulates the metrics of each axis a case steps, or of the axis a
+/// regulation case pushes.
 #[derive(Debug, Clone)]
 pub struct CaseObserver {
     accumulators: [Option<StepAccumulator>; 4],
+    response: Response,
 }
 
 impl CaseObserver {
     /// An observer for `case` under `sim`: one accumulator per stepped axis,
-    /// the step measured from the first control sample that applies it.
+    /// the step measured from the first control sample that applies it; for
+    /// a regulation case one for its axis, from the first control sample at
+    /// or after the first disturbance.
     pub fn new(case: &Case, sim: &SimSettings) -> Self {
         let mut accumulators = [None, None, None, None];
+        let at_sample = |t: f64| sim.first_sample_at(t) as f64 / sim.control_hz;
+        if let Some(reg) = &case.regulation {
+            let t_d = at_sample(case.first_disturbance_s().unwrap_or(0.0));
+            accumulators[reg.axis.index()] = Some(
+                StepAccumulator::regulation(t_d, 0.0, reg.scale()).with_window_end(case.duration_s),
+            );
+            return Self {
+                accumulators,
+                response: Response::Regulation,
+            };
+        }
         for step in &case.steps {
-            let t0 = sim.first_sample_at(step.time_s) as f64 / sim.control_hz;
             let spec = StepSpec {
-                t0,
+                t0: at_sample(step.time_s),
                 y0: 0.0,
                 r: step.value,
             };
             accumulators[step.axis.index()] =
                 Some(StepAccumulator::new(spec).with_window_end(case.duration_s));
         }
-        Self { accumulators }
+        Self {
+            accumulators,
+            response: Response::Step,
+        }
     }
 
     /// The metrics of each stepped axis, given how the rollout ended.
@@ -61,15 +88,39 @@ impl Observer for CaseObserver {
     }
 }
 
-/// One stepped axis of one rollout.
+/// One measured axis of one rollout: a stepped axis, or a regulation
+/// case's axis.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AxisOutcome {
     /// Which axis.
     pub axis: Axis,
-    /// Its step-response metrics.
+    /// A step or a regulation.
+    pub response: Response,
+    /// Its metrics as accumulated (for a regulation, read them through
+    /// [`AxisOutcome::regulation_metrics`]).
     pub metrics: StepMetrics,
-    /// Its cost (spec 4b).
+    /// Its cost (spec 4b for a step, 4c for a regulation).
     pub cost: f64,
+}
+
+impl AxisOutcome {
+    /// The regulation metrics of spec 4c (meaningful for a regulation).
+    pub fn regulation_metrics(&self) -> RegulationMetrics {
+        RegulationMetrics::of(&self.metrics)
+    }
+
+    /// The metrics JSON of spec section 6: the step keys, or the regulation
+    /// keys with `cost`.
+    pub fn metrics_json(&self) -> serde_json::Value {
+        match self.response {
+            Response::Step => self.metrics.to_json(),
+            Response::Regulation => {
+                let mut j = self.regulation_metrics().to_json();
+                j["cost"] = serde_json::json!(self.cost);
+                j
+            }
+        }
+    }
 }
 
 /// One rollout of one case, scored.
@@ -86,14 +137,26 @@ pub struct CaseOutcome {
 }
 
 impl CaseOutcome {
-    /// The case's cost: the sum over its stepped axes.
+    /// The case's cost: the sum over its measured axes.
     pub fn cost(&self) -> f64 {
         self.axes.iter().map(|a| a.cost).sum()
     }
 
-    /// The outcome of `axis`, if the case steps it.
+    /// The step outcome of `axis`, if the case steps it.
     pub fn axis(&self, axis: Axis) -> Option<&AxisOutcome> {
-        self.axes.iter().find(|a| a.axis == axis)
+        self.measured(axis, Response::Step)
+    }
+
+    /// The regulation outcome of `axis`, if this is a regulation case of it.
+    pub fn regulation(&self, axis: Axis) -> Option<&AxisOutcome> {
+        self.measured(axis, Response::Regulation)
+    }
+
+    /// The outcome of `axis` for `response`.
+    pub fn measured(&self, axis: Axis, response: Response) -> Option<&AxisOutcome> {
+        self.axes
+            .iter()
+            .find(|a| a.axis == axis && a.response == response)
     }
 }
 
@@ -120,6 +183,23 @@ pub fn evaluate_case(
     scored(case_index, draw, report, &observer, weights)
 }
 
+/// Flies case `case_index` with `plant` as the vehicle that flies (the
+/// controller keeps the scenario's nominal vehicle, as under a draw) and
+/// scores it; the outcome is labelled [`Draw::Nominal`].
+pub fn evaluate_plant(
+    scenario: &Scenario,
+    case_index: usize,
+    gains: &Gains,
+    plant: &quadtune_sim::Vehicle,
+    weights: &CostWeights,
+) -> CaseOutcome {
+    let mut spec = RolloutSpec::new(scenario, case_index, gains, Draw::Nominal, 0);
+    spec.plant = *plant;
+    let mut observer = CaseObserver::new(spec.case, &spec.sim);
+    let report = run(&spec, &mut observer);
+    scored(case_index, Draw::Nominal, report, &observer, weights)
+}
+
 fn scored(
     case_index: usize,
     draw: Draw,
@@ -127,11 +207,16 @@ fn scored(
     observer: &CaseObserver,
     weights: &CostWeights,
 ) -> CaseOutcome {
+    let response = observer.response;
     let axes = observer
         .finish(report.status)
         .map(|(axis, metrics)| AxisOutcome {
             axis,
-            cost: step_cost(&metrics, weights),
+            response,
+            cost: match response {
+                Response::Step => step_cost(&metrics, weights),
+                Response::Regulation => regulation_cost(&RegulationMetrics::of(&metrics), weights),
+            },
             metrics,
         })
         .collect();
@@ -259,22 +344,29 @@ fn fly_batch<const L: usize>(
         .collect()
 }
 
-/// An axis's cost on a suite: the mean over the outcomes that step it (spec
-/// 4b); `None` if none does.
+/// An axis's step cost on a suite: the mean over the outcomes that step it
+/// (spec 4b); `None` if none does.
 pub fn axis_cost(outcomes: &[CaseOutcome], axis: Axis) -> Option<f64> {
+    mean_cost(outcomes, axis, Response::Step)
+}
+
+/// The mean cost of `axis`'s `response` outcomes; `None` if there are none.
+pub fn mean_cost(outcomes: &[CaseOutcome], axis: Axis, response: Response) -> Option<f64> {
     let costs: Vec<f64> = outcomes
         .iter()
-        .filter_map(|o| o.axis(axis))
+        .filter_map(|o| o.measured(axis, response))
         .map(|a| a.cost)
         .collect();
     (!costs.is_empty()).then(|| costs.iter().sum::<f64>() / costs.len() as f64)
 }
 
-/// The suite's cost: the sum of the axis costs.
+/// The suite's cost: the sum over axes of the mean step cost and the mean
+/// regulation cost (spec 4d without draws' weighting or penalties).
 pub fn suite_cost(outcomes: &[CaseOutcome]) -> f64 {
     Axis::ALL
         .into_iter()
-        .filter_map(|a| axis_cost(outcomes, a))
+        .flat_map(|a| [Response::Step, Response::Regulation].map(|r| mean_cost(outcomes, a, r)))
+        .flatten()
         .sum()
 }
 

@@ -20,6 +20,7 @@ pub mod bench;
 pub mod convex;
 pub mod cost;
 pub mod evaluate;
+pub mod front;
 pub mod gains;
 pub mod margins;
 pub mod metrics;

@@ -1,7 +1,11 @@
 //! Step-response metrics of spec section 4 (rise time, overshoot, settling time,
-//! ITAE, IAE, ISE, peak, steady-state error and control effort), computed
-//! streaming by [`StepAccumulator`] so that a rollout need not store its
-//! trajectory; [`step_metrics`] is the same computation over stored arrays.
+//! ITAE, IAE, ISE, peak, steady-state error and control effort) and the
+//! regulation metrics of section 4c (peak deviation, IAE, ITAE, recovery
+//! time, final error), computed streaming by [`StepAccumulator`] so that a
+//! rollout need not store its trajectory; [`step_metrics`] is the same
+//! computation over stored arrays. Regulation is the same accumulator with
+//! y0 = r (the hover reference) and the scale A given: its settling band is
+//! the recovery band, its peak the peak deviation, its ITAE the same integral.
 //! A metric that does not exist is a [`Missing`] reason, never a NaN: a
 //! non-finite sample, or one that would make a running quantity non-finite,
 //! counts as a divergence of the rollout at that sample's time.
@@ -11,8 +15,9 @@ use serde_json::{Map, Value};
 /// Rise-time limits as fractions of the step (10-90 %).
 const RISE_LO: f64 = 0.1;
 const RISE_HI: f64 = 0.9;
-/// Half-width of the settling band as a fraction of |A|.
-const BAND: f64 = 0.02;
+/// Half-width of the settling band as a fraction of |A| (spec 4 and 4c):
+/// metrics, costs and plots all use this one.
+pub const BAND: f64 = 0.02;
 
 /// Why a metric has no value.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -27,6 +32,11 @@ pub enum Missing {
     /// Still outside the 2 % band at the end; `final_error` = |r - y(T)|/|A|.
     NeverSettled {
         /// |r - y(T)| / |A|.
+        final_error: f64,
+    },
+    /// Still outside the 2 % band of a regulation case at the end.
+    NeverRecovered {
+        /// |e(T)| / A.
         final_error: f64,
     },
     /// The rollout diverged at `t_s` (absolute simulation time).
@@ -50,6 +60,11 @@ impl std::fmt::Display for Missing {
             Missing::NeverSettled { final_error } => write!(
                 f,
                 "still outside the 2 % band at the end (final error {:.1} % of the step)",
+                100.0 * final_error
+            ),
+            Missing::NeverRecovered { final_error } => write!(
+                f,
+                "not back within 2 % of the scale at the end (final error {:.1} %)",
                 100.0 * final_error
             ),
             Missing::Diverged { t_s } => write!(f, "the rollout diverged at t = {t_s:.4} s"),
@@ -121,10 +136,22 @@ impl StepAccumulator {
     /// # Panics
     /// If `spec.t0` is not finite or A = r - y0 is zero or not finite.
     pub fn new(spec: StepSpec) -> Self {
-        let amp = spec.r - spec.y0;
+        Self::with_amplitude(spec, spec.r - spec.y0)
+    }
+
+    /// An accumulator of the regulation metrics of spec 4c: the output held
+    /// at `r` from `t_d` on, deviations measured in units of `scale` (A).
+    ///
+    /// # Panics
+    /// If `t_d` is not finite or `scale` is zero or not finite.
+    pub fn regulation(t_d: f64, r: f64, scale: f64) -> Self {
+        Self::with_amplitude(StepSpec { t0: t_d, y0: r, r }, scale.abs())
+    }
+
+    fn with_amplitude(spec: StepSpec, amp: f64) -> Self {
         assert!(
             spec.t0.is_finite() && amp.is_finite() && amp != 0.0,
-            "StepSpec needs a finite t0 and a finite non-zero amplitude r - y0, got {spec:?}"
+            "StepSpec needs a finite t0 and a finite non-zero amplitude, got {spec:?}, A = {amp}"
         );
         Self {
             spec,
@@ -424,24 +451,7 @@ pub struct StepMetrics {
 impl StepMetrics {
     /// The metric JSON object of spec section 6: keys rise_time_s, overshoot_pct, settling_time_s, itae, iae, ise, peak, peak_time_s, steady_state_error, effort (null when missing) plus "missing": {key: reason string} for the missing ones (omit "missing" when none) and "diverged_at_s" when diverged.
     pub fn to_json(&self) -> Value {
-        let mut obj = Map::new();
-        let mut missing = Map::new();
-        for (key, metric) in self.named() {
-            match metric {
-                Ok(v) => obj.insert(key.to_owned(), Value::from(*v)),
-                Err(why) => {
-                    missing.insert(key.to_owned(), Value::String(why.to_string()));
-                    obj.insert(key.to_owned(), Value::Null)
-                }
-            };
-        }
-        if !missing.is_empty() {
-            obj.insert("missing".to_owned(), Value::Object(missing));
-        }
-        if let Some(t) = self.diverged_at_s {
-            obj.insert("diverged_at_s".to_owned(), Value::from(t));
-        }
-        Value::Object(obj)
+        metrics_json(&self.named(), self.diverged_at_s)
     }
 
     /// The ten metrics with their JSON keys, in the order of spec section 6.
@@ -459,6 +469,98 @@ impl StepMetrics {
             ("effort", &self.effort),
         ]
     }
+}
+
+/// Regulation metrics of one axis of one rollout (spec 4c), relative to t_d:
+/// a view of the [`StepMetrics`] of [`StepAccumulator::regulation`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegulationMetrics {
+    /// Absolute time of the first disturbance t_d (s).
+    pub t_d: f64,
+    /// The scale A.
+    pub scale: f64,
+    /// T_w = T - t_d (s).
+    pub window_s: f64,
+    /// Absolute time of the divergence (s), if the rollout diverged.
+    pub diverged_at_s: Option<f64>,
+    /// max |e|, e = y - r.
+    pub peak_deviation: Metric,
+    /// 100 max |e| / A.
+    pub peak_deviation_pct: Metric,
+    /// Time after t_d of the peak (s).
+    pub peak_time_s: Metric,
+    /// Integral of |e| dt over [t_d, T].
+    pub iae: Metric,
+    /// Integral of (t - t_d)|e| dt over [t_d, T].
+    pub itae: Metric,
+    /// Time after t_d from which |e| stays within 0.02 A (s).
+    pub recovery_time_s: Metric,
+    /// |e(T)| / A.
+    pub final_error: Metric,
+}
+
+impl RegulationMetrics {
+    /// The regulation reading of the metrics of [`StepAccumulator::regulation`].
+    pub fn of(m: &StepMetrics) -> Self {
+        let scale = m.amplitude.abs();
+        Self {
+            t_d: m.t0,
+            scale,
+            window_s: m.window_s,
+            diverged_at_s: m.diverged_at_s,
+            peak_deviation: m.peak,
+            peak_deviation_pct: m.peak.map(|p| 100.0 * p / scale),
+            peak_time_s: m.peak_time_s,
+            iae: m.iae,
+            itae: m.itae,
+            recovery_time_s: m.settling_time_s.map_err(|why| match why {
+                Missing::NeverSettled { final_error } => Missing::NeverRecovered { final_error },
+                other => other,
+            }),
+            final_error: m.steady_state_error,
+        }
+    }
+
+    /// The seven metrics with their JSON keys, in the order of spec section 6.
+    pub fn named(&self) -> [(&'static str, &Metric); 7] {
+        [
+            ("peak_deviation", &self.peak_deviation),
+            ("peak_deviation_pct", &self.peak_deviation_pct),
+            ("peak_time_s", &self.peak_time_s),
+            ("iae", &self.iae),
+            ("itae", &self.itae),
+            ("recovery_time_s", &self.recovery_time_s),
+            ("final_error", &self.final_error),
+        ]
+    }
+
+    /// The regulation JSON object of spec section 6 (null when missing, with
+    /// reasons under "missing", and "diverged_at_s" when diverged); the
+    /// caller adds `cost`.
+    pub fn to_json(&self) -> Value {
+        metrics_json(&self.named(), self.diverged_at_s)
+    }
+}
+
+fn metrics_json(named: &[(&'static str, &Metric)], diverged_at_s: Option<f64>) -> Value {
+    let mut obj = Map::new();
+    let mut missing = Map::new();
+    for &(key, metric) in named {
+        match metric {
+            Ok(v) => obj.insert(key.to_owned(), Value::from(*v)),
+            Err(why) => {
+                missing.insert(key.to_owned(), Value::String(why.to_string()));
+                obj.insert(key.to_owned(), Value::Null)
+            }
+        };
+    }
+    if !missing.is_empty() {
+        obj.insert("missing".to_owned(), Value::Object(missing));
+    }
+    if let Some(t) = diverged_at_s {
+        obj.insert("diverged_at_s".to_owned(), Value::from(t));
+    }
+    Value::Object(obj)
 }
 
 /// Batch helper over arrays (same results as the accumulator): t, y, u same length.

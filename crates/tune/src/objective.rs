@@ -1,8 +1,11 @@
-//! What the tuner minimises for one axis: the spec 4b step cost of the cases
-//! that step it, over Monte Carlo draws (common to every candidate),
-//! aggregated by mean, worst case or CVaR, plus the optional extra terms
-//! (time in saturation, an overshoot limit) and the robustness limits (Ms,
-//! phase margin, closed-loop stability) as penalties. It implements argmin's
+//! What the tuner minimises for one axis (spec 4d): the 4b step cost of the
+//! cases that step it plus the 4c regulation cost of the cases that push it,
+//! over draws common to every candidate (the suite's Monte Carlo draws, or
+//! the tuning neighbourhood of a suite without them), each aggregated by
+//! mean, worst case or CVaR, plus the optional extra terms (time in
+//! saturation, an overshoot limit) and the robustness limits (Ms and phase
+//! margin worst over the draws' own loops, closed-loop stability) as
+//! penalties. It implements argmin's
 //! `CostFunction` with a parallel `bulk_cost`, so that every rollout of a
 //! swarm's batch runs on rayon's pool; the result never depends on the number
 //! of threads, and is always finite.
@@ -18,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::assess::LoopModel;
 use crate::cost::CostWeights;
-use crate::evaluate::{AxisOutcome, CaseOutcome, Job, evaluate_jobs};
+use crate::evaluate::{AxisOutcome, CaseOutcome, Job, Response, evaluate_jobs};
 
 /// How the costs of an axis's rollouts (cases x draws) combine.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,8 +110,72 @@ pub struct TuningSettings {
     pub min_phase_margin_deg: Option<f64>,
     /// Each searched gain ranges this many decades either side of its seed (default 2).
     pub bounds_decades: f64,
-    /// Rollouts for a whole `optimize` run (default 2000 per tuned axis and draw).
+    /// Rollouts for a whole `optimize` run (default
+    /// [`crate::session::DEFAULT_ROLLOUTS_PER_AXIS`] per tuned axis and draw).
     pub budget: Option<usize>,
+    /// The draws a suite without Monte Carlo draws is tuned on (spec 4d:
+    /// the nominal vehicle and 7 draws of +/-5 % by default; null: the
+    /// nominal vehicle alone). Reports of such a suite stay nominal.
+    pub neighbourhood: Option<Neighbourhood>,
+}
+
+/// A box of +/- `fraction` on m, Ix, Iy, Iz, the thrust and drag
+/// coefficients and tau_m, `draws` draws with the nominal vehicle first.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Neighbourhood {
+    /// Relative half-width of the box (default 0.05).
+    pub fraction: f64,
+    /// Draws, the nominal vehicle included (default 8).
+    pub draws: usize,
+}
+
+impl Default for Neighbourhood {
+    fn default() -> Self {
+        Self {
+            fraction: 0.05,
+            draws: 8,
+        }
+    }
+}
+
+impl FromStr for Neighbourhood {
+    type Err = String;
+
+    /// `FRACTION:DRAWS`, e.g. `0.05:8`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("expected FRACTION:DRAWS (e.g. 0.05:8) or off, got {s:?}");
+        let (f, d) = s.split_once(':').ok_or_else(bad)?;
+        let n = Neighbourhood {
+            fraction: f.trim().parse().map_err(|_| bad())?,
+            draws: d.trim().parse().map_err(|_| bad())?,
+        };
+        let mut p = quadtune_sim::Problems::default();
+        n.validate("neighbourhood", &mut p);
+        match p.is_empty() {
+            true => Ok(n),
+            false => Err(p.to_string()),
+        }
+    }
+}
+
+impl Neighbourhood {
+    /// Most draws a neighbourhood may have.
+    pub const MAX_DRAWS: usize = 10_000;
+
+    fn validate(&self, path: &str, p: &mut quadtune_sim::Problems) {
+        p.within(&format!("{path}.fraction"), self.fraction, 1e-6, 0.5);
+        if !(1..=Self::MAX_DRAWS).contains(&self.draws) {
+            p.push(
+                format!("{path}.draws"),
+                format!(
+                    "must be in [1, {}] (the nominal vehicle included), got {}",
+                    Self::MAX_DRAWS,
+                    self.draws
+                ),
+            );
+        }
+    }
 }
 
 impl Default for TuningSettings {
@@ -122,6 +189,7 @@ impl Default for TuningSettings {
             min_phase_margin_deg: None,
             bounds_decades: 2.0,
             budget: None,
+            neighbourhood: Some(Neighbourhood::default()),
         }
     }
 }
@@ -180,6 +248,9 @@ impl TuningSettings {
         p.within("tuning.bounds_decades", self.bounds_decades, 0.1, 6.0);
         if self.budget == Some(0) {
             p.push("tuning.budget", "must be at least 1 rollout");
+        }
+        if let Some(n) = &self.neighbourhood {
+            n.validate("tuning.neighbourhood", &mut p);
         }
         p
     }
@@ -335,8 +406,9 @@ impl SearchSpace {
 const LIMIT_PENALTY: f64 = 100.0;
 /// Added on top of any violated limit, so that the optimum sits inside it
 /// rather than a hair outside, where the slope-100 penalty alone would let a
-/// search end up.
-const LIMIT_STEP: f64 = 1e-3;
+/// search end up (it did: Ms 2.0002 for a gain of 0.01 in cost). One second
+/// of cost is more than any knife edge is worth.
+const LIMIT_STEP: f64 = 1.0;
 /// Added when the axis's linear closed loop is unstable.
 const UNSTABLE_PENALTY: f64 = 1000.0;
 /// Per unit of distance outside the search box (Nelder-Mead is unbounded).
@@ -345,24 +417,32 @@ const OUTSIDE_PENALTY: f64 = 10.0;
 /// The pieces of one candidate's objective.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Breakdown {
-    /// The aggregated step cost (with the extra terms), no robustness penalty.
+    /// The aggregated step cost J_step (with the extra terms), no penalty.
     pub step_cost: f64,
+    /// The aggregated regulation cost J_reg; `None` without regulation cases.
+    pub regulation_cost: Option<f64>,
     /// The robustness and box penalties.
     pub penalty: f64,
-    /// Ms of the loop.
+    /// Ms, the worst over the draws' loops.
     pub ms: f64,
-    /// Phase margin [deg], if there is a crossover.
+    /// Phase margin [deg], the worst over the draws' loops; `None` if some
+    /// loop has no crossover.
     pub phase_margin_deg: Option<f64>,
-    /// The linear closed loop of this axis is stable.
+    /// The linear closed loop of this axis is stable on every draw.
     pub stable: bool,
     /// Every rollout, case-major.
     pub outcomes: Vec<CaseOutcome>,
 }
 
 impl Breakdown {
-    /// What the optimiser sees.
+    /// J_step + J_reg: the cost, penalties left out (what comparisons use).
+    pub fn cost(&self) -> f64 {
+        self.step_cost + self.regulation_cost.unwrap_or(0.0)
+    }
+
+    /// What the optimiser sees: the cost plus the penalties.
     pub fn total(&self) -> f64 {
-        self.step_cost + self.penalty
+        self.cost() + self.penalty
     }
 }
 
@@ -374,7 +454,7 @@ pub struct AxisObjective {
     pub axis: Axis,
     /// The other loops' gains (and this one's seed).
     pub base: Gains,
-    /// Indices of the cases that step this axis.
+    /// Indices of the cases that step this axis or regulate it.
     pub cases: Vec<usize>,
     /// The draws every candidate flies (common random numbers).
     pub draws: Vec<Draw>,
@@ -384,8 +464,9 @@ pub struct AxisObjective {
     pub settings: TuningSettings,
     /// The search box.
     pub space: SearchSpace,
-    /// The linear model for margins.
-    pub loops: Arc<LoopModel>,
+    /// The linear model of each draw's own vehicle, in `draws` order: the
+    /// margins and stability are the worst over them.
+    pub loops: Arc<Vec<LoopModel>>,
     /// Rollouts flown so far.
     pub rollouts: Arc<AtomicUsize>,
 }
@@ -407,37 +488,58 @@ impl AxisObjective {
     /// The cost of one rollout's axis outcome with the extra terms.
     fn rollout_cost(&self, outcome: &CaseOutcome, axis: &AxisOutcome) -> f64 {
         let ts = self.scenario.simulation.control_period_s();
-        let mut c = axis.cost;
-        c += self.settings.saturation_weight_per_s * outcome.report.saturated_samples as f64 * ts;
-        if let (Some(limit), Ok(os)) = (self.settings.max_overshoot_pct, axis.metrics.overshoot_pct)
-            && os > limit
-        {
-            c += LIMIT_PENALTY * (os / limit - 1.0) + LIMIT_STEP;
-        }
-        c
+        axis.cost
+            + self.settings.saturation_weight_per_s * outcome.report.saturated_samples as f64 * ts
     }
 
-    /// The robustness penalty of `gains` and what it was computed from.
+    /// The overshoot limit's penalty on one step rollout (0 for a regulation).
+    fn overshoot_penalty(&self, axis: &AxisOutcome) -> f64 {
+        match (
+            self.settings.max_overshoot_pct,
+            axis.metrics.overshoot_pct,
+            axis.response,
+        ) {
+            (Some(limit), Ok(os), Response::Step) if os > limit => {
+                LIMIT_PENALTY * (os / limit - 1.0) + LIMIT_STEP
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// The robustness penalty of `gains` and what it was computed from: Ms
+    /// and phase margin worst over the draws' loops, stability on all.
     fn robustness(&self, gains: &Gains) -> (f64, f64, Option<f64>, bool) {
-        let m = self.loops.margins(gains, self.axis);
-        let stable = self.loops.axis_stable(gains, self.axis);
+        let mut ms = f64::NEG_INFINITY;
+        let mut phase_margin: Option<f64> = Some(f64::INFINITY);
+        let mut stable = true;
+        for l in self.loops.iter() {
+            let m = l.margins(gains, self.axis);
+            ms = if m.ms.is_nan() {
+                f64::NAN
+            } else {
+                ms.max(m.ms)
+            };
+            phase_margin = phase_margin.zip(m.phase_margin_deg).map(|(a, b)| a.min(b));
+            stable &= l.axis_stable(gains, self.axis);
+        }
+        let phase_margin_deg = phase_margin.filter(|p| p.is_finite());
         let mut penalty = 0.0;
         if !stable {
             penalty += UNSTABLE_PENALTY;
         }
         if let Some(max) = self.settings.max_ms {
             // NaN (no answer) counts as violating the limit.
-            if m.ms.is_nan() || m.ms > max {
-                penalty += LIMIT_PENALTY * (m.ms / max - 1.0).min(1e3) + LIMIT_STEP;
+            if ms.is_nan() || ms > max {
+                penalty += LIMIT_PENALTY * (ms / max - 1.0).min(1e3) + LIMIT_STEP;
             }
         }
         if let Some(min) = self.settings.min_phase_margin_deg {
-            let pm = m.phase_margin_deg.unwrap_or(-180.0);
+            let pm = phase_margin_deg.unwrap_or(-180.0);
             if pm < min {
                 penalty += LIMIT_PENALTY * (1.0 - pm / min).min(1e3) + LIMIT_STEP;
             }
         }
-        (penalty, m.ms, m.phase_margin_deg, stable)
+        (penalty, ms, phase_margin_deg, stable)
     }
 
     /// Scores complete gains (e.g. the seed's) in full, without counting
@@ -479,19 +581,33 @@ impl AxisObjective {
 
     /// The objective of `gains` from its rollouts (`outcomes` left empty).
     fn summarise(&self, gains: &Gains, outside: f64, outcomes: &[CaseOutcome]) -> Breakdown {
-        let costs: Vec<f64> = outcomes
-            .iter()
-            .filter_map(|o| o.axis(self.axis).map(|a| self.rollout_cost(o, a)))
-            .collect();
-        let step_cost = self.settings.aggregate.apply(&costs);
+        let aggregate = |response: Response| {
+            let costs: Vec<f64> = outcomes
+                .iter()
+                .filter_map(|o| {
+                    o.measured(self.axis, response)
+                        .map(|a| self.rollout_cost(o, a))
+                })
+                .collect();
+            (!costs.is_empty()).then(|| {
+                let c = self.settings.aggregate.apply(&costs);
+                if c.is_finite() { c } else { 2000.0 }
+            })
+        };
         let (mut penalty, ms, phase_margin_deg, stable) = self.robustness(gains);
         penalty += OUTSIDE_PENALTY * outside;
+        if self.settings.max_overshoot_pct.is_some() {
+            let overshoot: Vec<f64> = outcomes
+                .iter()
+                .filter_map(|o| o.axis(self.axis).map(|a| self.overshoot_penalty(a)))
+                .collect();
+            if !overshoot.is_empty() {
+                penalty += self.settings.aggregate.apply(&overshoot);
+            }
+        }
         Breakdown {
-            step_cost: if step_cost.is_finite() {
-                step_cost
-            } else {
-                2000.0
-            },
+            step_cost: aggregate(Response::Step).unwrap_or(0.0),
+            regulation_cost: aggregate(Response::Regulation),
             penalty: if penalty.is_finite() { penalty } else { 1e6 },
             ms,
             phase_margin_deg,

@@ -8,6 +8,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use quadtune_sim::{Axis, Trajectory, Vehicle, idx};
 
+use crate::metrics::BAND;
+
 /// Picture size [px].
 const SIZE: (u32, u32) = (800, 480);
 
@@ -114,6 +116,30 @@ pub fn step_response(
     r: f64,
     series: &[(&str, &Trajectory)],
 ) -> Result<String> {
+    response_chart(title, axis, r, BAND * r.abs(), true, series)
+}
+
+/// The deviation of `axis` from its hover reference (0) in each trajectory
+/// of a regulation case, with the recovery band of +/- 2 % of `scale`.
+pub fn regulation_response(
+    title: &str,
+    axis: Axis,
+    scale: f64,
+    series: &[(&str, &Trajectory)],
+) -> Result<String> {
+    response_chart(title, axis, 0.0, BAND * scale.abs(), false, series)
+}
+
+/// `axis` in each trajectory, with the band `centre +/- band` and, if
+/// `reference`, the reference of the first trajectory.
+fn response_chart(
+    title: &str,
+    axis: Axis,
+    centre: f64,
+    band: f64,
+    reference: bool,
+    series: &[(&str, &Trajectory)],
+) -> Result<String> {
     let k = axis.state_index();
     let t_end = series
         .iter()
@@ -125,7 +151,7 @@ pub fn step_response(
         series
             .iter()
             .flat_map(|(_, t)| t.rows.iter().map(move |row| row.state[k]))
-            .chain([0.0, r * 1.02]),
+            .chain([0.0, centre + 1.5 * band, centre - 1.5 * band]),
     );
     let y_desc = format!("{axis} [{}]", unit(axis));
     linear_chart(
@@ -135,8 +161,7 @@ pub fn step_response(
         ("time [s]", &y_desc),
         SeriesLabelPosition::LowerRight,
         |chart| {
-            let band = 0.02 * r.abs();
-            for (edge, label) in [(r + band, Some("2 % band")), (r - band, None)] {
+            for (edge, label) in [(centre + band, Some("2 % band")), (centre - band, None)] {
                 let s = chart
                     .draw_series(LineSeries::new(
                         [(0.0, edge), (t_end, edge)],
@@ -149,7 +174,7 @@ pub fn step_response(
                     });
                 }
             }
-            if let Some((_, t)) = series.first() {
+            if let Some((_, t)) = series.first().filter(|_| reference) {
                 let reference = t
                     .rows
                     .iter()
@@ -172,6 +197,53 @@ pub fn step_response(
                     .legend(move |(x, y)| {
                         PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
                     });
+            }
+            Ok(())
+        },
+    )
+}
+
+/// One axis's robustness/performance front: J_step and J_reg of the gains
+/// tuned under each Ms limit against their Ms, the paper gains marked.
+/// `points` are (Ms, J_step, J_reg); `paper` likewise.
+pub fn front(title: &str, points: &[(f64, f64, f64)], paper: (f64, f64, f64)) -> Result<String> {
+    let mut sorted = points.to_vec();
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let all = || sorted.iter().chain(std::iter::once(&paper));
+    let x = range(all().map(|p| p.0));
+    let y = range(all().flat_map(|p| [p.1, p.2]).chain([0.0]));
+    linear_chart(
+        title,
+        x,
+        y,
+        ("Ms (worst over the draws)", "cost [s]"),
+        SeriesLabelPosition::UpperRight,
+        |chart| {
+            type Pick = fn(&(f64, f64, f64)) -> f64;
+            let series: [(&str, Pick); 2] = [("J_step, tuned", |p| p.1), ("J_reg, tuned", |p| p.2)];
+            for (i, (label, pick)) in series.into_iter().enumerate() {
+                let colour = COLOURS[1 + i];
+                let line: Vec<(f64, f64)> = sorted.iter().map(|p| (p.0, pick(p))).collect();
+                chart
+                    .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))
+                    .map_err(err)?
+                    .label(label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                    });
+                chart
+                    .draw_series(line.into_iter().map(|p| Circle::new(p, 4, colour.filled())))
+                    .map_err(err)?;
+                let marker = (paper.0, pick(&paper));
+                chart
+                    .draw_series(std::iter::once(Cross::new(
+                        marker,
+                        7,
+                        COLOURS[0].stroke_width(3),
+                    )))
+                    .map_err(err)?
+                    .label(if i == 0 { "paper gains (x)" } else { "" })
+                    .legend(move |(x, y)| Cross::new((x + 10, y), 5, COLOURS[0].stroke_width(2)));
             }
             Ok(())
         },

@@ -1,8 +1,8 @@
 //! The tuned-vs-paper report: every gain file re-scored on the suite it names
 //! (the same objective its producer minimised, from the settings it
-//! records), side by side with the suite's seed gains (the paper's Table 2 in
-//! the shipped suites), with its assessment, Monte Carlo spread and
-//! provenance; the checks a CI gate runs on them; and the pictures. Numbers
+//! records, costs and penalties side by side), beside the suite's `gains`
+//! (the paper's Table 2 in the shipped suites) on the same cases and draws,
+//! with nominal figures, the spread over the suite's draws and provenance; the checks a CI gate runs on them; and the pictures. Numbers
 //! are rounded to fixed precision and nothing depends on the clock, so the
 //! same inputs give the same bytes.
 
@@ -10,36 +10,17 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use quadtune_sim::{Axis, Draw, Gains, Scenario, Trajectory};
+use quadtune_sim::{Axis, Draw, Gains, Scenario, Trajectory, Vehicle};
 use serde_json::Value;
 
-use crate::assess::LoopModel;
-use crate::evaluate::{Spread, evaluate_case};
-use crate::metrics::StepMetrics;
+use crate::evaluate::{Response, evaluate_case, evaluate_plant, evaluate_suite, mean_cost};
+use crate::front::Front;
 use crate::objective::TuningSettings;
-use crate::optimize::Method;
 use crate::plots;
-use crate::session::TuningRequest;
+use crate::session::{AxisScore, TuningRequest, measured_axes, score_axis};
 
 /// Relative tolerance of `--check` on a recomputed cost.
 pub const CHECK_TOLERANCE: f64 = 1e-9;
-
-/// One gain set scored on one axis.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Scored {
-    /// Aggregated step cost.
-    pub cost: f64,
-    /// The cost plus the robustness penalties: what a tuner minimises.
-    pub objective: f64,
-    /// Metrics of the first rollout that steps the axis.
-    pub metrics: Option<StepMetrics>,
-    /// Spread of the per-rollout costs (cases x draws).
-    pub spread: Option<Spread>,
-    /// Ms of the loop.
-    pub ms: f64,
-    /// Phase margin [deg].
-    pub phase_margin_deg: Option<f64>,
-}
 
 /// One axis of a comparison.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,27 +29,40 @@ pub struct AxisRow {
     pub axis: Axis,
     /// Whether the file tuned it.
     pub tuned: bool,
-    /// The reference gains (the suite's seed gains).
-    pub reference: Scored,
+    /// The reference gains (the suite's `gains`: the paper's Table 2).
+    pub reference: AxisScore,
     /// The file's gains.
-    pub candidate: Scored,
+    pub candidate: AxisScore,
 }
 
 /// A gain set compared with a reference on a suite.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Comparison {
-    /// Per stepped axis.
+    /// Per measured axis.
     pub rows: Vec<AxisRow>,
-    /// Rollouts per axis (cases x draws).
+    /// Tuning draws per case (the objective's).
     pub draws: usize,
-    /// Whether the suite has parameter uncertainty.
+    /// Whether the suite has draws of its own (else its figures are nominal).
     pub monte_carlo: bool,
     /// Whether the candidate is stable at hover (continuous and sampled).
     pub stable: bool,
+    /// The Ms limit the objective holds (None: off).
+    pub max_ms: Option<f64>,
 }
 
-/// Scores `candidate` and `reference` on every axis `scenario` steps, with
-/// the objective `settings` describe.
+/// The request that scores gains on `scenario` with `settings` (nothing is tuned).
+pub fn scoring_request(
+    scenario: &Arc<Scenario>,
+    settings: TuningSettings,
+    tuned: &[Axis],
+) -> TuningRequest {
+    let mut request = TuningRequest::defaults(scenario.clone(), "", settings);
+    request.axes = tuned.to_vec();
+    request
+}
+
+/// Scores `candidate` and `reference` on every axis `scenario` measures,
+/// with the objective `settings` describe, on the same cases and draws.
 pub fn compare(
     scenario: &Arc<Scenario>,
     settings: TuningSettings,
@@ -76,59 +70,23 @@ pub fn compare(
     candidate: &Gains,
     tuned: &[Axis],
 ) -> Comparison {
-    let request = TuningRequest {
-        scenario: scenario.clone(),
-        scenario_source: String::new(),
-        axes: tuned.to_vec(),
-        seed_gains: *reference,
-        seed_gains_source: String::new(),
-        settings,
-        fixed: Vec::new(),
-        method: Method::NelderMead,
-        seed: 0,
-        budget: None,
-        convex_ms: 1.4,
-        convex_mt: 1.3,
-        convex_mks: None,
-    };
-    let loops = Arc::new(LoopModel::new(scenario));
-    let score = |axis: Axis, gains: &Gains| -> Scored {
-        let o = request.objective(axis, gains, &loops);
-        let b = o.breakdown_of(gains, 0.0);
-        let costs: Vec<f64> = b
-            .outcomes
-            .iter()
-            .filter_map(|c| c.axis(axis))
-            .map(|a| a.cost)
-            .collect();
-        Scored {
-            cost: b.step_cost,
-            objective: b.total(),
-            metrics: b
-                .outcomes
-                .iter()
-                .find_map(|c| c.axis(axis))
-                .map(|a| a.metrics.clone()),
-            spread: Spread::of(&costs),
-            ms: b.ms,
-            phase_margin_deg: b.phase_margin_deg,
-        }
-    };
-    let rows = Axis::ALL
+    let request = scoring_request(scenario, settings, tuned);
+    let suite = request.suite();
+    let rows = measured_axes(scenario)
         .into_iter()
-        .filter(|&a| scenario.cases.iter().any(|c| c.step(a).is_some()))
         .map(|axis| AxisRow {
             axis,
             tuned: tuned.contains(&axis),
-            reference: score(axis, reference),
-            candidate: score(axis, candidate),
+            reference: score_axis(&request, &suite, axis, reference),
+            candidate: score_axis(&request, &suite, axis, candidate),
         })
         .collect();
     Comparison {
         rows,
-        draws: request.draws().len(),
+        draws: suite.draws.len(),
         monte_carlo: scenario.monte_carlo.uncertainty.is_active(),
-        stable: loops.assess(candidate).is_stable(),
+        stable: suite.nominal.assess(candidate).is_stable(),
+        max_ms: settings.max_ms,
     }
 }
 
@@ -141,36 +99,59 @@ pub fn recorded_settings(file: &Value, origin: &Path) -> Result<TuningSettings, 
     }
 }
 
-/// Every problem `report --check` finds in a file's claims.
+/// Every problem `report --check` finds in a file's claims: a recomputed
+/// figure off its claim, a tuned axis whose cost (penalties left out) is not
+/// below the paper gains', an Ms limit broken on some draw, instability.
 pub fn check(origin: &Path, file: &Value, c: &Comparison) -> Vec<String> {
     let name = origin.display();
     let mut failures = Vec::new();
     for row in &c.rows {
         let axis = row.axis;
-        let claimed = file
-            .pointer(&format!("/score/axes/{axis}/cost"))
-            .and_then(Value::as_f64);
-        match claimed {
-            None => failures.push(format!(
-                "{name}: {axis}: the file claims no score.axes.{axis}.cost"
-            )),
-            Some(claim) => {
-                let got = row.candidate.cost;
-                if (got - claim).abs() > CHECK_TOLERANCE * claim.abs().max(1.0) {
+        let t = &row.candidate;
+        let claims = [
+            ("cost", Some(t.cost)),
+            ("penalty", Some(t.penalty)),
+            ("step/nominal", t.step.as_ref().map(|r| r.nominal.cost)),
+            (
+                "regulation/nominal",
+                t.regulation.as_ref().map(|r| r.nominal.cost),
+            ),
+        ];
+        for (key, got) in claims {
+            let Some(got) = got else { continue };
+            let claimed = file
+                .pointer(&format!("/score/axes/{axis}/{key}"))
+                .and_then(Value::as_f64);
+            match claimed {
+                None => failures.push(format!(
+                    "{name}: {axis}: the file claims no score.axes.{axis}.{}",
+                    key.replace('/', ".")
+                )),
+                Some(claim) if (got - claim).abs() > CHECK_TOLERANCE * claim.abs().max(1.0) => {
                     failures.push(format!(
-                        "{name}: {axis}: the file claims cost {claim}, recomputed {got} (difference {:e})",
+                        "{name}: {axis}: the file claims {} {claim}, recomputed {got} (difference {:e})",
+                        key.replace('/', "."),
                         got - claim
-                    ));
+                    ))
                 }
+                Some(_) => {}
             }
         }
-        // Judged by what the tuner minimised: the step cost with the
-        // robustness limits, which the paper gains break on roll and pitch.
-        let better = row.candidate.objective < row.reference.objective;
-        if row.tuned && !better {
+        let paper = &row.reference;
+        if row.tuned && t.cost >= paper.cost {
             failures.push(format!(
-                "{name}: {axis}: tuned objective {:.6} (cost {:.6}) is not below the paper gains' {:.6} (cost {:.6})",
-                row.candidate.objective, row.candidate.cost, row.reference.objective, row.reference.cost
+                "{name}: {axis}: tuned cost {:.6} is not below the paper gains' {:.6} \
+                 (penalties left out: {:.6} and {:.6})",
+                t.cost, paper.cost, t.penalty, paper.penalty
+            ));
+        }
+        if row.tuned
+            && let Some(limit) = c.max_ms
+            && (t.ms.is_nan() || t.ms > limit)
+        {
+            failures.push(format!(
+                "{name}: {axis}: Ms {:.4} on the worst of {} draws breaks the limit {limit}",
+                t.ms, c.draws
             ));
         }
     }
@@ -192,15 +173,16 @@ fn num(v: Option<f64>, prec: usize) -> String {
     }
 }
 
-fn metric(m: &Option<StepMetrics>, f: fn(&StepMetrics) -> Option<f64>) -> Option<f64> {
-    m.as_ref().and_then(f)
-}
-
-/// The markdown table of a comparison, labelled `a` (reference) and `b`.
+/// The markdown tables of a comparison, labelled `a` (reference) and `b`:
+/// the objective (cost, penalty, Ms on the tuning draws), the nominal step
+/// and regulation figures, and the spread over the suite's draws.
 pub fn table(c: &Comparison, a: &str, b: &str) -> String {
-    let mut s = String::from(
-        "| axis | gains | rise s | overshoot % | settling s | ITAE | effort | cost | ratio | objective | Ms | PM deg |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    let mut s = format!(
+        "Objective over {} draws per case (cost = J_step + J_reg, penalties beside it, \
+         Ms and phase margin the worst over the draws' loops):\n\n\
+         | axis | gains | J_step | J_reg | cost | ratio | penalty | Ms | PM deg |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+        c.draws
     );
     for row in &c.rows {
         for (label, sc) in [(a, &row.reference), (b, &row.candidate)] {
@@ -211,36 +193,99 @@ pub fn table(c: &Comparison, a: &str, b: &str) -> String {
             };
             let _ = writeln!(
                 s,
-                "| {} | {label} | {} | {} | {} | {} | {} | {} | {ratio} | {} | {} | {} |",
+                "| {} | {label} | {} | {} | {} | {ratio} | {} | {} | {} |",
                 row.axis,
-                num(metric(&sc.metrics, |m| m.rise_time_s.ok()), 4),
-                num(metric(&sc.metrics, |m| m.overshoot_pct.ok()), 2),
-                num(metric(&sc.metrics, |m| m.settling_time_s.ok()), 4),
-                num(metric(&sc.metrics, |m| m.itae.ok()), 4),
-                num(metric(&sc.metrics, |m| m.effort.ok()), 3),
+                num(Some(sc.step_cost), 4),
+                num(sc.regulation_cost, 4),
                 num(Some(sc.cost), 4),
-                num(Some(sc.objective), 4),
+                num(Some(sc.penalty), 4),
                 num(Some(sc.ms), 3),
                 num(sc.phase_margin_deg, 1),
             );
         }
     }
-    if c.monte_carlo {
-        let _ = writeln!(s, "\nMonte Carlo cost over {} draws per case:\n", c.draws);
-        s += &format!(
-            "| axis | {a} median | {a} worst | {b} median | {b} worst |\n|---|---|---|---|---|\n"
-        );
-        for row in &c.rows {
-            let (p, t) = (row.reference.spread, row.candidate.spread);
+    s += "\nNominal vehicle, step cases (spec 4b):\n\n\
+          | axis | gains | rise s | overshoot % | settling s | ITAE | effort | J_step | ratio |\n\
+          |---|---|---|---|---|---|---|---|---|\n";
+    for row in &c.rows {
+        let (Some(p), Some(t)) = (&row.reference.step, &row.candidate.step) else {
+            continue;
+        };
+        for (label, sc) in [(a, p), (b, t)] {
+            let m = &sc.nominal.metrics;
+            let ratio = if std::ptr::eq(sc, t) {
+                num(Some(t.nominal.cost / p.nominal.cost), 3)
+            } else {
+                String::new()
+            };
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} |",
+                "| {} | {label} | {} | {} | {} | {} | {} | {} | {ratio} |",
                 row.axis,
-                num(p.map(|x| x.median), 4),
-                num(p.map(|x| x.worst), 4),
-                num(t.map(|x| x.median), 4),
-                num(t.map(|x| x.worst), 4)
+                num(m.rise_time_s.ok(), 4),
+                num(m.overshoot_pct.ok(), 2),
+                num(m.settling_time_s.ok(), 4),
+                num(m.itae.ok(), 4),
+                num(m.effort.ok(), 3),
+                num(Some(sc.nominal.cost), 4),
             );
+        }
+    }
+    if c.rows.iter().any(|r| r.candidate.regulation.is_some()) {
+        s += "\nNominal vehicle, regulation cases (spec 4c):\n\n\
+              | axis | gains | peak deviation | peak % | recovery s | ITAE | final error % | J_reg | ratio |\n\
+              |---|---|---|---|---|---|---|---|---|\n";
+        for row in &c.rows {
+            let (Some(p), Some(t)) = (&row.reference.regulation, &row.candidate.regulation) else {
+                continue;
+            };
+            for (label, sc) in [(a, p), (b, t)] {
+                let m = sc.nominal.regulation_metrics();
+                let ratio = if std::ptr::eq(sc, t) {
+                    num(Some(t.nominal.cost / p.nominal.cost), 3)
+                } else {
+                    String::new()
+                };
+                let _ = writeln!(
+                    s,
+                    "| {} | {label} | {} | {} | {} | {} | {} | {} | {ratio} |",
+                    row.axis,
+                    num(m.peak_deviation.ok(), 5),
+                    num(m.peak_deviation_pct.ok(), 2),
+                    num(m.recovery_time_s.ok(), 4),
+                    num(m.itae.ok(), 5),
+                    num(m.final_error.ok().map(|e| 100.0 * e), 2),
+                    num(Some(sc.nominal.cost), 4),
+                );
+            }
+        }
+    }
+    if c.monte_carlo {
+        s += &format!(
+            "\nCost over the suite's draws:\n\n\
+             | axis | case | {a} median | {a} worst | {b} median | {b} worst |\n|---|---|---|---|---|---|\n"
+        );
+        for row in &c.rows {
+            let pairs = [
+                ("step", &row.reference.step, &row.candidate.step),
+                (
+                    "regulation",
+                    &row.reference.regulation,
+                    &row.candidate.regulation,
+                ),
+            ];
+            for (kind, p, t) in pairs {
+                let (Some(p), Some(t)) = (p, t) else { continue };
+                let _ = writeln!(
+                    s,
+                    "| {} | {kind} | {} | {} | {} | {} |",
+                    row.axis,
+                    num(p.spread.map(|x| x.median), 4),
+                    num(p.spread.map(|x| x.worst), 4),
+                    num(t.spread.map(|x| x.median), 4),
+                    num(t.spread.map(|x| x.worst), 4)
+                );
+            }
         }
     }
     s
@@ -274,7 +319,10 @@ pub fn provenance_line(file: &Value) -> String {
     )
 }
 
-/// The pictures of one tuned axis: (file name, SVG). `stem` prefixes names.
+/// The pictures of one tuned axis: (file name, SVG). `stem` prefixes names:
+/// the step response, paper beside tuned, with the rotor speeds and (on a
+/// suite with draws) the envelope over them; the gust case's deviation with
+/// its 2 % band, paper beside tuned; the convergence log.
 pub fn pictures(
     stem: &str,
     scenario: &Scenario,
@@ -284,12 +332,8 @@ pub fn pictures(
     axis: Axis,
     convergence: Option<&Value>,
 ) -> Result<Vec<(PathBuf, String)>, String> {
-    let Some(case) = scenario.cases.iter().position(|c| c.step(axis).is_some()) else {
-        return Ok(Vec::new());
-    };
-    let r = scenario.cases[case].step(axis).map_or(0.0, |s| s.value);
     let seed = scenario.monte_carlo.seed;
-    let fly = |g: &Gains, draw: Draw| {
+    let fly = |case: usize, g: &Gains, draw: Draw| {
         let mut t = Trajectory::default();
         evaluate_case(
             scenario,
@@ -302,10 +346,15 @@ pub fn pictures(
         );
         t
     };
-    let (paper, tuned) = (fly(reference, Draw::Nominal), fly(candidate, Draw::Nominal));
-    let case_name = &scenario.cases[case].name;
-    let mut out = vec![
-        (
+    let mut out = Vec::new();
+    if let Some(case) = scenario.cases.iter().position(|c| c.step(axis).is_some()) {
+        let r = scenario.cases[case].step(axis).map_or(0.0, |s| s.value);
+        let (paper, tuned) = (
+            fly(case, reference, Draw::Nominal),
+            fly(case, candidate, Draw::Nominal),
+        );
+        let case_name = &scenario.cases[case].name;
+        out.push((
             PathBuf::from(format!("{stem}-{axis}-step.svg")),
             plots::step_response(
                 &format!("{case_name}: {axis}, paper and tuned gains"),
@@ -313,27 +362,55 @@ pub fn pictures(
                 r,
                 &[("paper", &paper), ("tuned", &tuned)],
             )?,
-        ),
-        (
+        ));
+        out.push((
             PathBuf::from(format!("{stem}-{axis}-motors.svg")),
             plots::motor_speeds(
                 &format!("{case_name}: rotor speeds, tuned gains"),
                 &tuned,
                 &scenario.vehicle,
             )?,
-        ),
-    ];
-    if scenario.monte_carlo.uncertainty.is_active() {
-        let draws: Vec<Trajectory> = (0..scenario.monte_carlo.samples)
-            .map(|i| fly(candidate, Draw::Sample(i)))
-            .collect();
+        ));
+        if scenario.monte_carlo.uncertainty.is_active() {
+            let draws: Vec<Trajectory> = scenario
+                .monte_carlo
+                .draws()
+                .into_iter()
+                .map(|d| fly(case, candidate, d))
+                .collect();
+            out.push((
+                PathBuf::from(format!("{stem}-{axis}-envelope.svg")),
+                plots::envelope(
+                    &format!("{case_name}: {axis}, tuned gains over Monte Carlo draws"),
+                    axis,
+                    &tuned,
+                    &draws,
+                )?,
+            ));
+        }
+    }
+    if let Some(case) = scenario
+        .cases
+        .iter()
+        .position(|c| c.regulates(axis).is_some())
+    {
+        let scale = scenario.cases[case]
+            .regulates(axis)
+            .map_or(1.0, |r| r.scale());
+        let (paper, tuned) = (
+            fly(case, reference, Draw::Nominal),
+            fly(case, candidate, Draw::Nominal),
+        );
         out.push((
-            PathBuf::from(format!("{stem}-{axis}-envelope.svg")),
-            plots::envelope(
-                &format!("{case_name}: {axis}, tuned gains over Monte Carlo draws"),
+            PathBuf::from(format!("{stem}-{axis}-gust.svg")),
+            plots::regulation_response(
+                &format!(
+                    "{}: {axis} deviation, paper and tuned gains",
+                    scenario.cases[case].name
+                ),
                 axis,
-                &tuned,
-                &draws,
+                scale,
+                &[("paper", &paper), ("tuned", &tuned)],
             )?,
         ));
     }
@@ -348,4 +425,249 @@ pub fn pictures(
         ));
     }
     Ok(out)
+}
+
+/// The SVG of each axis of a front: (file name `front-AXIS.svg`, SVG).
+pub fn front_pictures(front: &Front) -> Result<Vec<(PathBuf, String)>, String> {
+    front
+        .axes()
+        .into_iter()
+        .filter_map(|axis| {
+            let paper = front.paper(axis)?;
+            let points: Vec<(f64, f64, f64)> = front
+                .points
+                .iter()
+                .filter(|p| p.axis == axis)
+                .map(|p| (p.score.ms, p.score.j_step, p.score.j_reg))
+                .collect();
+            Some(
+                plots::front(
+                    &format!("{axis}: J_step and J_reg of gains tuned under each Ms limit"),
+                    &points,
+                    (paper.ms, paper.j_step, paper.j_reg),
+                )
+                .map(|svg| (PathBuf::from(format!("front-{axis}.svg")), svg)),
+            )
+        })
+        .collect()
+}
+
+/// The markdown of a front: per axis the paper gains and each point, then
+/// what robustness costs: J_step and J_reg at the tightest numeric limit
+/// against the loosest.
+pub fn front_table(front: &Front) -> String {
+    let mut s = String::from(
+        "| axis | Ms limit | Ms | J_step | J_reg | J_step + J_reg | penalty | kp / ki / kd, b, c |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    let gains = |g: &quadtune_sim::PidGains| {
+        format!(
+            "{:.4} / {:.4} / {:.4}, {:.3}, {:.3}",
+            g.kp, g.ki, g.kd, g.b, g.c
+        )
+    };
+    let mut costs = String::new();
+    for axis in front.axes() {
+        if let Some(p) = front.paper(axis) {
+            let _ = writeln!(
+                s,
+                "| {axis} | paper gains | {:.3} | {:.4} | {:.4} | {:.4} | {:.4} | {} |",
+                p.ms,
+                p.j_step,
+                p.j_reg,
+                p.j_step + p.j_reg,
+                p.penalty,
+                gains(&p.gains)
+            );
+        }
+        let mine: Vec<_> = front.points.iter().filter(|p| p.axis == axis).collect();
+        for p in &mine {
+            let _ = writeln!(
+                s,
+                "| {axis} | {} ({:.3}) | {:.3} | {:.4} | {:.4} | {:.4} | {:.4} | {} |",
+                p.limit,
+                p.ms_limit,
+                p.score.ms,
+                p.score.j_step,
+                p.score.j_reg,
+                p.score.j_step + p.score.j_reg,
+                p.score.penalty,
+                gains(&p.score.gains)
+            );
+        }
+        let numeric = || mine.iter().filter(|p| p.limit != "paper");
+        let tight = numeric().min_by(|a, b| a.ms_limit.total_cmp(&b.ms_limit));
+        let loose = numeric().max_by(|a, b| a.ms_limit.total_cmp(&b.ms_limit));
+        if let (Some(t), Some(l)) = (tight, loose)
+            && t.ms_limit < l.ms_limit
+        {
+            let pct = |a: f64, b: f64| 100.0 * (a / b - 1.0);
+            let _ = writeln!(
+                costs,
+                "- {axis}: holding Ms to {} instead of {} costs {:+.0} % in gust rejection \
+                 (J_reg {:.3} against {:.3}) and {:+.0} % in tracking (J_step {:.3} against {:.3}).",
+                t.limit,
+                l.limit,
+                pct(t.score.j_reg, l.score.j_reg),
+                t.score.j_reg,
+                l.score.j_reg,
+                pct(t.score.j_step, l.score.j_step),
+                t.score.j_step,
+                l.score.j_step
+            );
+        }
+    }
+    if !costs.is_empty() {
+        s += "\nWhat robustness costs:\n\n";
+        s += &costs;
+    }
+    s
+}
+
+/// The plants of the perturbation check: one parameter at a time, a few
+/// percent off (+/-3 % on m, Ix, Iy, Iz, b and d, +/-5 % on tau_m), none of
+/// them a draw the tuner flew. (label, plant).
+pub fn perturbed_plants(v: &Vehicle) -> Vec<(String, Vehicle)> {
+    let mut out = Vec::new();
+    type Field = fn(&mut Vehicle) -> &mut f64;
+    let knobs: [(&str, f64, Field); 7] = [
+        ("m", 0.03, |v| &mut v.mass_kg),
+        ("Ix", 0.03, |v| &mut v.ix_kg_m2),
+        ("Iy", 0.03, |v| &mut v.iy_kg_m2),
+        ("Iz", 0.03, |v| &mut v.iz_kg_m2),
+        ("b", 0.03, |v| &mut v.thrust_coeff),
+        ("d", 0.03, |v| &mut v.drag_coeff),
+        ("tau_m", 0.05, |v| &mut v.tau_m_s),
+    ];
+    for (name, f, field) in knobs {
+        for sign in [-1.0, 1.0] {
+            let mut p = *v;
+            *field(&mut p) *= 1.0 + sign * f;
+            out.push((format!("{name} {:+.0} %", 100.0 * sign * f), p));
+        }
+    }
+    out
+}
+
+/// One axis of the perturbation check: the nominal cost of its step and
+/// regulation case, and the worst over [`perturbed_plants`] with its plant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PerturbationRow {
+    /// The axis.
+    pub axis: Axis,
+    /// Step or regulation.
+    pub response: Response,
+    /// The nominal vehicle's cost.
+    pub nominal: f64,
+    /// The largest cost over the perturbed plants.
+    pub worst: f64,
+    /// Which plant gave it.
+    pub worst_plant: String,
+}
+
+impl PerturbationRow {
+    /// worst / nominal - 1.
+    pub fn change(&self) -> f64 {
+        self.worst / self.nominal - 1.0
+    }
+}
+
+/// The perturbation check of `gains` on every measured axis of `scenario`
+/// (its step and regulation cases, nominal weights of `settings`).
+pub fn perturbation_check(
+    scenario: &Scenario,
+    settings: &TuningSettings,
+    gains: &Gains,
+    axes: &[Axis],
+) -> Vec<PerturbationRow> {
+    use rayon::prelude::*;
+    let plants = perturbed_plants(&scenario.vehicle);
+    let mut rows = Vec::new();
+    for &axis in axes {
+        for response in [Response::Step, Response::Regulation] {
+            let Some(case) = scenario.cases.iter().position(|c| match response {
+                Response::Step => c.step(axis).is_some(),
+                Response::Regulation => c.regulates(axis).is_some(),
+            }) else {
+                continue;
+            };
+            let cost = |plant: &Vehicle| {
+                evaluate_plant(scenario, case, gains, plant, &settings.weights)
+                    .measured(axis, response)
+                    .map_or(f64::NAN, |a| a.cost)
+            };
+            let nominal = cost(&scenario.vehicle);
+            let costs: Vec<f64> = plants.par_iter().map(|(_, p)| cost(p)).collect();
+            let (i, worst) = costs
+                .iter()
+                .copied()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("plants are not empty");
+            rows.push(PerturbationRow {
+                axis,
+                response,
+                nominal,
+                worst,
+                worst_plant: plants[i].0.clone(),
+            });
+        }
+    }
+    rows
+}
+
+/// The markdown table of a perturbation check.
+pub fn perturbation_table(rows: &[PerturbationRow]) -> String {
+    let mut s = String::from(
+        "| axis | case | nominal cost | worst perturbed | plant | change |\n|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.4} | {:.4} | {} | {:+.1} % |",
+            r.axis,
+            match r.response {
+                Response::Step => "step",
+                Response::Regulation => "gust",
+            },
+            r.nominal,
+            r.worst,
+            r.worst_plant,
+            100.0 * r.change()
+        );
+    }
+    s
+}
+
+/// The nominal J_step of `gains` on the paper suite's steps and J_reg on the
+/// flight suite's gust cases, per axis: how each file flies the paper's
+/// experiment and the gusts, whatever it was tuned on.
+pub fn steps_and_gusts(gains: &Gains) -> Vec<(Axis, Option<f64>, Option<f64>)> {
+    let (paper, flight) = (
+        quadtune_sim::paper_scenario(),
+        quadtune_sim::flight_scenario(),
+    );
+    let weights = TuningSettings::default().weights;
+    let fly = |s: &Scenario| {
+        let all: Vec<usize> = (0..s.cases.len()).collect();
+        evaluate_suite(
+            s,
+            &all,
+            gains,
+            &[Draw::Nominal],
+            s.monte_carlo.seed,
+            &weights,
+        )
+    };
+    let (steps, gusts) = (fly(&paper), fly(&flight));
+    Axis::ALL
+        .into_iter()
+        .map(|a| {
+            (
+                a,
+                mean_cost(&steps, a, Response::Step),
+                mean_cost(&gusts, a, Response::Regulation),
+            )
+        })
+        .collect()
 }

@@ -1,22 +1,24 @@
 //! One `optimize` run from request to gain file: builds each tuned axis's
-//! objective (the cases that step it, the scenario's draws), runs the search
-//! on every axis in parallel, scores the joint gains and the seed gains on the
-//! whole suite, assesses the result, and writes it all as a gain file
-//! (spec section 6) with provenance and the convergence log.
+//! objective (the cases that step or push it, on the tuning draws: the
+//! suite's Monte Carlo draws or the neighbourhood of spec 4d), runs the
+//! search on every axis in parallel, scores the joint gains, the paper
+//! gains (the scenario's `gains`) and the seed on the same cases and draws,
+//! assesses the result, and writes it all as a gain file (spec section 6)
+//! with provenance and the convergence log.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
-use quadtune_sim::{Axis, Draw, Gains, Scenario};
+use quadtune_sim::{Axis, Draw, Gains, MonteCarlo, Scenario};
 use serde_json::{Map, Value, json};
 
 use quadtune_sim::PidGains;
 
 use crate::assess::{Assessment, LoopModel, margins_json};
 use crate::convex::{ConvexLimits, ConvexProblem, default_mks};
+use crate::evaluate::{AxisOutcome, Response, Spread, evaluate_suite};
 use crate::gains::GAINS_SCHEMA;
 use crate::margins::FrequencyGrid;
-use crate::metrics::StepMetrics;
 use crate::objective::{AxisObjective, Param, SearchSpace, TuningSettings};
 use crate::optimize::{
     AxisTuning, Method, Progress, SearchSettings, combined, tune_axes, tune_axis,
@@ -71,12 +73,9 @@ const GRID_MARGIN: f64 = 2e-3;
 
 impl TuningRequest {
     /// `optimize --axis all` with every default (pso+nm, seed 7, the default
-    /// budget), tuning each axis some case of `scenario` steps.
+    /// budget), tuning each axis some case of `scenario` steps or regulates.
     pub fn defaults(scenario: Arc<Scenario>, source: &str, settings: TuningSettings) -> Self {
-        let axes = Axis::ALL
-            .into_iter()
-            .filter(|&a| scenario.cases.iter().any(|c| c.step(a).is_some()))
-            .collect();
+        let axes = measured_axes(&scenario);
         Self {
             seed_gains: scenario.gains,
             scenario,
@@ -94,67 +93,217 @@ impl TuningRequest {
         }
     }
 
-    /// The Monte Carlo draws every candidate flies.
-    pub fn draws(&self) -> Vec<Draw> {
+    /// What every candidate flies: the suite with its Monte Carlo draws, or,
+    /// for a suite without them, with the tuning neighbourhood as its draws
+    /// (spec 4d); and the linear loops of each draw's own vehicle.
+    pub fn suite(&self) -> TuningSuite {
         let mc = &self.scenario.monte_carlo;
-        if mc.uncertainty.is_active() {
-            (0..mc.samples).map(Draw::Sample).collect()
-        } else {
-            vec![Draw::Nominal]
+        let scenario = match self.settings.neighbourhood {
+            Some(n) if !mc.uncertainty.is_active() => {
+                let mut s = (*self.scenario).clone();
+                s.monte_carlo = MonteCarlo::neighbourhood(n.fraction, n.draws, mc.seed);
+                Arc::new(s)
+            }
+            _ => self.scenario.clone(),
+        };
+        let draws = scenario.monte_carlo.draws();
+        let seed = scenario.monte_carlo.seed;
+        let loops = draws
+            .iter()
+            .map(|&d| LoopModel::of_plant(&scenario, &scenario.plant(d, seed)))
+            .collect();
+        TuningSuite {
+            nominal: Arc::new(LoopModel::new(&self.scenario)),
+            loops: Arc::new(loops),
+            draws,
+            scenario,
         }
+    }
+
+    /// The draws every candidate flies.
+    pub fn draws(&self) -> Vec<Draw> {
+        self.suite().draws
     }
 
     /// The whole run's rollout budget.
     pub fn budget(&self) -> usize {
-        self.budget
-            .or(self.settings.budget)
-            .unwrap_or(DEFAULT_ROLLOUTS_PER_AXIS * self.axes.len() * self.draws().len())
+        self.budget.or(self.settings.budget).unwrap_or_else(|| {
+            let draws = match self.settings.neighbourhood {
+                Some(n) if !self.scenario.monte_carlo.uncertainty.is_active() => n.draws,
+                _ => self.scenario.monte_carlo.draws().len(),
+            };
+            DEFAULT_ROLLOUTS_PER_AXIS * self.axes.len() * draws
+        })
     }
 
     /// The objective of tuning `axis` with the other loops at `gains`.
-    pub fn objective(&self, axis: Axis, gains: &Gains, loops: &Arc<LoopModel>) -> AxisObjective {
-        let cases = self
-            .scenario
-            .cases
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.step(axis).is_some())
-            .map(|(i, _)| i)
-            .collect();
+    pub fn objective(&self, axis: Axis, gains: &Gains, suite: &TuningSuite) -> AxisObjective {
         AxisObjective {
-            scenario: self.scenario.clone(),
+            scenario: suite.scenario.clone(),
             axis,
             base: *gains,
-            cases,
-            draws: self.draws(),
-            draw_seed: self.scenario.monte_carlo.seed,
+            cases: measured_cases(&self.scenario, axis),
+            draws: suite.draws.clone(),
+            draw_seed: suite.scenario.monte_carlo.seed,
             settings: self.settings,
             space: SearchSpace::new(
                 *self.seed_gains.axis(axis),
                 &self.fixed,
                 self.settings.bounds_decades,
             ),
-            loops: loops.clone(),
+            loops: suite.loops.clone(),
             rollouts: Arc::new(AtomicUsize::new(0)),
         }
     }
 }
 
-/// One axis scored on the suite.
+/// The cases of `scenario` that step `axis` or regulate it.
+pub fn measured_cases(scenario: &Scenario, axis: Axis) -> Vec<usize> {
+    (0..scenario.cases.len())
+        .filter(|&i| {
+            let c = &scenario.cases[i];
+            c.step(axis).is_some() || c.regulates(axis).is_some()
+        })
+        .collect()
+}
+
+/// The axes some case of `scenario` steps or regulates.
+pub fn measured_axes(scenario: &Scenario) -> Vec<Axis> {
+    Axis::ALL
+        .into_iter()
+        .filter(|&a| !measured_cases(scenario, a).is_empty())
+        .collect()
+}
+
+/// What a request's candidates fly, built once per run.
+#[derive(Debug, Clone)]
+pub struct TuningSuite {
+    /// The suite, its `monte_carlo` the tuning draws.
+    pub scenario: Arc<Scenario>,
+    /// The tuning draws (common random numbers).
+    pub draws: Vec<Draw>,
+    /// Each draw's linear loops, in `draws` order.
+    pub loops: Arc<Vec<LoopModel>>,
+    /// The nominal vehicle's loops (assessment, convex design).
+    pub nominal: Arc<LoopModel>,
+}
+
+/// One response (step or regulation) of one axis: its nominal rollout and,
+/// on a suite with draws, the spread of its cost over them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResponseScore {
+    /// The nominal vehicle's rollout (its metrics and cost).
+    pub nominal: AxisOutcome,
+    /// The cost over the suite's draws (None on a suite without them).
+    pub spread: Option<Spread>,
+}
+
+impl ResponseScore {
+    /// `{"nominal", "median", "worst", "metrics"}`: the figures every gain
+    /// file and report states.
+    pub fn to_json(&self) -> Value {
+        json!({
+            "nominal": self.nominal.cost,
+            "median": self.spread.map(|s| s.median),
+            "worst": self.spread.map(|s| s.worst),
+            "metrics": self.nominal.metrics_json(),
+        })
+    }
+}
+
+/// One gain set scored on one axis of a suite.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AxisScore {
     /// The axis.
     pub axis: Axis,
-    /// Aggregated step cost (spec 4b with the scenario's settings).
+    /// The tuning objective's cost, penalties left out: J_step + J_reg
+    /// aggregated over the tuning draws (spec 4d). Comparisons use this.
     pub cost: f64,
-    /// Cost plus robustness penalties: what the tuner minimised.
-    pub objective: f64,
-    /// Ms of the loop.
+    /// Its step part J_step.
+    pub step_cost: f64,
+    /// Its regulation part J_reg (None without a regulation case).
+    pub regulation_cost: Option<f64>,
+    /// The robustness (and box) penalties, reported beside the cost.
+    pub penalty: f64,
+    /// Ms, the worst over the tuning draws' loops.
     pub ms: f64,
-    /// Phase margin [deg].
+    /// Phase margin [deg], the worst over the tuning draws' loops.
     pub phase_margin_deg: Option<f64>,
-    /// Metrics of the first rollout that steps this axis (first case, first draw).
-    pub metrics: Option<StepMetrics>,
+    /// The step case, nominal and over the suite's draws.
+    pub step: Option<ResponseScore>,
+    /// The regulation case, nominal and over the suite's draws.
+    pub regulation: Option<ResponseScore>,
+}
+
+impl AxisScore {
+    /// Cost plus penalties: what the tuner minimised.
+    pub fn objective(&self) -> f64 {
+        self.cost + self.penalty
+    }
+}
+
+/// Scores `gains` on `axis` the way every result states it: the objective's
+/// cost and penalties over the tuning draws, and the nominal rollout and the
+/// spread over the suite's own draws (none for a suite without them, whose
+/// figures stay nominal) of its step and its regulation case.
+pub fn score_axis(
+    request: &TuningRequest,
+    suite: &TuningSuite,
+    axis: Axis,
+    gains: &Gains,
+) -> AxisScore {
+    let b = request
+        .objective(axis, gains, suite)
+        .breakdown_of(gains, 0.0);
+    let scenario = &request.scenario;
+    let cases = measured_cases(scenario, axis);
+    let weights = &request.settings.weights;
+    let seed = scenario.monte_carlo.seed;
+    let nominal = evaluate_suite(scenario, &cases, gains, &[Draw::Nominal], seed, weights);
+    let with_draws = scenario.monte_carlo.uncertainty.is_active();
+    let spread_draws = if with_draws {
+        evaluate_suite(
+            scenario,
+            &cases,
+            gains,
+            &scenario.monte_carlo.draws(),
+            seed,
+            weights,
+        )
+    } else {
+        Vec::new()
+    };
+    let response = |r: Response| {
+        let nominal = nominal.iter().find_map(|o| o.measured(axis, r))?.clone();
+        let costs: Vec<f64> = spread_draws
+            .iter()
+            .filter_map(|o| o.measured(axis, r))
+            .map(|a| a.cost)
+            .collect();
+        Some(ResponseScore {
+            nominal,
+            spread: Spread::of(&costs),
+        })
+    };
+    AxisScore {
+        axis,
+        cost: b.cost(),
+        step_cost: b.step_cost,
+        regulation_cost: b.regulation_cost,
+        penalty: b.penalty,
+        ms: b.ms,
+        phase_margin_deg: b.phase_margin_deg,
+        step: response(Response::Step),
+        regulation: response(Response::Regulation),
+    }
+}
+
+/// Every measured axis of the suite scored with [`score_axis`].
+pub fn score_all(request: &TuningRequest, suite: &TuningSuite, gains: &Gains) -> Vec<AxisScore> {
+    measured_axes(&request.scenario)
+        .into_iter()
+        .map(|a| score_axis(request, suite, a, gains))
+        .collect()
 }
 
 /// What a run produced.
@@ -164,14 +313,18 @@ pub struct TuningOutcome {
     pub gains: Gains,
     /// Each tuned axis's search.
     pub tunings: Vec<AxisTuning>,
-    /// The joint gains scored, for every axis some case steps.
+    /// The joint gains scored, for every axis some case measures.
     pub scores: Vec<AxisScore>,
-    /// The seed gains scored the same way.
-    pub seed_scores: Vec<AxisScore>,
+    /// The paper gains (the scenario's `gains`) scored the same way.
+    pub paper_scores: Vec<AxisScore>,
+    /// The seed gains scored the same way, when they are not the paper's.
+    pub seed_scores: Option<Vec<AxisScore>>,
     /// Stability and margins of the joint gains.
     pub assessment: Assessment,
     /// The run's budget.
     pub budget: usize,
+    /// Draws each candidate flew per case.
+    pub tuning_draws: usize,
     /// Stopped early on request.
     pub interrupted: bool,
 }
@@ -182,7 +335,7 @@ pub struct TuningOutcome {
 fn convex_axis(
     request: &TuningRequest,
     axis: Axis,
-    loops: &Arc<LoopModel>,
+    suite: &TuningSuite,
     budget: usize,
     progress: Arc<dyn Progress>,
     stop: Arc<AtomicBool>,
@@ -198,9 +351,9 @@ fn convex_axis(
     let stable = |g: &PidGains| {
         let mut gains = request.seed_gains;
         *gains.axis_mut(axis) = *g;
-        loops.axis_stable(&gains, axis)
+        suite.nominal.axis_stable(&gains, axis)
     };
-    let plant = |w: f64| loops.plant_response(axis, w);
+    let plant = |w: f64| suite.nominal.plant_response(axis, w);
     let tightened = ConvexLimits {
         ms: limits.ms * (1.0 - GRID_MARGIN),
         mt: limits.mt * (1.0 - GRID_MARGIN),
@@ -208,7 +361,7 @@ fn convex_axis(
     };
     let problem = ConvexProblem::new(&plant, seed.n, &convex_grid(), tightened, [1e6; 3], &stable)?;
     let design = problem.design(&seed, 100)?;
-    let mut o = request.objective(axis, &request.seed_gains, loops);
+    let mut o = request.objective(axis, &request.seed_gains, suite);
     let per = o.rollouts_per_candidate();
     o.space = setpoint_space(request, &design.gains);
     let short = if request.method == Method::Convex {
@@ -223,7 +376,7 @@ fn convex_axis(
         stop.clone(),
     )?;
     if request.method == Method::ConvexThenNelderMead && !t.interrupted {
-        let mut o = request.objective(axis, &request.seed_gains, loops);
+        let mut o = request.objective(axis, &request.seed_gains, suite);
         o.space = SearchSpace::new(t.gains, &request.fixed, request.settings.bounds_decades);
         let rest = budget.saturating_sub(t.rollouts);
         let p = tune_axis(
@@ -269,13 +422,102 @@ fn append(t: &mut AxisTuning, p: AxisTuning) {
         .extend(p.convergence.into_iter().map(|(r, c)| (r + offset, c)));
 }
 
+/// The search settings of `request` for an axis with `budget` rollouts of
+/// `per` rollouts a candidate: many small swarms, each with some 40
+/// iterations, each polished by Nelder-Mead: on this rugged cost, more
+/// reliable than one large swarm (measured on pitch: 6 seeds within 0.7 % of
+/// the best known at 8000 rollouts, where 4 swarms of 20 were 2-28 %).
+fn swarm_settings(request: &TuningRequest, budget: usize, per: usize) -> SearchSettings {
+    let mut s = SearchSettings::new(request.method, request.seed, budget);
+    let candidates = budget / per.max(1);
+    let swarm_candidates = (candidates as f64 * s.swarm_share) as usize;
+    s.swarms = (swarm_candidates / (s.particles * 40)).clamp(1, 12);
+    s.nm_starts = s.swarms;
+    s
+}
+
+/// Share of an axis's budget the coarse swarms of [`coarse_then_fine`] fly.
+const COARSE_SHARE: f64 = 0.3;
+
+/// `pso+nm` on a suite with draws: the swarms on the first draw alone (the
+/// nominal vehicle where it is one), so that they explore with as many
+/// candidates as there are draws for each full one, then Nelder-Mead on
+/// every draw from their best, which moves it off any knife edge of the
+/// one vehicle.
+fn coarse_then_fine(
+    request: &TuningRequest,
+    suite: &TuningSuite,
+    budget: usize,
+    progress: Arc<dyn Progress>,
+    stop: Arc<AtomicBool>,
+) -> Result<Vec<AxisTuning>, argmin::core::Error> {
+    let one = suite
+        .draws
+        .iter()
+        .position(|&d| d == Draw::Nominal)
+        .unwrap_or(0);
+    let coarse = TuningSuite {
+        draws: vec![suite.draws[one]],
+        loops: Arc::new(vec![suite.loops[one].clone()]),
+        ..suite.clone()
+    };
+    let coarse_budget = (budget as f64 * COARSE_SHARE) as usize;
+    let objectives: Vec<AxisObjective> = request
+        .axes
+        .iter()
+        .map(|&a| request.objective(a, &request.seed_gains, &coarse))
+        .collect();
+    let searches: Vec<SearchSettings> = objectives
+        .iter()
+        .map(|o| {
+            let mut s = swarm_settings(request, coarse_budget, o.rollouts_per_candidate());
+            s.method = Method::ParticleSwarm;
+            s.swarms = (coarse_budget / o.rollouts_per_candidate().max(1) / (s.particles * 40))
+                .clamp(1, 12);
+            s
+        })
+        .collect();
+    let mut tunings = tune_axes(objectives, &searches, progress.clone(), stop.clone())?;
+    if tunings.iter().any(|t| t.interrupted) {
+        return Ok(tunings);
+    }
+    let objectives: Vec<AxisObjective> = tunings
+        .iter()
+        .map(|t| {
+            let mut o = request.objective(t.axis, &request.seed_gains, suite);
+            o.space.start = t.gains;
+            o
+        })
+        .collect();
+    let searches: Vec<SearchSettings> = tunings
+        .iter()
+        .map(|t| {
+            SearchSettings::new(
+                Method::NelderMead,
+                request.seed,
+                budget.saturating_sub(t.rollouts),
+            )
+        })
+        .collect();
+    let fine = tune_axes(objectives, &searches, progress, stop)?;
+    for (t, p) in tunings.iter_mut().zip(fine) {
+        t.termination.push(format!(
+            "nm on all {} draws from {:.4}:",
+            suite.draws.len(),
+            p.seed_objective
+        ));
+        append(t, p);
+    }
+    Ok(tunings)
+}
+
 /// Runs the searches and scores the result.
 pub fn run(
     request: &TuningRequest,
     progress: Arc<dyn Progress>,
     stop: Arc<AtomicBool>,
 ) -> Result<TuningOutcome, argmin::core::Error> {
-    let loops = Arc::new(LoopModel::new(&request.scenario));
+    let suite = request.suite();
     let budget = request.budget();
     let n = request.axes.len().max(1);
     // The loops are not independent (a tilt costs thrust, all four share the
@@ -292,28 +534,19 @@ pub fn run(
         request
             .axes
             .par_iter()
-            .map(|&a| convex_axis(request, a, &loops, first, progress.clone(), stop.clone()))
+            .map(|&a| convex_axis(request, a, &suite, first, progress.clone(), stop.clone()))
             .collect::<Result<Vec<_>, _>>()?
+    } else if request.method == Method::SwarmThenNelderMead && suite.draws.len() > 1 {
+        coarse_then_fine(request, &suite, first, progress.clone(), stop.clone())?
     } else {
         let objectives: Vec<AxisObjective> = request
             .axes
             .iter()
-            .map(|&a| request.objective(a, &request.seed_gains, &loops))
+            .map(|&a| request.objective(a, &request.seed_gains, &suite))
             .collect();
         let searches: Vec<SearchSettings> = objectives
             .iter()
-            .map(|o| {
-                let mut s = SearchSettings::new(request.method, request.seed, first);
-                // Many small swarms, each with some 40 iterations, each polished
-                // by Nelder-Mead: on this rugged cost, more reliable than one
-                // large swarm (measured on pitch: 6 seeds within 0.7 % of the
-                // best known at 8000 rollouts, where 4 swarms of 20 were 2-28 %).
-                let candidates = first / o.rollouts_per_candidate().max(1);
-                let swarm_candidates = (candidates as f64 * s.swarm_share) as usize;
-                s.swarms = (swarm_candidates / (s.particles * 40)).clamp(1, 12);
-                s.nm_starts = s.swarms;
-                s
-            })
+            .map(|o| swarm_settings(request, first, o.rollouts_per_candidate()))
             .collect();
         tune_axes(objectives, &searches, progress.clone(), stop.clone())?
     };
@@ -331,7 +564,7 @@ pub fn run(
             }
             let current = combined(&request.seed_gains, &tunings);
             let t = &mut tunings[i];
-            let mut o = request.objective(t.axis, &current, &loops);
+            let mut o = request.objective(t.axis, &current, &suite);
             if request.method == Method::Convex {
                 // The designed loop stays; only b and c follow the others.
                 o.space = setpoint_space(request, &t.gains);
@@ -345,36 +578,18 @@ pub fn run(
         }
     }
     let gains = combined(&request.seed_gains, &tunings);
-    let score = |g: &Gains| -> Vec<AxisScore> {
-        Axis::ALL
-            .into_iter()
-            .filter(|&a| request.scenario.cases.iter().any(|c| c.step(a).is_some()))
-            .map(|a| {
-                let o = request.objective(a, g, &loops);
-                let b = o.breakdown_of(g, 0.0);
-                AxisScore {
-                    axis: a,
-                    cost: b.step_cost,
-                    objective: b.total(),
-                    ms: b.ms,
-                    phase_margin_deg: b.phase_margin_deg,
-                    metrics: b
-                        .outcomes
-                        .iter()
-                        .find_map(|c| c.axis(a))
-                        .map(|x| x.metrics.clone()),
-                }
-            })
-            .collect()
-    };
+    let paper = request.scenario.gains;
     Ok(TuningOutcome {
-        scores: score(&gains),
-        seed_scores: score(&request.seed_gains),
-        assessment: loops.assess(&gains),
+        scores: score_all(request, &suite, &gains),
+        paper_scores: score_all(request, &suite, &paper),
+        seed_scores: (request.seed_gains != paper)
+            .then(|| score_all(request, &suite, &request.seed_gains)),
+        assessment: suite.nominal.assess(&gains),
         interrupted: tunings.iter().any(|t| t.interrupted),
         gains,
         tunings,
         budget,
+        tuning_draws: suite.draws.len(),
     })
 }
 
@@ -390,23 +605,32 @@ impl TuningOutcome {
             );
         }
         let mut score_axes = Map::new();
-        for (t, p) in self.scores.iter().zip(&self.seed_scores) {
-            score_axes.insert(
-                t.axis.name().into(),
-                json!({
-                    "tuned": request.axes.contains(&t.axis),
-                    "cost": t.cost,
-                    "paper_cost": p.cost,
-                    "ratio": t.cost / p.cost,
-                    "objective": t.objective,
-                    "paper_objective": p.objective,
-                    "ms": t.ms,
-                    "paper_ms": p.ms,
-                    "phase_margin_deg": t.phase_margin_deg,
-                    "metrics": t.metrics.as_ref().map(StepMetrics::to_json),
-                    "paper_metrics": p.metrics.as_ref().map(StepMetrics::to_json),
-                }),
-            );
+        for (i, (t, p)) in self.scores.iter().zip(&self.paper_scores).enumerate() {
+            let mut axis = json!({
+                "tuned": request.axes.contains(&t.axis),
+                "cost": t.cost,
+                "paper_cost": p.cost,
+                "ratio": t.cost / p.cost,
+                "step_cost": t.step_cost,
+                "paper_step_cost": p.step_cost,
+                "regulation_cost": t.regulation_cost,
+                "paper_regulation_cost": p.regulation_cost,
+                "penalty": t.penalty,
+                "paper_penalty": p.penalty,
+                "ms": t.ms,
+                "paper_ms": p.ms,
+                "phase_margin_deg": t.phase_margin_deg,
+                "paper_phase_margin_deg": p.phase_margin_deg,
+                "step": t.step.as_ref().map(ResponseScore::to_json),
+                "paper_step": p.step.as_ref().map(ResponseScore::to_json),
+                "regulation": t.regulation.as_ref().map(ResponseScore::to_json),
+                "paper_regulation": p.regulation.as_ref().map(ResponseScore::to_json),
+            });
+            if let Some(seed) = &self.seed_scores {
+                axis["seed_cost"] = json!(seed[i].cost);
+                axis["seed_penalty"] = json!(seed[i].penalty);
+            }
+            score_axes.insert(t.axis.name().into(), axis);
         }
         let mut assessment_axes = Map::new();
         for axis in Axis::ALL {
@@ -459,8 +683,11 @@ impl TuningOutcome {
                 "searches": searches,
             },
             "score": {
+                "draws": self.tuning_draws,
                 "cost": self.scores.iter().map(|s| s.cost).sum::<f64>(),
-                "paper_cost": self.seed_scores.iter().map(|s| s.cost).sum::<f64>(),
+                "paper_cost": self.paper_scores.iter().map(|s| s.cost).sum::<f64>(),
+                "penalty": self.scores.iter().map(|s| s.penalty).sum::<f64>(),
+                "paper_penalty": self.paper_scores.iter().map(|s| s.penalty).sum::<f64>(),
                 "axes": score_axes,
             },
             "assessment": {

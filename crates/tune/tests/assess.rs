@@ -224,3 +224,29 @@ fn the_sampled_verdict_is_what_the_nonlinear_rollout_does() {
     assert!(LoopModel::new(&s).assess(&safe).is_stable());
     assert!(growth(&safe) < 1.0, "{}", growth(&safe));
 }
+
+/// A draw's loop is the draw's own vehicle: with I_x 10 % lower, the roll
+/// plant 1/(I_x s^2 (tau_m s + 1)) is the nominal one times 1/0.9, so its
+/// margins are the nominal loop's with every roll gain divided by 0.9.
+#[test]
+fn a_draws_loop_is_its_own_vehicles() {
+    let s = quadtune_sim::paper_scenario();
+    let mut light = s.vehicle;
+    light.ix_kg_m2 *= 0.9;
+    let drawn = LoopModel::of_plant(&s, &light);
+    let nominal = LoopModel::new(&s);
+    let mut scaled = s.gains;
+    scaled.roll.kp /= 0.9;
+    scaled.roll.ki /= 0.9;
+    scaled.roll.kd /= 0.9;
+    let (a, b) = (
+        drawn.margins(&s.gains, Axis::Roll),
+        nominal.margins(&scaled, Axis::Roll),
+    );
+    assert!((a.ms - b.ms).abs() < 1e-9 * b.ms, "{} vs {}", a.ms, b.ms);
+    let (pa, pb) = (a.phase_margin_deg.unwrap(), b.phase_margin_deg.unwrap());
+    assert!((pa - pb).abs() < 1e-7, "{pa} vs {pb}");
+    // A lighter vehicle with the same gains is a hotter loop: Ms grows
+    // from the nominal 3.46.
+    assert!(a.ms > nominal.margins(&s.gains, Axis::Roll).ms);
+}

@@ -520,3 +520,74 @@ proptest! {
         prop_assert_eq!(a.diverged_at_s.is_some(), b.diverged_at_s.is_some());
     }
 }
+
+/// A deviation pulse e(t) = c (t/tau) exp(1 - t/tau) from t_d: peak c at
+/// tau, IAE c e tau, ITAE 2 c e tau^2 (integrals over [0, inf), the tail
+/// beyond the window below 1e-12), recovery where e falls back to 0.02 A.
+#[test]
+fn regulation_metrics_of_a_known_deviation() {
+    let (t_d, c, tau, a, window) = (0.5, 0.05, 0.3, 0.2, 30.0);
+    let e = |t: f64| c * (t / tau) * (1.0 - t / tau).exp();
+    let mut acc = StepAccumulator::regulation(t_d, 0.0, a).with_window_end(t_d + window);
+    let n = (window / DT).round() as usize;
+    // Samples before t_d are not measured.
+    acc.push(0.0, 0.0, 0.0);
+    for k in 0..=n {
+        let t = k as f64 * DT;
+        acc.push(t_d + t, e(t), 0.0);
+    }
+    let m = RegulationMetrics::of(&acc.finish());
+    let expect = |got: Metric, want: f64, tol: f64, what: &str| {
+        let got = got.unwrap();
+        assert!((got - want).abs() <= tol, "{what}: {got} vs {want}");
+    };
+    let euler = std::f64::consts::E;
+    expect(m.peak_deviation, c, 1e-9, "peak");
+    expect(m.peak_deviation_pct, 100.0 * c / a, 1e-6, "peak %");
+    expect(m.peak_time_s, tau, DT / 2.0, "peak time");
+    expect(m.iae, c * euler * tau, 1e-8, "IAE");
+    expect(m.itae, 2.0 * c * euler * tau * tau, 1e-8, "ITAE");
+    // The falling crossing of 0.02 A, by bisection on the closed form.
+    let level = 0.02 * a;
+    let (mut lo, mut hi) = (tau, 20.0 * tau);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if e(mid) > level { lo = mid } else { hi = mid }
+    }
+    expect(m.recovery_time_s, lo, 1e-7, "recovery");
+    expect(m.final_error, e(window) / a, 1e-12, "final error");
+    // 4c: J_reg = t_rec + peak %/20 + ITAE/A.
+    let j = regulation_cost(&m, &CostWeights::default());
+    let want = lo + 100.0 * c / a / 20.0 + 2.0 * c * euler * tau * tau / a;
+    assert!((j - want).abs() < 1e-6, "{j} vs {want}");
+}
+
+/// Never outside the band: recovered at once; outside at the end: the 4c
+/// fallback T_w (1 + min(10, final/0.02 - 1)); diverged: as in 4b.
+#[test]
+fn regulation_fallbacks() {
+    let w = CostWeights::default();
+    let run = |e: &dyn Fn(f64) -> f64| {
+        let mut acc = StepAccumulator::regulation(1.0, 0.0, 0.5).with_window_end(9.0);
+        for k in 0..=8000 {
+            let t = k as f64 * 1e-3;
+            acc.push(1.0 + t, e(t), 0.0);
+        }
+        acc
+    };
+    let inside = RegulationMetrics::of(&run(&|t| 0.005 * (-t).exp()).finish());
+    assert_eq!(inside.recovery_time_s, Ok(0.0));
+    // A sustained 10 % offset: final error 0.1, never recovered.
+    let offset = RegulationMetrics::of(&run(&|t| 0.05 * (1.0 - (-10.0 * t).exp())).finish());
+    let final_error = offset.final_error.unwrap();
+    assert!(matches!(
+        offset.recovery_time_s,
+        Err(Missing::NeverRecovered { .. })
+    ));
+    let itae = offset.itae.unwrap();
+    let want = 8.0 * (1.0 + (final_error / 0.02 - 1.0)) + 10.0 / 20.0 + itae / 0.5;
+    assert!((regulation_cost(&offset, &w) - want).abs() < 1e-9);
+    // Diverged half-way through the 8 s window: 1000 + 1000 (1 - 0.5).
+    let diverged = RegulationMetrics::of(&run(&|t| 0.01 * t).finish_diverged(5.0));
+    assert_eq!(regulation_cost(&diverged, &w), 1500.0);
+}

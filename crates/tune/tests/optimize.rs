@@ -143,8 +143,8 @@ fn roll_request(budget: usize) -> TuningRequest {
 }
 
 #[test]
-fn tuned_roll_beats_table_2_within_the_robustness_limit() {
-    let request = roll_request(1500);
+fn tuned_roll_beats_table_2_within_the_robustness_limit_on_every_draw() {
+    let request = roll_request(4000);
     let outcome =
         session::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
     let roll = outcome
@@ -153,22 +153,28 @@ fn tuned_roll_beats_table_2_within_the_robustness_limit() {
         .find(|s| s.axis == Axis::Roll)
         .unwrap();
     let paper = outcome
-        .seed_scores
+        .paper_scores
         .iter()
         .find(|s| s.axis == Axis::Roll)
         .unwrap();
-    // Spec 4b: Table 2 costs 4.741 on roll, with Ms 3.46.
-    assert!((paper.cost - 4.741).abs() < 0.01 && (paper.ms - 3.46).abs() < 0.01);
+    // Spec 4b: Table 2 costs 4.741 on the nominal roll step, with Ms 3.46
+    // there; the neighbourhood's worst draw is worse still.
+    let nominal = paper.step.as_ref().unwrap().nominal.cost;
+    assert!((nominal - 4.741).abs() < 1e-3, "{nominal}");
+    assert!(paper.ms > 3.46, "{}", paper.ms);
+    assert!(outcome.seed_scores.is_none(), "the seed is the paper's");
+    // The paper suite is tuned on the neighbourhood: 8 draws, nominal first.
+    assert_eq!(outcome.tuning_draws, 8);
     assert!(
-        roll.cost < 0.6 * paper.cost,
+        roll.cost < 0.7 * paper.cost,
         "{} vs {}",
         roll.cost,
         paper.cost
     );
-    assert!(roll.ms <= 2.0, "Ms {}", roll.ms);
-    assert_eq!(roll.objective, roll.cost, "inside the limit, no penalty");
+    assert!(roll.ms <= 2.0, "Ms {} on the worst draw", roll.ms);
+    assert_eq!(roll.penalty, 0.0, "inside the limit, no penalty");
     assert!(outcome.assessment.is_stable());
-    assert!(outcome.tunings[0].rollouts <= 1500);
+    assert!(outcome.tunings[0].rollouts <= 4000);
     // Only roll changed.
     assert_eq!(outcome.gains.pitch, request.seed_gains.pitch);
     assert_ne!(outcome.gains.roll, request.seed_gains.roll);

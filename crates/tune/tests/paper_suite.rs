@@ -4,7 +4,7 @@
 use quadtune_sim::scenario::ROBUST_SCENARIO_JSON;
 use quadtune_sim::{Axis, Scenario, paper_scenario};
 use quadtune_tune::cost::CostWeights;
-use quadtune_tune::evaluate::{CaseOutcome, axis_cost, draws, evaluate_suite};
+use quadtune_tune::evaluate::{CaseOutcome, Response, axis_cost, draws, evaluate_suite, mean_cost};
 
 fn all_cases(s: &Scenario) -> Vec<usize> {
     (0..s.cases.len()).collect()
@@ -45,6 +45,57 @@ fn paper_gains_cost_what_spec_4b_says() {
     let overshoot = |o: &CaseOutcome, a| o.axis(a).unwrap().metrics.overshoot_pct.unwrap();
     assert!((overshoot(&outcomes[0], Axis::Roll) - 23.0).abs() < 1.0);
     assert!((overshoot(&outcomes[2], Axis::Yaw) - 61.0).abs() < 1.0);
+}
+
+/// The paper gains on the flight suite's gust cases (spec 4c), nominal:
+/// numbers from an independent implementation of spec sections 2-4c in
+/// Python (its own RK4, PID, mixer, anti-windup and metrics; none of this
+/// code), which also reproduces spec 4b's step costs to 1e-4.
+#[test]
+fn paper_gains_regulation_costs_are_what_an_independent_implementation_gives() {
+    let s = quadtune_sim::flight_scenario();
+    let outcomes = evaluate_suite(
+        &s,
+        &all_cases(&s),
+        &s.gains,
+        &[quadtune_sim::Draw::Nominal],
+        s.monte_carlo.seed,
+        &CostWeights::default(),
+    );
+    for (axis, step, gust) in [
+        (Axis::Roll, 4.7405, 19.2926),
+        (Axis::Pitch, 4.2853, 19.4417),
+        (Axis::Yaw, 6.2431, 9.5137),
+        (Axis::Altitude, 11.8048, 15.5001),
+    ] {
+        let got_step = axis_cost(&outcomes, axis).unwrap();
+        let got_gust = mean_cost(&outcomes, axis, Response::Regulation).unwrap();
+        assert!(
+            (got_step - step).abs() < 1e-4,
+            "{axis} step: {got_step} vs {step}"
+        );
+        assert!(
+            (got_gust - gust).abs() < 1e-4,
+            "{axis} gust: {got_gust} vs {gust}"
+        );
+    }
+    // Spec 4c: the roll gust tips the paper gains' vehicle by 0.0199 rad
+    // (independently 0.019890), and none of the four recovers from the offset.
+    let roll = outcomes
+        .iter()
+        .find_map(|o| o.regulation(Axis::Roll))
+        .unwrap()
+        .regulation_metrics();
+    assert!((roll.peak_deviation.unwrap() - 0.019890).abs() < 1e-6);
+    for o in outcomes.iter().flat_map(|o| o.axes.iter()) {
+        if o.response == Response::Regulation {
+            assert!(
+                o.regulation_metrics().recovery_time_s.is_err(),
+                "{}",
+                o.axis
+            );
+        }
+    }
 }
 
 fn robust_outcomes(threads: usize, samples: usize, seed: u64) -> Vec<CaseOutcome> {

@@ -1,0 +1,155 @@
+//! `quadtune front`: tune each axis under a series of Ms limits and write the
+//! robustness/performance front (JSON, and an SVG per axis). Progress goes
+//! to stderr; Ctrl-C stops after the current search and writes the points
+//! found so far, marked interrupted.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use anyhow::{Context, Result, anyhow};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use quadtune_sim::Axis;
+use quadtune_tune::front::{self, MsLimit};
+use quadtune_tune::objective::TuningSettings;
+use quadtune_tune::optimize::{Method, Progress};
+use quadtune_tune::session::{self, TuningRequest};
+
+use crate::{inputs, output};
+
+/// Flags of `quadtune front`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Loops to tune: roll, pitch, yaw, altitude, a comma list, or all.
+    #[arg(long, value_name = "AXIS")]
+    axis: String,
+    /// The Ms limits, a comma list of numbers > 1 and `paper` (the paper
+    /// gains' own Ms on each axis, the worst over the draws).
+    #[arg(long, default_value = "1.4,1.6,2.0,2.5,paper", value_name = "LIST")]
+    ms: String,
+    /// Scenario file (default: the built-in flight suite, scenarios/flight.json).
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// The front file to write.
+    #[arg(long, default_value = "front.json", value_name = "FILE")]
+    out: PathBuf,
+    /// Where the SVG of each axis goes, as front-AXIS.svg (default: beside --out).
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
+    /// Search: nm, pso or pso+nm.
+    #[arg(long, default_value = "pso+nm", value_parser = ["nm", "pso", "pso+nm"])]
+    method: String,
+    /// Seed of the searches' random numbers.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Rollouts of each point's search (default: the scenario's budget per
+    /// axis, else 8000 per draw).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    budget: Option<u64>,
+}
+
+/// A bar over all points: finished points' rollouts plus the current one's.
+struct Bar {
+    bar: ProgressBar,
+    finished: AtomicUsize,
+}
+
+impl Progress for Bar {
+    fn update(&self, axis: Axis, rollouts: usize, best: f64) {
+        self.bar
+            .set_position((self.finished.load(Ordering::Relaxed) + rollouts) as u64);
+        self.bar.set_message(format!("{axis} best {best:.3}"));
+    }
+}
+
+pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
+    let axes = crate::optimize::parse_axes(&args.axis)?;
+    let limits: Vec<MsLimit> = args
+        .ms
+        .split(',')
+        .map(|s| s.parse().map_err(|e| anyhow!("--ms: {e}")))
+        .collect::<Result<_>>()?;
+    let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
+    let origin = args
+        .scenario
+        .clone()
+        .unwrap_or_else(|| "scenarios/flight.json".into());
+    let settings = TuningSettings::of(&loaded.scenario, &origin)?;
+    for &axis in &axes {
+        if session::measured_cases(&loaded.scenario, axis).is_empty() {
+            anyhow::bail!(
+                "--axis: no case of scenario {:?} steps or regulates {axis}",
+                loaded.scenario.name
+            );
+        }
+    }
+    let plot_dir = match &args.plot {
+        Some(d) => d.clone(),
+        None => args
+            .out
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .map_or_else(|| PathBuf::from("."), PathBuf::from),
+    };
+    output::check_writable(&args.out)?;
+    output::check_writable(&plot_dir.join("probe"))?;
+
+    let scenario = Arc::new(loaded.scenario);
+    let mut template = TuningRequest::defaults(scenario.clone(), &loaded.source, settings);
+    template.method = Method::from_name(&args.method).expect("clap checked the method");
+    template.seed = args.seed;
+    let measured = session::measured_axes(&scenario).len().max(1);
+    let per_point = match args.budget {
+        Some(b) => b as usize,
+        None => {
+            template.axes = vec![axes[0]];
+            settings
+                .budget
+                .map_or_else(|| template.budget(), |b| b / measured)
+        }
+    };
+    template.budget = Some(per_point);
+
+    let total = per_point * axes.len() * limits.len();
+    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} rollouts ({per_sec}) {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let progress = Arc::new(Bar {
+        bar: bar.clone(),
+        finished: AtomicUsize::new(0),
+    });
+    let counter = progress.clone();
+    let result = front::front(&template, &axes, &limits, progress, stop, &|p| {
+        counter.finished.fetch_add(per_point, Ordering::Relaxed);
+        bar.println(format!(
+            "{} at Ms <= {} ({:.3}): J_step {:.4}, J_reg {:.4}, Ms {:.3}",
+            p.axis, p.limit, p.ms_limit, p.score.j_step, p.score.j_reg, p.score.ms
+        ));
+    })
+    .map_err(|e| anyhow!("front: {e}"))?;
+    bar.finish_and_clear();
+
+    let doc = result.to_json(&template, per_point);
+    let text = serde_json::to_string_pretty(&doc)? + "\n";
+    output::write_atomically(&args.out, |w| w.write_all(text.as_bytes()))
+        .with_context(|| "writing the front file")?;
+    for (name, svg) in quadtune_tune::report::front_pictures(&result).map_err(|e| anyhow!(e))? {
+        output::write_atomically(&plot_dir.join(name), |w| w.write_all(svg.as_bytes()))?;
+    }
+    print!("{}", quadtune_tune::report::front_table(&result));
+    println!("wrote {}", args.out.display());
+    if result.interrupted {
+        eprintln!(
+            "quadtune: interrupted: {} holds the points found so far",
+            args.out.display()
+        );
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
