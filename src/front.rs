@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::{Context, Result, anyhow};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::ProgressBar;
 use quadtune_sim::Axis;
 use quadtune_tune::front::{self, MsLimit};
 use quadtune_tune::objective::TuningSettings;
@@ -112,14 +112,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
     template.budget = Some(per_point);
 
     let total = per_point * axes.len() * limits.len();
-    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} rollouts ({per_sec}) {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
+    let bar = output::rollout_bar(total);
     let progress = Arc::new(Bar {
         bar: bar.clone(),
         finished: AtomicUsize::new(0),

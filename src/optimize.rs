@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, anyhow, bail};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::ProgressBar;
 use quadtune_sim::Axis;
 use quadtune_tune::objective::{Aggregate, Param, TuningSettings};
 use quadtune_tune::optimize::{Method, Progress};
@@ -229,15 +229,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         convex_mt: args.mt,
         convex_mks: args.mks,
     };
-    let bar =
-        ProgressBar::with_draw_target(Some(request.budget() as u64), ProgressDrawTarget::stderr());
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} rollouts ({per_sec}) {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
+    let bar = output::rollout_bar(request.budget());
     let progress = Arc::new(Bar {
         bar: bar.clone(),
         state: Mutex::new([(0, f64::INFINITY); 4]),

@@ -322,6 +322,40 @@ pub struct Uncertainty {
 }
 
 impl Uncertainty {
+    /// The star corners of this box: one [`Draw::Star`] per end of each
+    /// parameter's range that is not zero.
+    pub fn star(&self) -> Vec<Draw> {
+        self.fields()
+            .iter()
+            .enumerate()
+            .filter(|(_, (_, f))| *f > 0.0)
+            .flat_map(|(p, _)| [Draw::Star(2 * p), Draw::Star(2 * p + 1)])
+            .collect()
+    }
+
+    /// `nominal` with parameter `k / 2` alone at the low or high end.
+    fn corner(&self, nominal: &Vehicle, k: usize) -> Vehicle {
+        let f = self.fields().get(k / 2).map_or(0.0, |x| x.1);
+        let scale = if k.is_multiple_of(2) {
+            1.0 - f
+        } else {
+            1.0 + f
+        };
+        let mut v = *nominal;
+        let field = match k / 2 {
+            0 => &mut v.mass_kg,
+            1 => &mut v.ix_kg_m2,
+            2 => &mut v.iy_kg_m2,
+            3 => &mut v.iz_kg_m2,
+            4 => &mut v.thrust_coeff,
+            5 => &mut v.drag_coeff,
+            6 => &mut v.tau_m_s,
+            _ => &mut v.i_rotor_kg_m2,
+        };
+        *field *= scale;
+        v
+    }
+
     fn fields(&self) -> [(&'static str, f64); 8] {
         [
             ("mass", self.mass),
@@ -365,6 +399,10 @@ pub enum Draw {
     Nominal,
     /// Monte Carlo draw number `i` of the scenario's uncertainty.
     Sample(usize),
+    /// Corner `k` of the uncertainty's star: parameter `k / 2` (in the
+    /// order of [`Uncertainty`]'s fields) alone at the low (`k` even) or high
+    /// (`k` odd) end of its range, the others nominal.
+    Star(usize),
 }
 
 /// A 64-bit mix (SplitMix64's finaliser): independent streams from
@@ -445,6 +483,7 @@ impl Scenario {
                     .uncertainty
                     .perturb(&self.vehicle, &mut rng)
             }
+            Draw::Star(k) => self.monte_carlo.uncertainty.corner(&self.vehicle, k),
         }
     }
 
@@ -453,6 +492,7 @@ impl Scenario {
         let sample = match draw {
             Draw::Nominal => u64::MAX,
             Draw::Sample(i) => i as u64,
+            Draw::Star(k) => u64::MAX - 1 - k as u64,
         };
         mix_seed(
             mix_seed(seed, NOISE_STREAM, case_index as u64),

@@ -319,3 +319,35 @@ fn a_bad_regulation_case_is_refused_with_its_field() {
         &["cases[4].regulation.axis: unknown variant `heave`"],
     );
 }
+
+#[test]
+fn the_star_moves_one_parameter_to_either_end_of_its_range() {
+    let s = quadtune_sim::flight_scenario();
+    let star = s.monte_carlo.uncertainty.star();
+    // Seven uncertain parameters (i_rotor is not), two ends each.
+    assert_eq!(star.len(), 14);
+    let v = s.vehicle;
+    let scales = |p: &quadtune_sim::Vehicle| {
+        [
+            p.mass_kg / v.mass_kg,
+            p.ix_kg_m2 / v.ix_kg_m2,
+            p.iy_kg_m2 / v.iy_kg_m2,
+            p.iz_kg_m2 / v.iz_kg_m2,
+            p.thrust_coeff / v.thrust_coeff,
+            p.drag_coeff / v.drag_coeff,
+            p.tau_m_s / v.tau_m_s,
+            p.i_rotor_kg_m2 / v.i_rotor_kg_m2,
+        ]
+    };
+    for (k, &d) in star.iter().enumerate() {
+        let got = scales(&s.plant(d, s.monte_carlo.seed));
+        for (p, &x) in got.iter().enumerate() {
+            let want = if p == k / 2 {
+                if k.is_multiple_of(2) { 0.95 } else { 1.05 }
+            } else {
+                1.0
+            };
+            assert!((x - want).abs() < 1e-12, "corner {k}, parameter {p}: {x}");
+        }
+    }
+}

@@ -13,7 +13,7 @@ use quadtune_sim::linearise::{ClosedLoopState, eigenvalues};
 use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, Vehicle, idx};
 use serde_json::{Value, json};
 
-use crate::margins::{FrequencyGrid, Margins, margins_on, pid_response};
+use crate::margins::{FrequencyGrid, Margins, margins_on, pid_response, sensitivity_peak};
 
 /// Real parts above this [1/s] count as unstable (continuous time).
 const CONTINUOUS_TOLERANCE: f64 = 1e-9;
@@ -233,6 +233,23 @@ impl LoopModel {
         margins_on(&self.grid.w, &values, &|w| {
             self.loop_response(gains, axis, w)
         })
+    }
+
+    /// Ms of one axis's loop: [`Margins::ms`] of [`LoopModel::margins`],
+    /// without the crossings (what a search needs, at a fraction of the cost).
+    pub fn ms(&self, gains: &Gains, axis: Axis) -> f64 {
+        let g = gains.axis(axis);
+        let values: Vec<Complex<f64>> = self
+            .grid
+            .w
+            .iter()
+            .zip(&self.plant[axis.index()])
+            .map(|(&w, &p)| pid_response(g, w) * p)
+            .collect();
+        sensitivity_peak(&self.grid.w, &values, &|w| {
+            self.loop_response(gains, axis, w)
+        })
+        .1
     }
 
     /// Whether `axis`'s continuous closed loop is stable (its own small

@@ -1,7 +1,9 @@
-//! quadtune-tune: what makes gains good. Step-response metrics and the default
-//! cost (spec sections 4 and 4b), rollouts scored in parallel over cases and
-//! Monte Carlo draws, and the gain files quadtune writes and other tools read.
-//! It knows nothing of the command line.
+//! quadtune-tune: what makes gains good. Step-response and regulation
+//! metrics and their costs (spec sections 4, 4b and 4c), rollouts scored in
+//! parallel over cases and draws, the flight objective of 4d and the
+//! searches on it, the robustness/performance front, the report, and the
+//! gain files quadtune writes and other tools read. It knows nothing of the
+//! command line.
 //!
 //! ```
 //! use quadtune_sim::{Axis, paper_scenario};

@@ -193,9 +193,7 @@ pub fn margins_on(
             }
         }
     }
-    let (ms_freq_rad_s, ms) = peak(grid, values, l, |z| {
-        1.0 / (Complex::new(1.0, 0.0) + z).norm()
-    });
+    let (ms_freq_rad_s, ms) = sensitivity_peak(grid, values, l);
     let (mt_freq_rad_s, mt) = peak(grid, values, l, |z| {
         (z / (Complex::new(1.0, 0.0) + z)).norm()
     });
@@ -212,6 +210,18 @@ pub fn margins_on(
         mt,
         mt_freq_rad_s,
     }
+}
+
+/// Ms = max |1/(1 + L)| and where it is, from L on `grid` (`values`),
+/// refined on `l`: the same number [`margins_on`] gives, without the rest.
+pub fn sensitivity_peak(
+    grid: &[f64],
+    values: &[Complex<f64>],
+    l: &dyn Fn(f64) -> Complex<f64>,
+) -> (f64, f64) {
+    peak(grid, values, l, |z| {
+        1.0 / (Complex::new(1.0, 0.0) + z).norm()
+    })
 }
 
 /// The margins of `l` on `grid`.

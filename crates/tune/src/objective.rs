@@ -464,8 +464,8 @@ pub struct AxisObjective {
     pub settings: TuningSettings,
     /// The search box.
     pub space: SearchSpace,
-    /// The linear model of each draw's own vehicle, in `draws` order: the
-    /// margins and stability are the worst over them.
+    /// The linear model of each draw's own vehicle: the margins and
+    /// stability are the worst over them.
     pub loops: Arc<Vec<LoopModel>>,
     /// Rollouts flown so far.
     pub rollouts: Arc<AtomicUsize>,
@@ -508,18 +508,27 @@ impl AxisObjective {
 
     /// The robustness penalty of `gains` and what it was computed from: Ms
     /// and phase margin worst over the draws' loops, stability on all.
-    fn robustness(&self, gains: &Gains) -> (f64, f64, Option<f64>, bool) {
+    /// With `full` false and no phase-margin limit, only Ms is computed (the
+    /// same number; the phase margin is then `None`): what a search needs.
+    fn robustness(&self, gains: &Gains, full: bool) -> (f64, f64, Option<f64>, bool) {
         let mut ms = f64::NEG_INFINITY;
         let mut phase_margin: Option<f64> = Some(f64::INFINITY);
         let mut stable = true;
+        let full = full || self.settings.min_phase_margin_deg.is_some();
         for l in self.loops.iter() {
-            let m = l.margins(gains, self.axis);
-            ms = if m.ms.is_nan() {
+            let this_ms = if full {
+                let m = l.margins(gains, self.axis);
+                phase_margin = phase_margin.zip(m.phase_margin_deg).map(|(a, b)| a.min(b));
+                m.ms
+            } else {
+                phase_margin = None;
+                l.ms(gains, self.axis)
+            };
+            ms = if this_ms.is_nan() {
                 f64::NAN
             } else {
-                ms.max(m.ms)
+                ms.max(this_ms)
             };
-            phase_margin = phase_margin.zip(m.phase_margin_deg).map(|(a, b)| a.min(b));
             stable &= l.axis_stable(gains, self.axis);
         }
         let phase_margin_deg = phase_margin.filter(|p| p.is_finite());
@@ -546,7 +555,7 @@ impl AxisObjective {
     /// rollouts against the budget.
     pub fn breakdown_of(&self, gains: &Gains, outside: f64) -> Breakdown {
         let outcomes = self.fly(&[*gains]);
-        let mut b = self.summarise(gains, outside, &outcomes);
+        let mut b = self.summarise(gains, outside, &outcomes, true);
         b.outcomes = outcomes;
         b
     }
@@ -580,7 +589,13 @@ impl AxisObjective {
     }
 
     /// The objective of `gains` from its rollouts (`outcomes` left empty).
-    fn summarise(&self, gains: &Gains, outside: f64, outcomes: &[CaseOutcome]) -> Breakdown {
+    fn summarise(
+        &self,
+        gains: &Gains,
+        outside: f64,
+        outcomes: &[CaseOutcome],
+        full: bool,
+    ) -> Breakdown {
         let aggregate = |response: Response| {
             let costs: Vec<f64> = outcomes
                 .iter()
@@ -594,7 +609,7 @@ impl AxisObjective {
                 if c.is_finite() { c } else { 2000.0 }
             })
         };
-        let (mut penalty, ms, phase_margin_deg, stable) = self.robustness(gains);
+        let (mut penalty, ms, phase_margin_deg, stable) = self.robustness(gains, full);
         penalty += OUTSIDE_PENALTY * outside;
         if self.settings.max_overshoot_pct.is_some() {
             let overshoot: Vec<f64> = outcomes
@@ -627,7 +642,7 @@ impl AxisObjective {
         candidates
             .par_iter()
             .zip(outcomes.par_chunks(per))
-            .map(|((g, outside), mine)| self.summarise(g, *outside, mine).total())
+            .map(|((g, outside), mine)| self.summarise(g, *outside, mine, false).total())
             .collect()
     }
 }

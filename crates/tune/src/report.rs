@@ -13,11 +13,13 @@ use std::sync::Arc;
 use quadtune_sim::{Axis, Draw, Gains, Scenario, Trajectory, Vehicle};
 use serde_json::Value;
 
-use crate::evaluate::{Response, evaluate_case, evaluate_plant, evaluate_suite, mean_cost};
+use crate::evaluate::{
+    AxisOutcome, Response, evaluate_case, evaluate_plant, evaluate_suite, mean_cost,
+};
 use crate::front::Front;
 use crate::objective::TuningSettings;
 use crate::plots;
-use crate::session::{AxisScore, TuningRequest, measured_axes, score_axis};
+use crate::session::{AxisScore, ResponseScore, TuningRequest, measured_axes, score_axis};
 
 /// Relative tolerance of `--check` on a recomputed cost.
 pub const CHECK_TOLERANCE: f64 = 1e-9;
@@ -207,58 +209,40 @@ pub fn table(c: &Comparison, a: &str, b: &str) -> String {
     s += "\nNominal vehicle, step cases (spec 4b):\n\n\
           | axis | gains | rise s | overshoot % | settling s | ITAE | effort | J_step | ratio |\n\
           |---|---|---|---|---|---|---|---|---|\n";
-    for row in &c.rows {
-        let (Some(p), Some(t)) = (&row.reference.step, &row.candidate.step) else {
-            continue;
-        };
-        for (label, sc) in [(a, p), (b, t)] {
-            let m = &sc.nominal.metrics;
-            let ratio = if std::ptr::eq(sc, t) {
-                num(Some(t.nominal.cost / p.nominal.cost), 3)
-            } else {
-                String::new()
-            };
-            let _ = writeln!(
-                s,
-                "| {} | {label} | {} | {} | {} | {} | {} | {} | {ratio} |",
-                row.axis,
+    s += &nominal_rows(
+        c,
+        (a, b),
+        |r| r.step.as_ref(),
+        |o| {
+            let m = &o.metrics;
+            [
                 num(m.rise_time_s.ok(), 4),
                 num(m.overshoot_pct.ok(), 2),
                 num(m.settling_time_s.ok(), 4),
                 num(m.itae.ok(), 4),
                 num(m.effort.ok(), 3),
-                num(Some(sc.nominal.cost), 4),
-            );
-        }
-    }
+            ]
+        },
+    );
     if c.rows.iter().any(|r| r.candidate.regulation.is_some()) {
         s += "\nNominal vehicle, regulation cases (spec 4c):\n\n\
               | axis | gains | peak deviation | peak % | recovery s | ITAE | final error % | J_reg | ratio |\n\
               |---|---|---|---|---|---|---|---|---|\n";
-        for row in &c.rows {
-            let (Some(p), Some(t)) = (&row.reference.regulation, &row.candidate.regulation) else {
-                continue;
-            };
-            for (label, sc) in [(a, p), (b, t)] {
-                let m = sc.nominal.regulation_metrics();
-                let ratio = if std::ptr::eq(sc, t) {
-                    num(Some(t.nominal.cost / p.nominal.cost), 3)
-                } else {
-                    String::new()
-                };
-                let _ = writeln!(
-                    s,
-                    "| {} | {label} | {} | {} | {} | {} | {} | {} | {ratio} |",
-                    row.axis,
+        s += &nominal_rows(
+            c,
+            (a, b),
+            |r| r.regulation.as_ref(),
+            |o| {
+                let m = o.regulation_metrics();
+                [
                     num(m.peak_deviation.ok(), 5),
                     num(m.peak_deviation_pct.ok(), 2),
                     num(m.recovery_time_s.ok(), 4),
                     num(m.itae.ok(), 5),
                     num(m.final_error.ok().map(|e| 100.0 * e), 2),
-                    num(Some(sc.nominal.cost), 4),
-                );
-            }
-        }
+                ]
+            },
+        );
     }
     if c.monte_carlo {
         s += &format!(
@@ -291,7 +275,35 @@ pub fn table(c: &Comparison, a: &str, b: &str) -> String {
     s
 }
 
-/// The provenance line of a gain file.
+/// The reference's and the candidate's rows of one nominal table: per axis
+/// that both have `pick`, the five `cells` of its nominal outcome, its cost,
+/// and the candidate's ratio to the reference.
+fn nominal_rows(
+    c: &Comparison,
+    (a, b): (&str, &str),
+    pick: impl Fn(&AxisScore) -> Option<&ResponseScore>,
+    cells: impl Fn(&AxisOutcome) -> [String; 5],
+) -> String {
+    let mut s = String::new();
+    for row in &c.rows {
+        let (Some(p), Some(t)) = (pick(&row.reference), pick(&row.candidate)) else {
+            continue;
+        };
+        let ratio = num(Some(t.nominal.cost / p.nominal.cost), 3);
+        for (label, sc, ratio) in [(a, p, String::new()), (b, t, ratio)] {
+            let _ = writeln!(
+                s,
+                "| {} | {label} | {} | {} | {ratio} |",
+                row.axis,
+                cells(&sc.nominal).join(" | "),
+                num(Some(sc.nominal.cost), 4),
+            );
+        }
+    }
+    s
+}
+
+/// The provenance line of a gain or front file.
 pub fn provenance_line(file: &Value) -> String {
     let p = |k: &str| {
         file.pointer(&format!("/provenance/{k}"))
@@ -300,12 +312,19 @@ pub fn provenance_line(file: &Value) -> String {
                 other => other.to_string(),
             })
     };
+    let budget = if file.pointer("/provenance/budget_per_point").is_some() {
+        format!("budget {} rollouts per point", p("budget_per_point"))
+    } else {
+        format!(
+            "budget {} rollouts ({} flown)",
+            p("budget"),
+            p("evaluations")
+        )
+    };
     format!(
-        "method {}, seed {}, budget {} rollouts ({} flown), scenario `{}`{}",
+        "method {}, seed {}, {budget}, scenario `{}`{}",
         p("method"),
         p("seed"),
-        p("budget"),
-        p("evaluations"),
         p("scenario"),
         if file
             .pointer("/provenance/interrupted")

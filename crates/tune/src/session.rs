@@ -175,6 +175,36 @@ pub fn measured_axes(scenario: &Scenario) -> Vec<Axis> {
         .collect()
 }
 
+impl TuningSuite {
+    /// These draws and the star of the uncertainty box (each parameter alone
+    /// at either end of its range), with their loops; the suite itself when
+    /// it has a single draw. The final pass flies it: a handful of random
+    /// vehicles in a 7-parameter box leave the directions of single
+    /// parameters open, and an optimum fitted to the random draws can sit
+    /// on a knife edge there (a settling time that jumps when I_x alone is
+    /// 3 % low).
+    pub fn widened(&self) -> TuningSuite {
+        if self.draws.len() < 2 {
+            return self.clone();
+        }
+        let seed = self.scenario.monte_carlo.seed;
+        let mut draws = self.draws.clone();
+        let mut loops: Vec<LoopModel> = self.loops.as_ref().clone();
+        for d in self.scenario.monte_carlo.uncertainty.star() {
+            loops.push(LoopModel::of_plant(
+                &self.scenario,
+                &self.scenario.plant(d, seed),
+            ));
+            draws.push(d);
+        }
+        TuningSuite {
+            draws,
+            loops: Arc::new(loops),
+            ..self.clone()
+        }
+    }
+}
+
 /// What a request's candidates fly, built once per run.
 #[derive(Debug, Clone)]
 pub struct TuningSuite {
@@ -182,7 +212,8 @@ pub struct TuningSuite {
     pub scenario: Arc<Scenario>,
     /// The tuning draws (common random numbers).
     pub draws: Vec<Draw>,
-    /// Each draw's linear loops, in `draws` order.
+    /// Each draw's linear loops, in `draws` order (a coarse stage that flies
+    /// fewer draws keeps them all: margins cost no rollouts).
     pub loops: Arc<Vec<LoopModel>>,
     /// The nominal vehicle's loops (assessment, convex design).
     pub nominal: Arc<LoopModel>,
@@ -439,11 +470,11 @@ fn swarm_settings(request: &TuningRequest, budget: usize, per: usize) -> SearchS
 /// Share of an axis's budget the coarse swarms of [`coarse_then_fine`] fly.
 const COARSE_SHARE: f64 = 0.3;
 
-/// `pso+nm` on a suite with draws: the swarms on the first draw alone (the
+/// `pso+nm` on a suite with draws: the swarms fly the first draw alone (the
 /// nominal vehicle where it is one), so that they explore with as many
-/// candidates as there are draws for each full one, then Nelder-Mead on
-/// every draw from their best, which moves it off any knife edge of the
-/// one vehicle.
+/// candidates as there are draws for each full one, and hold Ms on every
+/// draw's loop; then Nelder-Mead on every draw from their best, which moves
+/// it off any knife edge of the one vehicle.
 fn coarse_then_fine(
     request: &TuningRequest,
     suite: &TuningSuite,
@@ -456,9 +487,11 @@ fn coarse_then_fine(
         .iter()
         .position(|&d| d == Draw::Nominal)
         .unwrap_or(0);
+    // One draw's rollouts, but every draw's loops: the margins cost no
+    // rollouts, and a swarm that held Ms on the nominal loop alone would
+    // hand Nelder-Mead a start outside the limit on the others.
     let coarse = TuningSuite {
         draws: vec![suite.draws[one]],
-        loops: Arc::new(vec![suite.loops[one].clone()]),
         ..suite.clone()
     };
     let coarse_budget = (budget as f64 * COARSE_SHARE) as usize;
@@ -521,9 +554,12 @@ pub fn run(
     let budget = request.budget();
     let n = request.axes.len().max(1);
     // The loops are not independent (a tilt costs thrust, all four share the
-    // rotors), so with several axes a second, Nelder-Mead pass polishes each
-    // with the others at their latest gains.
-    let joint = n > 1;
+    // rotors), so a second, Nelder-Mead pass polishes each with the others at
+    // their latest gains; on a suite with draws it adds the star of the box
+    // ([`TuningSuite::widened`]) and minimises the mean of the worst quarter,
+    // so that the optimum is not fitted to the draws it was found on (the
+    // worst alone cannot tell one vehicle over a knife edge from all).
+    let joint = n > 1 || suite.draws.len() > 1;
     let first = if joint { budget * 8 / 10 } else { budget } / n;
     let convex = matches!(
         request.method,
@@ -556,6 +592,7 @@ pub fn run(
         // rotor speeds every attitude loop works through, while the attitude
         // loops barely move the altitude case.
         let second = budget / n - first;
+        let widened = suite.widened();
         let mut order: Vec<usize> = (0..tunings.len()).collect();
         order.sort_by_key(|&i| tunings[i].axis != Axis::Altitude);
         for i in order {
@@ -564,7 +601,10 @@ pub fn run(
             }
             let current = combined(&request.seed_gains, &tunings);
             let t = &mut tunings[i];
-            let mut o = request.objective(t.axis, &current, &suite);
+            let mut o = request.objective(t.axis, &current, &widened);
+            if widened.draws.len() > suite.draws.len() {
+                o.settings.aggregate = crate::objective::Aggregate::Cvar(0.75);
+            }
             if request.method == Method::Convex {
                 // The designed loop stays; only b and c follow the others.
                 o.space = setpoint_space(request, &t.gains);
@@ -572,9 +612,31 @@ pub fn run(
             o.space.start = t.gains;
             let search = SearchSettings::new(Method::NelderMead, request.seed, second);
             let p = tune_axis(o, &search, progress.clone(), stop.clone())?;
-            t.termination
-                .push(format!("joint pass from {:.4}:", p.seed_objective));
-            append(t, p);
+            t.termination.push(format!(
+                "joint pass on {} draws from {:.4}:",
+                widened.draws.len(),
+                p.seed_objective
+            ));
+            // The pass may not break a limit that the gains it started from
+            // held on the suite's own draws (the wider set can be out of
+            // reach of a short polish).
+            let on_suite = request.objective(t.axis, &current, &suite);
+            let penalty = |g: &PidGains| {
+                let mut all = current;
+                *all.axis_mut(t.axis) = *g;
+                on_suite.breakdown_of(&all, 0.0).penalty
+            };
+            if penalty(&p.gains) > penalty(&t.gains) {
+                let kept = t.gains;
+                let objective = t.objective;
+                t.termination
+                    .push("joint pass dropped: it broke a limit the start held".into());
+                append(t, p);
+                t.gains = kept;
+                t.objective = objective;
+            } else {
+                append(t, p);
+            }
         }
     }
     let gains = combined(&request.seed_gains, &tunings);

@@ -250,3 +250,24 @@ fn a_draws_loop_is_its_own_vehicles() {
     // from the nominal 3.46.
     assert!(a.ms > nominal.margins(&s.gains, Axis::Roll).ms);
 }
+
+/// The search's Ms is the assessment's, to the bit: the gate and the
+/// tuner judge a limit by the same number.
+#[test]
+fn the_searchs_ms_is_the_assessments() {
+    let s = quadtune_sim::paper_scenario();
+    let model = LoopModel::new(&s);
+    for scale in [0.05, 0.3, 1.0, 3.0] {
+        let mut g = s.gains;
+        for axis in Axis::ALL {
+            let p = g.axis_mut(axis);
+            p.kp *= scale;
+            p.kd *= scale;
+            assert_eq!(
+                model.ms(&g, axis),
+                model.margins(&g, axis).ms,
+                "{axis} x{scale}"
+            );
+        }
+    }
+}
