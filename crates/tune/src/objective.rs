@@ -32,6 +32,9 @@ pub enum Aggregate {
     Worst,
     /// Conditional value at risk: the mean of the worst (1 - level) fraction.
     Cvar(f64),
+    /// The mean plus the largest: every draw counts, and one over a knife
+    /// edge costs as much as all of them (the final pass's choice).
+    MeanPlusWorst,
 }
 
 impl Aggregate {
@@ -40,6 +43,9 @@ impl Aggregate {
         match *self {
             Aggregate::Mean => costs.iter().sum::<f64>() / costs.len() as f64,
             Aggregate::Worst => costs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            Aggregate::MeanPlusWorst => {
+                Aggregate::Mean.apply(costs) + Aggregate::Worst.apply(costs)
+            }
             Aggregate::Cvar(level) => {
                 let mut v = costs.to_vec();
                 v.sort_by(|a, b| b.total_cmp(a));
@@ -58,10 +64,11 @@ impl FromStr for Aggregate {
         match s {
             "mean" => Ok(Aggregate::Mean),
             "worst" => Ok(Aggregate::Worst),
+            "mean+worst" => Ok(Aggregate::MeanPlusWorst),
             _ => match s.strip_prefix("cvar:").map(str::parse::<f64>) {
                 Some(Ok(level)) if (0.0..1.0).contains(&level) => Ok(Aggregate::Cvar(level)),
                 _ => Err(format!(
-                    "expected mean, worst or cvar:LEVEL with LEVEL in [0, 1), got {s:?}"
+                    "expected mean, worst, mean+worst or cvar:LEVEL with LEVEL in [0, 1), got {s:?}"
                 )),
             },
         }
@@ -73,6 +80,7 @@ impl std::fmt::Display for Aggregate {
         match self {
             Aggregate::Mean => f.write_str("mean"),
             Aggregate::Worst => f.write_str("worst"),
+            Aggregate::MeanPlusWorst => f.write_str("mean+worst"),
             Aggregate::Cvar(level) => write!(f, "cvar:{level}"),
         }
     }
@@ -404,11 +412,12 @@ impl SearchSpace {
 
 /// Penalty per unit of relative violation of a robustness limit (spec 4b: 100).
 const LIMIT_PENALTY: f64 = 100.0;
-/// Added on top of any violated limit, so that the optimum sits inside it
-/// rather than a hair outside, where the slope-100 penalty alone would let a
-/// search end up (it did: Ms 2.0002 for a gain of 0.01 in cost). One second
-/// of cost is more than any knife edge is worth.
-const LIMIT_STEP: f64 = 1.0;
+/// Added on top of any violated limit: more than any cost a flying loop
+/// has (a few seconds), so that every candidate inside the limits beats
+/// every one outside, and the slope-100 part still leads a search from
+/// outside back in. A limit is a limit: with a step of 1, the altitude loop
+/// stayed 3 % over Ms 1.4, where holding it cost more than 4 in J.
+const LIMIT_STEP: f64 = 100.0;
 /// Added when the axis's linear closed loop is unstable.
 const UNSTABLE_PENALTY: f64 = 1000.0;
 /// Per unit of distance outside the search box (Nelder-Mead is unbounded).
@@ -675,6 +684,11 @@ mod tests {
         assert_eq!(Aggregate::Worst.apply(&c), 5.0);
         assert_eq!(Aggregate::Cvar(0.5).apply(&c), 4.5);
         assert_eq!(Aggregate::Cvar(0.0).apply(&c), 3.0);
+        assert_eq!(Aggregate::MeanPlusWorst.apply(&c), 8.0);
+        assert_eq!(
+            "mean+worst".parse::<Aggregate>(),
+            Ok(Aggregate::MeanPlusWorst)
+        );
         assert_eq!("cvar:0.9".parse::<Aggregate>(), Ok(Aggregate::Cvar(0.9)));
         assert!("cvar:1.5".parse::<Aggregate>().is_err());
     }

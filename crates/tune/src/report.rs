@@ -544,8 +544,9 @@ pub fn front_table(front: &Front) -> String {
 }
 
 /// The plants of the perturbation check: one parameter at a time, a few
-/// percent off (+/-3 % on m, Ix, Iy, Iz, b and d, +/-5 % on tau_m), none of
-/// them a draw the tuner flew. (label, plant).
+/// percent off (+/-3 % on m, Ix, Iy, Iz, b and d, +/-4 % on tau_m), none of
+/// them a draw the tuner flew (its final pass flies the box's star, +/-5 %
+/// on the flight suite). (label, plant).
 pub fn perturbed_plants(v: &Vehicle) -> Vec<(String, Vehicle)> {
     let mut out = Vec::new();
     type Field = fn(&mut Vehicle) -> &mut f64;
@@ -556,7 +557,7 @@ pub fn perturbed_plants(v: &Vehicle) -> Vec<(String, Vehicle)> {
         ("Iz", 0.03, |v| &mut v.iz_kg_m2),
         ("b", 0.03, |v| &mut v.thrust_coeff),
         ("d", 0.03, |v| &mut v.drag_coeff),
-        ("tau_m", 0.05, |v| &mut v.tau_m_s),
+        ("tau_m", 0.04, |v| &mut v.tau_m_s),
     ];
     for (name, f, field) in knobs {
         for sign in [-1.0, 1.0] {
@@ -569,7 +570,8 @@ pub fn perturbed_plants(v: &Vehicle) -> Vec<(String, Vehicle)> {
 }
 
 /// One axis of the perturbation check: the nominal cost of its step and
-/// regulation case, and the worst over [`perturbed_plants`] with its plant.
+/// regulation case, the cost the file claims for it over its tuning draws,
+/// and the worst over [`perturbed_plants`] with its plant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PerturbationRow {
     /// The axis.
@@ -578,6 +580,8 @@ pub struct PerturbationRow {
     pub response: Response,
     /// The nominal vehicle's cost.
     pub nominal: f64,
+    /// The claim: J_step or J_reg over the tuning draws (the objective's part).
+    pub claimed: f64,
     /// The largest cost over the perturbed plants.
     pub worst: f64,
     /// Which plant gave it.
@@ -585,30 +589,42 @@ pub struct PerturbationRow {
 }
 
 impl PerturbationRow {
-    /// worst / nominal - 1.
+    /// worst / nominal - 1: how far a plant a few percent off moves the
+    /// nominal claim (what `report --check` judges).
     pub fn change(&self) -> f64 {
         self.worst / self.nominal - 1.0
     }
+
+    /// worst / claimed - 1: the same against the claim over the draws.
+    pub fn change_from_claim(&self) -> f64 {
+        self.worst / self.claimed - 1.0
+    }
 }
 
-/// The perturbation check of `gains` on every measured axis of `scenario`
-/// (its step and regulation cases, nominal weights of `settings`).
+/// The perturbation check of `gains` on the tuned axes of a comparison `c`
+/// (their step and regulation cases, nominal weights of `settings`), each
+/// against its claim in `c`.
 pub fn perturbation_check(
     scenario: &Scenario,
     settings: &TuningSettings,
     gains: &Gains,
-    axes: &[Axis],
+    c: &Comparison,
 ) -> Vec<PerturbationRow> {
     use rayon::prelude::*;
     let plants = perturbed_plants(&scenario.vehicle);
     let mut rows = Vec::new();
-    for &axis in axes {
+    for row in c.rows.iter().filter(|r| r.tuned) {
+        let axis = row.axis;
         for response in [Response::Step, Response::Regulation] {
             let Some(case) = scenario.cases.iter().position(|c| match response {
                 Response::Step => c.step(axis).is_some(),
                 Response::Regulation => c.regulates(axis).is_some(),
             }) else {
                 continue;
+            };
+            let claimed = match response {
+                Response::Step => row.candidate.step_cost,
+                Response::Regulation => row.candidate.regulation_cost.unwrap_or(f64::NAN),
             };
             let cost = |plant: &Vehicle| {
                 evaluate_plant(scenario, case, gains, plant, &settings.weights)
@@ -627,6 +643,7 @@ pub fn perturbation_check(
                 axis,
                 response,
                 nominal,
+                claimed,
                 worst,
                 worst_plant: plants[i].0.clone(),
             });
@@ -638,21 +655,24 @@ pub fn perturbation_check(
 /// The markdown table of a perturbation check.
 pub fn perturbation_table(rows: &[PerturbationRow]) -> String {
     let mut s = String::from(
-        "| axis | case | nominal cost | worst perturbed | plant | change |\n|---|---|---|---|---|---|\n",
+        "| axis | case | nominal | over the draws | worst perturbed | plant | against nominal | against the draws |\n\
+         |---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {:.4} | {:.4} | {} | {:+.1} % |",
+            "| {} | {} | {:.4} | {:.4} | {:.4} | {} | {:+.1} % | {:+.1} % |",
             r.axis,
             match r.response {
                 Response::Step => "step",
                 Response::Regulation => "gust",
             },
             r.nominal,
+            r.claimed,
             r.worst,
             r.worst_plant,
-            100.0 * r.change()
+            100.0 * r.change(),
+            100.0 * r.change_from_claim()
         );
     }
     s

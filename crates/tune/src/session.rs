@@ -514,11 +514,25 @@ fn coarse_then_fine(
     if tunings.iter().any(|t| t.interrupted) {
         return Ok(tunings);
     }
+    // Nelder-Mead starts from the swarms' best or from the seed, whichever
+    // is better on every draw: the one vehicle can hide what the others need
+    // (the paper suite's altitude loop needs integral action only where the
+    // mass or thrust is off).
     let objectives: Vec<AxisObjective> = tunings
         .iter()
         .map(|t| {
             let mut o = request.objective(t.axis, &request.seed_gains, suite);
-            o.space.start = t.gains;
+            let total = |g: &PidGains| {
+                let mut all = request.seed_gains;
+                *all.axis_mut(t.axis) = *g;
+                o.breakdown_of(&all, 0.0).total()
+            };
+            let seed = *request.seed_gains.axis(t.axis);
+            o.space.start = if total(&seed) < total(&t.gains) {
+                seed
+            } else {
+                t.gains
+            };
             o
         })
         .collect();
@@ -556,9 +570,10 @@ pub fn run(
     // The loops are not independent (a tilt costs thrust, all four share the
     // rotors), so a second, Nelder-Mead pass polishes each with the others at
     // their latest gains; on a suite with draws it adds the star of the box
-    // ([`TuningSuite::widened`]) and minimises the mean of the worst quarter,
-    // so that the optimum is not fitted to the draws it was found on (the
-    // worst alone cannot tell one vehicle over a knife edge from all).
+    // ([`TuningSuite::widened`]) and minimises the mean plus the worst, so
+    // that the optimum is not fitted to the draws it was found on (the worst
+    // alone cannot tell one vehicle over a knife edge from all; the mean
+    // alone, or the worst quarter, let a few stay over).
     let joint = n > 1 || suite.draws.len() > 1;
     let first = if joint { budget * 8 / 10 } else { budget } / n;
     let convex = matches!(
@@ -603,7 +618,7 @@ pub fn run(
             let t = &mut tunings[i];
             let mut o = request.objective(t.axis, &current, &widened);
             if widened.draws.len() > suite.draws.len() {
-                o.settings.aggregate = crate::objective::Aggregate::Cvar(0.75);
+                o.settings.aggregate = crate::objective::Aggregate::MeanPlusWorst;
             }
             if request.method == Method::Convex {
                 // The designed loop stays; only b and c follow the others.
