@@ -220,17 +220,20 @@ impl LoopModel {
         self.axis_plants[axis.index()].response(w)
     }
 
-    /// The margins of one axis's loop.
-    pub fn margins(&self, gains: &Gains, axis: Axis) -> Margins {
+    /// L(jw) of one axis's loop on the grid, from the cached plant response.
+    fn loop_on_grid(&self, gains: &Gains, axis: Axis) -> Vec<Complex<f64>> {
         let g = gains.axis(axis);
-        let values: Vec<Complex<f64>> = self
-            .grid
+        self.grid
             .w
             .iter()
             .zip(&self.plant[axis.index()])
             .map(|(&w, &p)| pid_response(g, w) * p)
-            .collect();
-        margins_on(&self.grid.w, &values, &|w| {
+            .collect()
+    }
+
+    /// The margins of one axis's loop.
+    pub fn margins(&self, gains: &Gains, axis: Axis) -> Margins {
+        margins_on(&self.grid.w, &self.loop_on_grid(gains, axis), &|w| {
             self.loop_response(gains, axis, w)
         })
     }
@@ -238,15 +241,7 @@ impl LoopModel {
     /// Ms of one axis's loop: [`Margins::ms`] of [`LoopModel::margins`],
     /// without the crossings (what a search needs, at a fraction of the cost).
     pub fn ms(&self, gains: &Gains, axis: Axis) -> f64 {
-        let g = gains.axis(axis);
-        let values: Vec<Complex<f64>> = self
-            .grid
-            .w
-            .iter()
-            .zip(&self.plant[axis.index()])
-            .map(|(&w, &p)| pid_response(g, w) * p)
-            .collect();
-        sensitivity_peak(&self.grid.w, &values, &|w| {
+        sensitivity_peak(&self.grid.w, &self.loop_on_grid(gains, axis), &|w| {
             self.loop_response(gains, axis, w)
         })
         .1
