@@ -120,11 +120,6 @@ impl TuningRequest {
         }
     }
 
-    /// The draws every candidate flies.
-    pub fn draws(&self) -> Vec<Draw> {
-        self.suite().draws
-    }
-
     /// The whole run's rollout budget.
     pub fn budget(&self) -> usize {
         self.budget.or(self.settings.budget).unwrap_or_else(|| {
