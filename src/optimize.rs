@@ -56,7 +56,7 @@ pub struct Args {
     /// Lower limit on each tuned loop's phase margin [deg].
     #[arg(long, value_name = "DEG")]
     min_phase_margin: Option<f64>,
-    /// How cases and draws combine: mean, worst or cvar:LEVEL.
+    /// How cases and draws combine: mean, worst, mean+worst or cvar:LEVEL.
     #[arg(long, value_name = "AGG")]
     aggregate: Option<String>,
     /// The draws a suite without Monte Carlo draws is tuned on: FRACTION:DRAWS
