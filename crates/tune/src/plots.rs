@@ -217,7 +217,7 @@ pub fn front(title: &str, points: &[(f64, f64, f64)], paper: (f64, f64, f64)) ->
         x,
         y,
         ("Ms (worst over the draws)", "cost [s]"),
-        SeriesLabelPosition::UpperRight,
+        SeriesLabelPosition::UpperMiddle,
         |chart| {
             type Pick = fn(&(f64, f64, f64)) -> f64;
             let series: [(&str, Pick); 2] = [("J_step, tuned", |p| p.1), ("J_reg, tuned", |p| p.2)];
@@ -235,15 +235,18 @@ pub fn front(title: &str, points: &[(f64, f64, f64)], paper: (f64, f64, f64)) ->
                     .draw_series(line.into_iter().map(|p| Circle::new(p, 4, colour.filled())))
                     .map_err(err)?;
                 let marker = (paper.0, pick(&paper));
-                chart
+                let drawn = chart
                     .draw_series(std::iter::once(Cross::new(
                         marker,
                         7,
                         COLOURS[0].stroke_width(3),
                     )))
-                    .map_err(err)?
-                    .label(if i == 0 { "paper gains (x)" } else { "" })
-                    .legend(move |(x, y)| Cross::new((x + 10, y), 5, COLOURS[0].stroke_width(2)));
+                    .map_err(err)?;
+                if i == 0 {
+                    drawn
+                        .label("paper gains (x)")
+                        .legend(|(x, y)| Cross::new((x + 10, y), 5, COLOURS[0].stroke_width(2)));
+                }
             }
             Ok(())
         },
