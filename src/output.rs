@@ -53,9 +53,17 @@ pub fn write_atomically(
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<()> {
     let dir = existing_directory(path)?;
-    let tmp = tempfile::Builder::new()
-        .prefix(".quadtune-")
-        .suffix(".tmp")
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".quadtune-").suffix(".tmp");
+    // The mode a plain new file gets (0666 less the umask), as cp and editors
+    // give: tempfile's 0600 would survive the rename, and other tools and
+    // users read these files.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    let tmp = builder
         .tempfile_in(dir)
         .with_context(|| format!("{}: cannot write here", path.display()))?;
     let mut out = BufWriter::new(tmp);
@@ -78,6 +86,20 @@ pub fn write_atomically(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Regression: outputs came out 0600, the temporary file's mode.
+    #[cfg(unix)]
+    #[test]
+    fn an_output_gets_the_mode_of_a_plain_new_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain");
+        std::fs::write(&plain, "x").unwrap();
+        let ours = dir.path().join("ours.json");
+        write_atomically(&ours, |w| w.write_all(b"{}")).unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&ours), mode(&plain));
+    }
 
     #[test]
     fn a_failed_write_leaves_the_old_file_whole_and_no_temporary() {

@@ -83,7 +83,10 @@ impl Default for ControllerSettings {
 }
 
 /// Below this cos(phi) cos(theta), tilt compensation stops growing the thrust
-/// command (about 84 deg of combined tilt).
+/// command (about 84 deg of combined tilt). Fixed, not a setting: it only
+/// keeps 1/cos finite near the flip, where the rollout is about to be
+/// declared diverged (|phi| or |theta| > pi/2) anyway; at the tilts any case
+/// flies (under 30 deg, cos > 0.87) it is never reached.
 const MIN_TILT_COSINE: f64 = 0.1;
 
 /// What the controller outputs at one sample (`T` is `f64`, or [`Lanes`]
