@@ -40,6 +40,65 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 type Result<T> = std::result::Result<T, String>;
 
+/// `points` (in time order) thinned for a picture of [`SIZE`] spanning `x`
+/// and `y`: per pixel column the lowest and the highest point, in their
+/// order (one, where they are less than a pixel row apart), and the first
+/// and last points. A 10 s trajectory at 1 kHz keeps under 1,600 of its
+/// 10,001 points and draws the same line.
+pub fn decimate(
+    points: impl IntoIterator<Item = (f64, f64)>,
+    x: (f64, f64),
+    y: (f64, f64),
+) -> Vec<(f64, f64)> {
+    let columns = f64::from(SIZE.0);
+    let row = (y.1 - y.0).abs() / f64::from(SIZE.1);
+    let span = (x.1 - x.0).max(f64::MIN_POSITIVE);
+    let column = |t: f64| {
+        ((t - x.0) / span * columns)
+            .floor()
+            .clamp(0.0, columns - 1.0) as i64
+    };
+    let mut out: Vec<(f64, f64)> = Vec::new();
+    let mut group: Vec<(f64, f64)> = Vec::new();
+    let flush = |group: &mut Vec<(f64, f64)>, out: &mut Vec<(f64, f64)>| {
+        let Some(&first) = group.first() else { return };
+        let lo = group
+            .iter()
+            .copied()
+            .fold(first, |a, b| if b.1 < a.1 { b } else { a });
+        let hi = group
+            .iter()
+            .copied()
+            .fold(first, |a, b| if b.1 > a.1 { b } else { a });
+        if hi.1 - lo.1 < row {
+            out.push(first);
+        } else if lo.0 <= hi.0 {
+            out.extend([lo, hi]);
+        } else {
+            out.extend([hi, lo]);
+        }
+        group.clear();
+    };
+    let mut last = None;
+    for p in points {
+        if group
+            .last()
+            .is_some_and(|q: &(f64, f64)| column(q.0) != column(p.0))
+        {
+            flush(&mut group, &mut out);
+        }
+        group.push(p);
+        last = Some(p);
+    }
+    flush(&mut group, &mut out);
+    if let Some(p) = last
+        && out.last() != Some(&p)
+    {
+        out.push(p);
+    }
+    out
+}
+
 /// A chart on linear axes: draws the frame, lets `body` add the series, then
 /// the legend at `legend`; returns the SVG.
 fn linear_chart(
@@ -175,10 +234,13 @@ fn response_chart(
                 }
             }
             if let Some((_, t)) = series.first().filter(|_| reference) {
-                let reference = t
-                    .rows
-                    .iter()
-                    .map(|row| (row.t, row.reference[axis.index()]));
+                let reference = decimate(
+                    t.rows
+                        .iter()
+                        .map(|row| (row.t, row.reference[axis.index()])),
+                    (0.0, t_end),
+                    y,
+                );
                 chart
                     .draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))
                     .map_err(err)?
@@ -189,7 +251,11 @@ fn response_chart(
                 let colour = COLOURS[i % COLOURS.len()];
                 chart
                     .draw_series(LineSeries::new(
-                        t.rows.iter().map(|row| (row.t, row.state[k])),
+                        decimate(
+                            t.rows.iter().map(|row| (row.t, row.state[k])),
+                            (0.0, t_end),
+                            y,
+                        ),
                         colour.stroke_width(2),
                     ))
                     .map_err(err)?
@@ -285,7 +351,11 @@ pub fn motor_speeds(title: &str, t: &Trajectory, vehicle: &Vehicle) -> Result<St
             for (m, &colour) in COLOURS.iter().enumerate() {
                 chart
                     .draw_series(LineSeries::new(
-                        t.rows.iter().map(|r| (r.t, r.state[idx::OMEGA + m])),
+                        decimate(
+                            t.rows.iter().map(|r| (r.t, r.state[idx::OMEGA + m])),
+                            (0.0, t_end),
+                            y,
+                        ),
                         colour,
                     ))
                     .map_err(err)?
@@ -336,8 +406,12 @@ pub fn envelope(
         ("time [s]", &y_desc),
         SeriesLabelPosition::LowerRight,
         |chart| {
-            let mut polygon = lows.clone();
-            polygon.extend(highs.iter().rev());
+            let mut polygon = decimate(lows.iter().copied(), (0.0, t_end), y);
+            polygon.extend(
+                decimate(highs.iter().copied(), (0.0, t_end), y)
+                    .into_iter()
+                    .rev(),
+            );
             chart
                 .draw_series(std::iter::once(Polygon::new(
                     polygon,
@@ -350,7 +424,11 @@ pub fn envelope(
                 });
             chart
                 .draw_series(LineSeries::new(
-                    nominal.rows.iter().map(|r| (r.t, r.state[k])),
+                    decimate(
+                        nominal.rows.iter().map(|r| (r.t, r.state[k])),
+                        (0.0, t_end),
+                        y,
+                    ),
                     COLOURS[1].stroke_width(2),
                 ))
                 .map_err(err)?
@@ -394,4 +472,48 @@ pub fn convergence(title: &str, log: &[(f64, f64)]) -> Result<String> {
             Ok(())
         },
     )
+}
+
+#[cfg(test)]
+mod decimation_tests {
+    use super::*;
+
+    /// Per pixel column the thinned line keeps the original's lowest and
+    /// highest point, and its ends; it has at most two points a column.
+    #[test]
+    fn thinning_keeps_every_columns_extremes_and_the_ends() {
+        let n = 10_001;
+        let points: Vec<(f64, f64)> = (0..n)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                (t, (7.0 * t).sin() + 0.3 * (91.0 * t).sin() * (-t).exp())
+            })
+            .collect();
+        let (x, y) = ((0.0, 10.0), (-1.5, 1.5));
+        let thin = decimate(points.iter().copied(), x, y);
+        assert!(thin.len() <= 2 * SIZE.0 as usize + 2, "{}", thin.len());
+        assert!(thin.len() < n / 5, "{}", thin.len());
+        assert_eq!(thin.first(), points.first());
+        assert_eq!(thin.last(), points.last());
+        let row = (y.1 - y.0) / f64::from(SIZE.1);
+        // The last sample, t = 10 s exactly, falls in the last column.
+        let column = |t: f64| {
+            (((t - x.0) / (x.1 - x.0) * f64::from(SIZE.0)).floor() as i64)
+                .min(i64::from(SIZE.0) - 1)
+        };
+        for c in 0..i64::from(SIZE.0) {
+            let of = |v: &[(f64, f64)]| -> Vec<f64> {
+                v.iter().filter(|p| column(p.0) == c).map(|p| p.1).collect()
+            };
+            let (all, kept) = (of(&points), of(&thin));
+            if all.is_empty() {
+                continue;
+            }
+            let max = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let min = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+            // Exactly, or within a pixel row where the column is flat.
+            assert!(max(&all) - max(&kept) < row, "column {c}");
+            assert!(min(&kept) - min(&all) < row, "column {c}");
+        }
+    }
 }
