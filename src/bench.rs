@@ -41,13 +41,9 @@ const LONG_ROLLOUT_S: f64 = 1000.0;
 pub fn run(args: &Args) -> Result<ExitCode> {
     let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
     let scenario = &loaded.scenario;
-    let origin = args
-        .scenario
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("scenarios/flight.json"));
     // The tuning block is read before anything is timed, so that a bad one
     // fails at once.
-    let settings = TuningSettings::of(scenario, &origin)?;
+    let settings = loaded.tuning_settings()?;
     let threads = match args.threads {
         Some(t) => t as usize,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),

@@ -12,7 +12,6 @@ use anyhow::{Context, Result, anyhow};
 use indicatif::ProgressBar;
 use quadtune_sim::Axis;
 use quadtune_tune::front::{self, MsLimit};
-use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::optimize::{Method, Progress};
 use quadtune_tune::session::{self, TuningRequest};
 
@@ -71,11 +70,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         .map(|s| s.parse().map_err(|e| anyhow!("--ms: {e}")))
         .collect::<Result<_>>()?;
     let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
-    let origin = args
-        .scenario
-        .clone()
-        .unwrap_or_else(|| "scenarios/flight.json".into());
-    let settings = TuningSettings::of(&loaded.scenario, &origin)?;
+    let settings = loaded.tuning_settings()?;
     for &axis in &axes {
         if session::measured_cases(&loaded.scenario, axis).is_empty() {
             anyhow::bail!(

@@ -15,6 +15,19 @@ pub struct LoadedScenario {
     pub scenario: Scenario,
     /// `built-in paper suite` or the file's path, for output and provenance.
     pub source: String,
+    /// The file, or the built-in suite's path in the repository: what error
+    /// messages about the scenario name.
+    pub origin: PathBuf,
+}
+
+impl LoadedScenario {
+    /// The scenario's `tuning` block (defaults where absent), validated.
+    pub fn tuning_settings(&self) -> Result<quadtune_tune::objective::TuningSettings> {
+        Ok(quadtune_tune::objective::TuningSettings::of(
+            &self.scenario,
+            &self.origin,
+        )?)
+    }
 }
 
 /// A suite compiled into the binary.
@@ -43,6 +56,14 @@ impl BuiltIn {
         }
     }
 
+    /// Its file in the repository.
+    pub fn path(self) -> &'static str {
+        match self {
+            BuiltIn::Paper => "scenarios/paper.json",
+            BuiltIn::Flight => "scenarios/flight.json",
+        }
+    }
+
     /// The built-in suite a provenance string names, if any.
     pub fn named(source: &str) -> Option<BuiltIn> {
         [BuiltIn::Paper, BuiltIn::Flight]
@@ -62,10 +83,12 @@ pub fn scenario_or(path: Option<&Path>, default: BuiltIn) -> Result<LoadedScenar
         Some(p) => LoadedScenario {
             scenario: Scenario::from_file(p)?,
             source: p.display().to_string(),
+            origin: p.to_path_buf(),
         },
         None => LoadedScenario {
             scenario: default.scenario(),
             source: default.source().to_string(),
+            origin: PathBuf::from(default.path()),
         },
     })
 }

@@ -189,12 +189,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         bail!("--mks: expected a number > 0, got {mks}");
     }
     let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
-    let origin = args
-        .scenario
-        .clone()
-        .unwrap_or_else(|| "scenarios/flight.json".into());
-    let scenario_settings = TuningSettings::of(&loaded.scenario, &origin)?;
-    let settings = settings(args, scenario_settings)?;
+    let settings = settings(args, loaded.tuning_settings()?)?;
     let (seed_gains, seed_gains_source) =
         inputs::gains(args.seed_gains.as_ref(), &loaded.scenario)?;
     for &axis in &axes {

@@ -76,11 +76,10 @@ fn scenario_of(file: &Loaded) -> Result<(Arc<Scenario>, PathBuf)> {
         .and_then(Value::as_str)
         .unwrap_or("built-in paper suite");
     if let Some(built_in) = crate::inputs::BuiltIn::named(named) {
-        let path = match built_in {
-            crate::inputs::BuiltIn::Paper => "scenarios/paper.json",
-            crate::inputs::BuiltIn::Flight => "scenarios/flight.json",
-        };
-        return Ok((Arc::new(built_in.scenario()), PathBuf::from(path)));
+        return Ok((
+            Arc::new(built_in.scenario()),
+            PathBuf::from(built_in.path()),
+        ));
     }
     let as_written = PathBuf::from(named);
     let beside = file

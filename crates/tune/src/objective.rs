@@ -489,9 +489,14 @@ impl AxisObjective {
     /// The full gains of a candidate at coordinates `u`.
     pub fn candidate(&self, u: &[f64]) -> (Gains, f64) {
         let (g, outside) = self.space.gains(u);
+        (self.with_loop(&g), outside)
+    }
+
+    /// The other loops' gains with this axis's loop at `g`.
+    pub fn with_loop(&self, g: &PidGains) -> Gains {
         let mut gains = self.base;
-        *gains.axis_mut(self.axis) = g;
-        (gains, outside)
+        *gains.axis_mut(self.axis) = *g;
+        gains
     }
 
     /// The cost of one rollout's axis outcome with the extra terms.

@@ -97,37 +97,39 @@ impl TuningRequest {
     /// for a suite without them, with the tuning neighbourhood as its draws
     /// (spec 4d); and the linear loops of each draw's own vehicle.
     pub fn suite(&self) -> TuningSuite {
-        let mc = &self.scenario.monte_carlo;
-        let scenario = match self.settings.neighbourhood {
-            Some(n) if !mc.uncertainty.is_active() => {
+        let scenario = match self.neighbourhood() {
+            Some(mc) => {
                 let mut s = (*self.scenario).clone();
-                s.monte_carlo = MonteCarlo::neighbourhood(n.fraction, n.draws, mc.seed);
+                s.monte_carlo = mc;
                 Arc::new(s)
             }
-            _ => self.scenario.clone(),
+            None => self.scenario.clone(),
         };
         let draws = scenario.monte_carlo.draws();
-        let seed = scenario.monte_carlo.seed;
-        let loops = draws
-            .iter()
-            .map(|&d| LoopModel::of_plant(&scenario, &scenario.plant(d, seed)))
-            .collect();
         TuningSuite {
             nominal: Arc::new(LoopModel::new(&self.scenario)),
-            loops: Arc::new(loops),
+            loops: Arc::new(draw_loops(&scenario, &draws).collect()),
             draws,
             scenario,
+        }
+    }
+
+    /// The tuning neighbourhood's draws, for a suite without draws of its own.
+    fn neighbourhood(&self) -> Option<MonteCarlo> {
+        let mc = &self.scenario.monte_carlo;
+        match self.settings.neighbourhood {
+            Some(n) if !mc.uncertainty.is_active() => {
+                Some(MonteCarlo::neighbourhood(n.fraction, n.draws, mc.seed))
+            }
+            _ => None,
         }
     }
 
     /// The whole run's rollout budget.
     pub fn budget(&self) -> usize {
         self.budget.or(self.settings.budget).unwrap_or_else(|| {
-            let draws = match self.settings.neighbourhood {
-                Some(n) if !self.scenario.monte_carlo.uncertainty.is_active() => n.draws,
-                _ => self.scenario.monte_carlo.draws().len(),
-            };
-            DEFAULT_ROLLOUTS_PER_AXIS * self.axes.len() * draws
+            let mc = self.neighbourhood().unwrap_or(self.scenario.monte_carlo);
+            DEFAULT_ROLLOUTS_PER_AXIS * self.axes.len() * mc.draws().len()
         })
     }
 
@@ -182,22 +184,28 @@ impl TuningSuite {
         if self.draws.len() < 2 {
             return self.clone();
         }
-        let seed = self.scenario.monte_carlo.seed;
-        let mut draws = self.draws.clone();
+        let star = self.scenario.monte_carlo.uncertainty.star();
         let mut loops: Vec<LoopModel> = self.loops.as_ref().clone();
-        for d in self.scenario.monte_carlo.uncertainty.star() {
-            loops.push(LoopModel::of_plant(
-                &self.scenario,
-                &self.scenario.plant(d, seed),
-            ));
-            draws.push(d);
-        }
+        loops.extend(draw_loops(&self.scenario, &star));
+        let mut draws = self.draws.clone();
+        draws.extend(star);
         TuningSuite {
             draws,
             loops: Arc::new(loops),
             ..self.clone()
         }
     }
+}
+
+/// The linear loops of each of `draws`' own vehicle.
+fn draw_loops<'a>(
+    scenario: &'a Scenario,
+    draws: &'a [Draw],
+) -> impl Iterator<Item = LoopModel> + 'a {
+    let seed = scenario.monte_carlo.seed;
+    draws
+        .iter()
+        .map(move |&d| LoopModel::of_plant(scenario, &scenario.plant(d, seed)))
 }
 
 /// What a request's candidates fly, built once per run.
@@ -282,30 +290,37 @@ pub fn score_axis(
         .objective(axis, gains, suite)
         .breakdown_of(gains, 0.0);
     let scenario = &request.scenario;
-    let cases = measured_cases(scenario, axis);
-    let weights = &request.settings.weights;
-    let seed = scenario.monte_carlo.seed;
-    let nominal = evaluate_suite(scenario, &cases, gains, &[Draw::Nominal], seed, weights);
+    // The objective's rollouts are the suite's draws when it has its own,
+    // and hold the nominal vehicle's whenever the draws include it (a
+    // neighbourhood's nominal draw is the same rollout): fly only what is
+    // missing.
     let with_draws = scenario.monte_carlo.uncertainty.is_active();
-    let spread_draws = if with_draws {
-        evaluate_suite(
-            scenario,
-            &cases,
-            gains,
-            &scenario.monte_carlo.draws(),
-            seed,
-            weights,
-        )
-    } else {
+    let nominal_flown = b.outcomes.iter().any(|o| o.draw == Draw::Nominal);
+    let extra = if nominal_flown {
         Vec::new()
+    } else {
+        let cases = measured_cases(scenario, axis);
+        let seed = scenario.monte_carlo.seed;
+        let weights = &request.settings.weights;
+        evaluate_suite(scenario, &cases, gains, &[Draw::Nominal], seed, weights)
     };
     let response = |r: Response| {
-        let nominal = nominal.iter().find_map(|o| o.measured(axis, r))?.clone();
-        let costs: Vec<f64> = spread_draws
+        let nominal = b
+            .outcomes
             .iter()
-            .filter_map(|o| o.measured(axis, r))
-            .map(|a| a.cost)
-            .collect();
+            .chain(&extra)
+            .filter(|o| o.draw == Draw::Nominal)
+            .find_map(|o| o.measured(axis, r))?
+            .clone();
+        let costs: Vec<f64> = if with_draws {
+            b.outcomes
+                .iter()
+                .filter_map(|o| o.measured(axis, r))
+                .map(|a| a.cost)
+                .collect()
+        } else {
+            Vec::new()
+        };
         Some(ResponseScore {
             nominal,
             spread: Spread::of(&costs),
@@ -452,11 +467,19 @@ fn append(t: &mut AxisTuning, p: AxisTuning) {
 /// `per` rollouts a candidate: many small swarms, each with some 40
 /// iterations, each polished by Nelder-Mead: on this rugged cost, more
 /// reliable than one large swarm (measured on pitch: 6 seeds within 0.7 % of
-/// the best known at 8000 rollouts, where 4 swarms of 20 were 2-28 %).
-fn swarm_settings(request: &TuningRequest, budget: usize, per: usize) -> SearchSettings {
-    let mut s = SearchSettings::new(request.method, request.seed, budget);
+/// the best known at 8000 rollouts, where 4 swarms of 20 were 2-28 %). The
+/// swarms are counted on `share` of the budget (the default swarm share
+/// where `None`).
+fn swarm_settings(
+    request: &TuningRequest,
+    method: Method,
+    budget: usize,
+    per: usize,
+    share: Option<f64>,
+) -> SearchSettings {
+    let mut s = SearchSettings::new(method, request.seed, budget);
     let candidates = budget / per.max(1);
-    let swarm_candidates = (candidates as f64 * s.swarm_share) as usize;
+    let swarm_candidates = (candidates as f64 * share.unwrap_or(s.swarm_share)) as usize;
     s.swarms = (swarm_candidates / (s.particles * 40)).clamp(1, 12);
     s.nm_starts = s.swarms;
     s
@@ -498,11 +521,13 @@ fn coarse_then_fine(
     let searches: Vec<SearchSettings> = objectives
         .iter()
         .map(|o| {
-            let mut s = swarm_settings(request, coarse_budget, o.rollouts_per_candidate());
-            s.method = Method::ParticleSwarm;
-            s.swarms = (coarse_budget / o.rollouts_per_candidate().max(1) / (s.particles * 40))
-                .clamp(1, 12);
-            s
+            swarm_settings(
+                request,
+                Method::ParticleSwarm,
+                coarse_budget,
+                o.rollouts_per_candidate(),
+                Some(1.0),
+            )
         })
         .collect();
     let mut tunings = tune_axes(objectives, &searches, progress.clone(), stop.clone())?;
@@ -517,11 +542,7 @@ fn coarse_then_fine(
         .iter()
         .map(|t| {
             let mut o = request.objective(t.axis, &request.seed_gains, suite);
-            let total = |g: &PidGains| {
-                let mut all = request.seed_gains;
-                *all.axis_mut(t.axis) = *g;
-                o.breakdown_of(&all, 0.0).total()
-            };
+            let total = |g: &PidGains| o.breakdown_of(&o.with_loop(g), 0.0).total();
             let seed = *request.seed_gains.axis(t.axis);
             o.space.start = if total(&seed) < total(&t.gains) {
                 seed
@@ -592,7 +613,15 @@ pub fn run(
             .collect();
         let searches: Vec<SearchSettings> = objectives
             .iter()
-            .map(|o| swarm_settings(request, first, o.rollouts_per_candidate()))
+            .map(|o| {
+                swarm_settings(
+                    request,
+                    request.method,
+                    first,
+                    o.rollouts_per_candidate(),
+                    None,
+                )
+            })
             .collect();
         tune_axes(objectives, &searches, progress.clone(), stop.clone())?
     };
@@ -631,11 +660,7 @@ pub fn run(
             // held on the suite's own draws (the wider set can be out of
             // reach of a short polish).
             let on_suite = request.objective(t.axis, &current, &suite);
-            let penalty = |g: &PidGains| {
-                let mut all = current;
-                *all.axis_mut(t.axis) = *g;
-                on_suite.breakdown_of(&all, 0.0).penalty
-            };
+            let penalty = |g: &PidGains| on_suite.breakdown_of(&on_suite.with_loop(g), 0.0).penalty;
             if penalty(&p.gains) > penalty(&t.gains) {
                 let kept = t.gains;
                 let objective = t.objective;
