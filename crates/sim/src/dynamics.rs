@@ -1,9 +1,10 @@
 //! The rigid-body dynamics of the paper's Euler-Lagrange model (eqs. 17-22),
 //! driven by the rotor speeds through eqs. 23-26, with first-order motors and
 //! external forces and torques. The state has 16 components (see [`idx`]).
-//! [`Plant::derivative`] is the straightforward form; [`PlantLanes`] steps a
-//! batch of plants with the same arithmetic rearranged for speed, and tests
-//! hold the two together.
+//! The equations are written once, lane by lane ([`PlantLanes`]):
+//! [`PlantLanes::derivative`] is the straightforward form, and
+//! [`PlantLanes::rk4_step`] takes the same arithmetic rearranged for speed;
+//! [`Plant`] is the one-lane case, and tests hold the two steps together.
 
 use nalgebra::Matrix3;
 
@@ -57,41 +58,17 @@ pub struct External {
     pub torque_n_m: [f64; 3],
 }
 
-/// The vehicle's equations of motion with its constants folded in.
+/// The vehicle's equations of motion with its constants folded in: the
+/// one-lane case of [`PlantLanes`], so that the scalar derivative (the
+/// reference stepper, the linearisation) and the fast batch step share one
+/// copy of the equations.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Plant {
-    rotors: Rotors,
-    inv_mass: f64,
-    gravity: f64,
-    inv_ix: f64,
-    inv_iy: f64,
-    inv_iz: f64,
-    iy_minus_iz_over_ix: f64,
-    iz_minus_ix_over_iy: f64,
-    ix_minus_iy_over_iz: f64,
-    i_rotor: f64,
-    inv_tau_m: f64,
-    gyro: GyroModel,
-}
+pub struct Plant(PlantLanes<1>);
 
 impl Plant {
     /// The plant of `vehicle`.
     pub fn new(vehicle: &Vehicle) -> Self {
-        let (ix, iy, iz) = (vehicle.ix_kg_m2, vehicle.iy_kg_m2, vehicle.iz_kg_m2);
-        Self {
-            rotors: Rotors::of(vehicle),
-            inv_mass: 1.0 / vehicle.mass_kg,
-            gravity: vehicle.gravity_m_s2,
-            inv_ix: 1.0 / ix,
-            inv_iy: 1.0 / iy,
-            inv_iz: 1.0 / iz,
-            iy_minus_iz_over_ix: (iy - iz) / ix,
-            iz_minus_ix_over_iy: (iz - ix) / iy,
-            ix_minus_iy_over_iz: (ix - iy) / iz,
-            i_rotor: vehicle.i_rotor_kg_m2,
-            inv_tau_m: 1.0 / vehicle.tau_m_s,
-            gyro: vehicle.gyro,
-        }
+        Self(PlantLanes::of(&[vehicle]))
     }
 
     /// The state of hover at the origin with all rotors at `omega` [rad/s].
@@ -104,59 +81,10 @@ impl Plant {
     /// The time derivative of `x` with rotor commands `omega_cmd` held.
     #[inline]
     pub fn derivative(&self, x: &State, omega_cmd: &[f64; 4], ext: &External) -> State {
-        let o = [
-            x[idx::OMEGA],
-            x[idx::OMEGA + 1],
-            x[idx::OMEGA + 2],
-            x[idx::OMEGA + 3],
-        ];
-        let u = self.rotors.generalised_forces(&o.map(|w| w * w));
-        let (p, q, r) = (x[idx::PHI_RATE], x[idx::THETA_RATE], x[idx::PSI_RATE]);
-
-        let (gyro_x, gyro_y) = match self.gyro {
-            GyroModel::Paper => (
-                self.i_rotor * q * (o[0] + o[3] - o[1] - o[2]) * self.inv_ix,
-                self.i_rotor * p * (o[0] + o[1] - o[2] - o[3]) * self.inv_iy,
-            ),
-            GyroModel::Standard => {
-                let omega_r = o[1] + o[3] - o[0] - o[2];
-                (
-                    -self.i_rotor * q * omega_r * self.inv_ix,
-                    self.i_rotor * p * omega_r * self.inv_iy,
-                )
-            }
-            GyroModel::Off => (0.0, 0.0),
-        };
-
-        let (s_phi, c_phi) = x[idx::PHI].sin_cos();
-        let (s_theta, c_theta) = x[idx::THETA].sin_cos();
-        let (s_psi, c_psi) = x[idx::PSI].sin_cos();
-        let thrust_acc = u[0] * self.inv_mass;
-
-        let mut dx = [0.0; STATE_LEN];
-        dx[idx::X] = x[idx::VX];
-        dx[idx::Y] = x[idx::VY];
-        dx[idx::Z] = x[idx::VZ];
-        // Eqs. 20-22: the thrust along the body z axis, the third column of eq. 1.
-        dx[idx::VX] =
-            (c_phi * c_psi * s_theta + s_phi * s_psi) * thrust_acc + ext.force_n[0] * self.inv_mass;
-        dx[idx::VY] =
-            (c_phi * s_psi * s_theta - s_phi * c_psi) * thrust_acc + ext.force_n[1] * self.inv_mass;
-        dx[idx::VZ] = c_phi * c_theta * thrust_acc - self.gravity + ext.force_n[2] * self.inv_mass;
-        dx[idx::PHI] = p;
-        dx[idx::THETA] = q;
-        dx[idx::PSI] = r;
-        // Eqs. 17-19.
-        dx[idx::PHI_RATE] =
-            (u[1] + ext.torque_n_m[0]) * self.inv_ix + self.iy_minus_iz_over_ix * q * r + gyro_x;
-        dx[idx::THETA_RATE] =
-            (u[2] + ext.torque_n_m[1]) * self.inv_iy + self.iz_minus_ix_over_iy * r * p + gyro_y;
-        dx[idx::PSI_RATE] =
-            (u[3] + ext.torque_n_m[2]) * self.inv_iz + self.ix_minus_iy_over_iz * q * p;
-        for i in 0..4 {
-            dx[idx::OMEGA + i] = motor_rate(o[i], omega_cmd[i], self.inv_tau_m);
-        }
-        dx
+        let dx = self
+            .0
+            .derivative(&x.map(|v| Lanes([v])), &omega_cmd.map(|w| Lanes([w])), ext);
+        dx.map(|d| d.0[0])
     }
 }
 
@@ -187,32 +115,59 @@ const ATTITUDE_LEN: usize = STATE_LEN - idx::PHI;
 type Attitude<const L: usize> = [Lanes<L>; ATTITUDE_LEN];
 
 impl<const L: usize> PlantLanes<L> {
-    /// Lane i flies `plants[i]`; all must share one gyroscopic model.
-    pub fn new(plants: &[Plant; L]) -> Self {
-        let gyro = plants[0].gyro;
+    /// Lane i flies `vehicles[i]`; all must share one gyroscopic model.
+    pub fn of(vehicles: &[&Vehicle; L]) -> Self {
+        let gyro = vehicles[0].gyro;
         assert!(
-            plants.iter().all(|p| p.gyro == gyro),
+            vehicles.iter().all(|v| v.gyro == gyro),
             "the plants of a batch share one gyroscopic model"
         );
-        let lane = |f: fn(&Plant) -> f64| Lanes::from_fn(|i| f(&plants[i]));
+        let lane = |f: fn(&Vehicle) -> f64| Lanes::from_fn(|i| f(vehicles[i]));
+        let rotors: [Rotors; L] = std::array::from_fn(|i| Rotors::of(vehicles[i]));
         Self {
             rotors: Rotors {
-                b: lane(|p| p.rotors.b),
-                bl: lane(|p| p.rotors.bl),
-                d: lane(|p| p.rotors.d),
+                b: Lanes::from_fn(|i| rotors[i].b),
+                bl: Lanes::from_fn(|i| rotors[i].bl),
+                d: Lanes::from_fn(|i| rotors[i].d),
             },
-            inv_mass: lane(|p| p.inv_mass),
-            gravity: lane(|p| p.gravity),
-            inv_ix: lane(|p| p.inv_ix),
-            inv_iy: lane(|p| p.inv_iy),
-            inv_iz: lane(|p| p.inv_iz),
-            iy_minus_iz_over_ix: lane(|p| p.iy_minus_iz_over_ix),
-            iz_minus_ix_over_iy: lane(|p| p.iz_minus_ix_over_iy),
-            ix_minus_iy_over_iz: lane(|p| p.ix_minus_iy_over_iz),
-            i_rotor: lane(|p| p.i_rotor),
-            inv_tau_m: lane(|p| p.inv_tau_m),
+            inv_mass: lane(|v| 1.0 / v.mass_kg),
+            gravity: lane(|v| v.gravity_m_s2),
+            inv_ix: lane(|v| 1.0 / v.ix_kg_m2),
+            inv_iy: lane(|v| 1.0 / v.iy_kg_m2),
+            inv_iz: lane(|v| 1.0 / v.iz_kg_m2),
+            iy_minus_iz_over_ix: lane(|v| (v.iy_kg_m2 - v.iz_kg_m2) / v.ix_kg_m2),
+            iz_minus_ix_over_iy: lane(|v| (v.iz_kg_m2 - v.ix_kg_m2) / v.iy_kg_m2),
+            ix_minus_iy_over_iz: lane(|v| (v.ix_kg_m2 - v.iy_kg_m2) / v.iz_kg_m2),
+            i_rotor: lane(|v| v.i_rotor_kg_m2),
+            inv_tau_m: lane(|v| 1.0 / v.tau_m_s),
             gyro,
         }
+    }
+
+    /// The time derivative of the whole state, lane by lane, with libm's
+    /// sines and cosines: the function that [`Self::rk4_step`] integrates.
+    #[inline]
+    pub fn derivative(
+        &self,
+        x: &StateLanes<L>,
+        omega_cmd: &[Lanes<L>; 4],
+        ext: &External,
+    ) -> StateLanes<L> {
+        let mut att = [Lanes::splat(0.0); ATTITUDE_LEN];
+        att.copy_from_slice(&x[idx::PHI..]);
+        let (d_att, thrust_acc) = self.attitude_derivative(&att, omega_cmd, ext);
+        let (mut s, mut c) = ([[0.0; L]; 3], [[0.0; L]; 3]);
+        for i in 0..3 {
+            for l in 0..L {
+                (s[i][l], c[i][l]) = x[idx::PHI + i].0[l].sin_cos();
+            }
+        }
+        let a = self.acceleration(&s, &c, thrust_acc, ext);
+        let mut dx = [Lanes::splat(0.0); STATE_LEN];
+        dx[..3].copy_from_slice(&x[idx::VX..idx::PHI]);
+        dx[idx::VX..idx::PHI].copy_from_slice(&a);
+        dx[idx::PHI..].copy_from_slice(&d_att);
+        dx
     }
 
     /// One RK4 step of length `h`, lane by lane the step that

@@ -303,7 +303,7 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
     let h = ts / f64::from(sim.substeps);
     let periods = sim.periods(case.duration_s);
     let each: [Plant; L] = std::array::from_fn(|l| Plant::new(&specs[l].plant));
-    let plants = PlantLanes::new(&each);
+    let plants = PlantLanes::of(&specs.each_ref().map(|s| &s.plant));
     let gains: [Gains; L] = std::array::from_fn(|l| specs[l].gains);
     let mut controller = FlightController::lanes(&first.nominal, &gains, &first.controller, ts);
 
@@ -324,16 +324,12 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
     let mut flying = L;
     for k in 0..=periods {
         let t = k as f64 / sim.control_hz;
-        // A lane-wise screen first; the reason is worked out only for a lane
-        // that fails it (at most once per rollout).
-        let suspect = suspects(&x);
         let mut states = [[0.0; STATE_LEN]; L];
         for (l, state) in states.iter_mut().enumerate() {
             for i in 0..STATE_LEN {
                 state[i] = x[i].0[l];
             }
-            if suspect[l]
-                && ended[l].is_none()
+            if ended[l].is_none()
                 && let Some(reason) = divergence(state)
             {
                 ended[l] = Some(RolloutReport {
@@ -410,23 +406,8 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
     })
 }
 
-/// Lanes that may have diverged: exactly those for which [`divergence`] is
-/// `Some` (NaN fails every comparison, so it lands here too).
-#[inline(always)]
-fn suspects<const L: usize>(x: &StateLanes<L>) -> [bool; L] {
-    let mut ok = [true; L];
-    for (l, ok) in ok.iter_mut().enumerate() {
-        let finite = x.iter().fold(true, |f, xi| f & xi.0[l].is_finite());
-        let (x0, y0, z0) = (x[idx::X].0[l], x[idx::Y].0[l], x[idx::Z].0[l]);
-        let half_pi = std::f64::consts::FRAC_PI_2;
-        *ok = finite
-            && x[idx::PHI].0[l].abs() <= half_pi
-            && x[idx::THETA].0[l].abs() <= half_pi
-            && (x0.powi(2) + y0.powi(2) + z0.powi(2)).sqrt() <= DIVERGED_DISTANCE_M;
-    }
-    ok.map(|ok| !ok)
-}
-
+/// Why the vehicle in state `x` counts as diverged, if it does (spec section 3).
+#[inline]
 fn divergence(x: &State) -> Option<Divergence> {
     if x.iter().any(|v| !v.is_finite()) {
         return Some(Divergence::NonFinite);
