@@ -10,6 +10,7 @@ use std::sync::{Arc, Mutex};
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::ProgressBar;
 use quadtune_sim::Axis;
+use quadtune_tune::convex::ConvexLimits;
 use quadtune_tune::objective::{Aggregate, Param, TuningSettings};
 use quadtune_tune::optimize::{Method, Progress};
 use quadtune_tune::session::{self, TuningOutcome, TuningRequest};
@@ -27,10 +28,10 @@ pub struct Args {
     #[arg(long, default_value = "pso+nm", value_parser = ["nm", "pso", "pso+nm", "convex", "convex+nm"])]
     method: String,
     /// Convex design: the |S| limit.
-    #[arg(long, default_value_t = 1.4, value_name = "X")]
+    #[arg(long, default_value_t = ConvexLimits::DEFAULT_MS, value_name = "X")]
     ms: f64,
     /// Convex design: the |T| limit.
-    #[arg(long, default_value_t = 1.3, value_name = "X")]
+    #[arg(long, default_value_t = ConvexLimits::DEFAULT_MT, value_name = "X")]
     mt: f64,
     /// Convex design: the |C S| limit (default: each axis's actuator range / 0.01).
     #[arg(long, value_name = "X")]

@@ -13,7 +13,6 @@ use quadtune_tune::evaluate::{
     AxisOutcome, CaseOutcome, Response, Spread, axis_cost, draws, evaluate_case, evaluate_suite,
     mean_cost,
 };
-use quadtune_tune::metrics::Metric;
 use serde_json::{Map, Value, json};
 
 use crate::{inputs, output};
@@ -257,7 +256,7 @@ impl Report<'_> {
             let costs: Vec<f64> = per_draw.iter().map(|a| a.cost).collect();
             m.insert("cost".into(), spread_value(&costs, 0));
             for (_, key) in columns(response) {
-                let values: Vec<f64> = per_draw.iter().filter_map(|a| metric(a, key)).collect();
+                let values: Vec<f64> = per_draw.iter().filter_map(|a| a.metric(key)).collect();
                 m.insert(
                     (*key).into(),
                     spread_value(&values, per_draw.len() - values.len()),
@@ -365,10 +364,10 @@ impl Report<'_> {
                     };
                     s += &format!("{name:<16} {:<9} {status:<10}", axis.name());
                     for (_, key) in cols {
-                        s += &format!(" {}", cell(metric(a, key)));
+                        s += &format!(" {}", cell(a.metric(key)));
                     }
                     s += &format!(" {}\n", cell(Some(a.cost)));
-                    for (key, m) in named(a) {
+                    for (key, m) in a.named_metrics() {
                         if let Err(why) = m {
                             notes.push(format!("{name} {axis} {key}: {why}"));
                         }
@@ -378,7 +377,7 @@ impl Report<'_> {
                         s += &format!("{name:<16} {:<9} {label:<10}", axis.name());
                         for (_, key) in cols {
                             let values: Vec<f64> =
-                                per_draw.iter().filter_map(|a| metric(a, key)).collect();
+                                per_draw.iter().filter_map(|a| a.metric(key)).collect();
                             s += &format!(" {}", cell(pick_spread(&values, pick)));
                         }
                         let costs: Vec<f64> = per_draw.iter().map(|a| a.cost).collect();
@@ -386,7 +385,7 @@ impl Report<'_> {
                     }
                     let missing = per_draw
                         .iter()
-                        .filter(|a| named(a).iter().any(|(_, m)| m.is_err()))
+                        .filter(|a| a.named_metrics().iter().any(|(_, m)| m.is_err()))
                         .count();
                     if missing > 0 {
                         notes.push(format!(
@@ -417,24 +416,6 @@ fn columns(response: Response) -> &'static [(&'static str, &'static str)] {
 }
 
 /// The metrics of an outcome with their JSON keys (step or regulation).
-fn named(a: &AxisOutcome) -> Vec<(&'static str, Metric)> {
-    match a.response {
-        Response::Step => a.metrics.named().map(|(k, m)| (k, *m)).to_vec(),
-        Response::Regulation => a
-            .regulation_metrics()
-            .named()
-            .map(|(k, m)| (k, *m))
-            .to_vec(),
-    }
-}
-
-fn metric(a: &AxisOutcome, key: &str) -> Option<f64> {
-    named(a)
-        .into_iter()
-        .find(|(k, _)| *k == key)
-        .and_then(|(_, v)| v.ok())
-}
-
 fn pick_spread(values: &[f64], pick: usize) -> Option<f64> {
     Spread::of(values).map(|s| if pick == 0 { s.median } else { s.worst })
 }

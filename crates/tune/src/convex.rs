@@ -20,12 +20,20 @@ use quadtune_sim::PidGains;
 /// The limits a design must meet.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ConvexLimits {
-    /// max |S| (default 1.4).
+    /// max |S| ([`Self::DEFAULT_MS`] unless asked).
     pub ms: f64,
-    /// max |T| (default 1.3; must exceed 1).
+    /// max |T| ([`Self::DEFAULT_MT`] unless asked; must exceed 1).
     pub mt: f64,
     /// max |C S|, the gain from measurement noise to the actuator.
     pub mks: f64,
+}
+
+impl ConvexLimits {
+    /// The |S| limit of a design when none is asked for (a modulus margin
+    /// of 1/1.4 = 0.71, well inside the 2.0 that the tuning enforces).
+    pub const DEFAULT_MS: f64 = 1.4;
+    /// The |T| limit of a design when none is asked for.
+    pub const DEFAULT_MT: f64 = 1.3;
 }
 
 /// Why a design could not be made.

@@ -12,7 +12,7 @@ use quadtune_sim::{
 use rayon::prelude::*;
 
 use crate::cost::{CostWeights, regulation_cost, step_cost};
-use crate::metrics::{RegulationMetrics, StepAccumulator, StepMetrics, StepSpec};
+use crate::metrics::{Metric, RegulationMetrics, StepAccumulator, StepMetrics, StepSpec};
 
 /// What an axis outcome measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -107,6 +107,26 @@ impl AxisOutcome {
     /// The regulation metrics of spec 4c (meaningful for a regulation).
     pub fn regulation_metrics(&self) -> RegulationMetrics {
         RegulationMetrics::of(&self.metrics)
+    }
+
+    /// Its metrics by their spec-6 keys: the step keys, or the regulation keys.
+    pub fn named_metrics(&self) -> Vec<(&'static str, Metric)> {
+        match self.response {
+            Response::Step => self.metrics.named().map(|(k, m)| (k, *m)).to_vec(),
+            Response::Regulation => self
+                .regulation_metrics()
+                .named()
+                .map(|(k, m)| (k, *m))
+                .to_vec(),
+        }
+    }
+
+    /// The metric of spec-6 key `key`, if it has it and it could be measured.
+    pub fn metric(&self, key: &str) -> Option<f64> {
+        self.named_metrics()
+            .into_iter()
+            .find(|(k, _)| *k == key)
+            .and_then(|(_, v)| v.ok())
     }
 
     /// The metrics JSON of spec section 6: the step keys, or the regulation

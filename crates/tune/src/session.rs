@@ -50,9 +50,9 @@ pub struct TuningRequest {
     pub seed: u64,
     /// Rollouts for the whole run (split evenly across the tuned axes).
     pub budget: Option<usize>,
-    /// The convex design's |S| limit (default 1.4).
+    /// The convex design's |S| limit (default [`ConvexLimits::DEFAULT_MS`]).
     pub convex_ms: f64,
-    /// The convex design's |T| limit (default 1.3).
+    /// The convex design's |T| limit (default [`ConvexLimits::DEFAULT_MT`]).
     pub convex_mt: f64,
     /// The convex design's |C S| limit (default: [`default_mks`] per axis).
     pub convex_mks: Option<f64>,
@@ -87,8 +87,8 @@ impl TuningRequest {
             method: Method::SwarmThenNelderMead,
             seed: 7,
             budget: None,
-            convex_ms: 1.4,
-            convex_mt: 1.3,
+            convex_ms: ConvexLimits::DEFAULT_MS,
+            convex_mt: ConvexLimits::DEFAULT_MT,
             convex_mks: None,
         }
     }
