@@ -320,20 +320,21 @@ pub fn eigenvalues(m: &DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
         return None;
     }
     let mut a = m.clone();
-    balance(&mut a);
+    let _sweeps = balance(&mut a);
     let n = a.nrows().max(1);
     nalgebra::linalg::Schur::try_new(a, f64::EPSILON, 1000 * n)
         .map(|s| s.complex_eigenvalues().iter().copied().collect())
 }
 
-fn balance(a: &mut DMatrix<f64>) {
+/// Returns the sweeps it took (at most 100).
+fn balance(a: &mut DMatrix<f64>) -> usize {
     const RADIX: f64 = 2.0;
     let n = a.nrows();
-    for _ in 0..100 {
+    for sweep in 1..=100 {
         let mut done = true;
         for i in 0..n {
             let mut c: f64 = (0..n).filter(|&j| j != i).map(|j| a[(j, i)].abs()).sum();
-            let mut r: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)].abs()).sum();
+            let r: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)].abs()).sum();
             if c == 0.0 || r == 0.0 {
                 continue;
             }
@@ -349,7 +350,9 @@ fn balance(a: &mut DMatrix<f64>) {
                 f /= RADIX;
                 c /= RADIX * RADIX;
             }
-            r = 0.0;
+            // c is now the column norm times f^2, so (c + r)/f is the row
+            // and column norms after the scaling; it is worth it only if
+            // they shrink by 5 %, the test that ends the sweeps.
             if (c + r) / f < 0.95 * s {
                 done = false;
                 for j in 0..n {
@@ -359,14 +362,45 @@ fn balance(a: &mut DMatrix<f64>) {
             }
         }
         if done {
-            break;
+            return sweep;
         }
     }
+    100
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Regression: the row norm was zeroed before the convergence test, so
+    /// every call ran all 100 sweeps. A balanced matrix needs one sweep; a
+    /// badly scaled one a few, and comes out with row and column norms
+    /// within a factor RADIX^2 of each other, its eigenvalues kept.
+    #[test]
+    fn balancing_stops_when_it_no_longer_helps() {
+        let mut balanced =
+            DMatrix::from_row_slice(3, 3, &[1.0, 2.0, 0.0, 2.0, 1.0, 2.0, 0.0, 2.0, 1.0]);
+        assert_eq!(balance(&mut balanced), 1);
+        let d = 1e6;
+        let mut skewed = DMatrix::from_row_slice(
+            3,
+            3,
+            &[1.0, 2.0 * d, 0.0, 2.0 / d, 1.0, 2.0 * d, 0.0, 2.0 / d, 1.0],
+        );
+        let sweeps = balance(&mut skewed);
+        assert!(sweeps > 1 && sweeps < 100, "{sweeps}");
+        for i in 0..3 {
+            let c: f64 = (0..3)
+                .filter(|&j| j != i)
+                .map(|j| skewed[(j, i)].abs())
+                .sum();
+            let r: f64 = (0..3)
+                .filter(|&j| j != i)
+                .map(|j| skewed[(i, j)].abs())
+                .sum();
+            assert!(c / r < 4.0 && r / c < 4.0, "row {i}: c {c}, r {r}");
+        }
+    }
 
     #[test]
     fn hover_plant_is_the_spec_transfer_function() {

@@ -398,17 +398,21 @@ pub fn minimise<P: SearchProblem>(
         } else {
             search.nm_initial_step
         };
-        let mut stale_restarts = 0;
+        let (mut polishes, mut restarts, mut stale_restarts) = (0, 0, 0);
         while !interrupted && rollouts.load(Ordering::Relaxed) + (dim + 1) * per <= budget_end {
-            let start = if starts.is_empty() {
+            // Decided before a start is taken: the last listed start is a
+            // polish, not a restart.
+            let from_restart = starts.is_empty();
+            let start = if from_restart {
                 if stale_restarts >= 2 {
                     break;
                 }
+                restarts += 1;
                 best.0.clone()
             } else {
+                polishes += 1;
                 starts.remove(0)
             };
-            let from_restart = starts.is_empty();
             let p = problem.take().expect("problem present");
             let solver = Budgeted {
                 inner: NelderMead::new(initial_simplex(&start, step))
@@ -439,7 +443,12 @@ pub fn minimise<P: SearchProblem>(
                 state.get_termination_reason(),
                 Some(TerminationReason::Interrupt)
             );
-            termination.push(format!("nm: {}", reason(state.get_termination_reason())));
+            let run = if from_restart {
+                format!("nm restart {restarts}")
+            } else {
+                format!("nm polish {polishes}")
+            };
+            termination.push(format!("{run}: {}", reason(state.get_termination_reason())));
             problem = Some(result.problem.problem.expect("argmin returns the problem"));
         }
     }

@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use argmin::core::{CostFunction, Error};
 use quadtune_sim::{Axis, Gains, paper_scenario};
+use quadtune_tune::convex::ConvexLimits;
 use quadtune_tune::gains::GainFile;
 use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::optimize::{Method, SearchProblem, SearchSettings, Silent, minimise};
@@ -123,6 +124,40 @@ fn a_search_keeps_within_its_budget_and_stops_when_asked() {
     }
 }
 
+/// The Nelder-Mead runs in the order they were started: the polishes from
+/// the listed starts, then the restarts around the best.
+fn nelder_mead_runs(found: &quadtune_tune::optimize::Found) -> Vec<String> {
+    found
+        .termination
+        .iter()
+        .filter(|t| t.starts_with("nm "))
+        .map(|t| t.split(':').next().unwrap().to_string())
+        .collect()
+}
+
+/// Regression: the start's kind was read after the start was taken from the
+/// list, so the last listed start (the only one, for plain Nelder-Mead) was
+/// counted, stepped and labelled as a restart.
+#[test]
+fn every_listed_start_is_polished_before_the_first_restart() {
+    let runs = nelder_mead_runs(&search(Method::NelderMead, 6000, false));
+    assert_eq!(runs[0], "nm polish 1", "{runs:?}");
+    assert!(
+        runs[1..].iter().all(|r| r.starts_with("nm restart")),
+        "{runs:?}"
+    );
+    assert!(runs.len() >= 3, "two stale restarts end the run: {runs:?}");
+    // pso+nm: the best point and the other three swarms' bests (4 swarms,
+    // nm_starts 4) are all polished first.
+    let runs = nelder_mead_runs(&search(Method::SwarmThenNelderMead, 6000, false));
+    let polishes: Vec<String> = (1..=4).map(|k| format!("nm polish {k}")).collect();
+    assert_eq!(runs[..4], polishes[..], "{runs:?}");
+    assert!(
+        runs[4..].iter().all(|r| r.starts_with("nm restart")),
+        "{runs:?}"
+    );
+}
+
 fn roll_request(budget: usize) -> TuningRequest {
     let scenario = paper_scenario();
     TuningRequest {
@@ -136,8 +171,8 @@ fn roll_request(budget: usize) -> TuningRequest {
         method: Method::SwarmThenNelderMead,
         seed: 7,
         budget: Some(budget),
-        convex_ms: 1.4,
-        convex_mt: 1.3,
+        convex_ms: ConvexLimits::DEFAULT_MS,
+        convex_mt: ConvexLimits::DEFAULT_MT,
         convex_mks: None,
     }
 }
