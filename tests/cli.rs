@@ -39,20 +39,25 @@ fn simulate_runs_the_built_in_paper_suite_from_any_directory() {
     assert_eq!(doc["scenario"]["name"], "paper");
     let cases = doc["cases"].as_array().unwrap();
     assert_eq!(cases.len(), 4);
+    // Spec 4b's 4.741, 4.285, 6.243, 11.805, to the nine digits of an
+    // independent implementation of spec sections 2-4b in Python (its own
+    // plant, RK4, PID, mixer, anti-windup and metrics; none of this code).
     for (case, (axis, expected)) in cases.iter().zip([
-        ("roll", 4.741),
-        ("pitch", 4.285),
-        ("yaw", 6.243),
-        ("altitude", 11.805),
+        ("roll", 4.74051800),
+        ("pitch", 4.28528258),
+        ("yaw", 6.24310641),
+        ("altitude", 11.8048175),
     ]) {
         let m = &case["axes"][axis];
         for key in METRIC_KEYS {
             assert!(m[key].is_f64(), "{axis} {key}: {m}");
         }
         let cost = m["cost"].as_f64().unwrap();
-        assert!((cost - expected).abs() < 0.01 * expected, "{axis}: {cost}");
-        assert_eq!(doc["axes"][axis]["cost"], m["cost"]);
+        assert!((cost - expected).abs() < 1e-7 * expected, "{axis}: {cost}");
     }
+    // The suite's cost is the sum over its axes (spec 4b).
+    let total = doc["cost"].as_f64().unwrap();
+    assert!((total - 27.0737245).abs() < 1e-7 * 27.07, "{total}");
     // Nothing but the document on stdout; nothing written.
     assert!(files_in(dir.path()).is_empty());
 }
@@ -186,9 +191,50 @@ fn samples_give_the_same_numbers_on_one_thread_and_two() {
     };
     let one = run("1");
     assert_eq!(one, run("2"));
-    let roll = &one["cases"][0]["axes"]["roll"]["cost"];
-    assert!(roll["worst"].as_f64().unwrap() >= roll["median"].as_f64().unwrap());
     assert_eq!(one["cases"][0]["samples"], 6);
+}
+
+/// The spread of K draws, checked draw by draw: draw k is the same plant
+/// whatever K (common random numbers), so K = 1, 2, 3 give the three costs
+/// one at a time (c1 = 2 mean_2 - c0, c2 = 3 mean_3 - c0 - c1), and the
+/// median and worst of three must be the middle and the largest of them.
+#[test]
+fn the_spread_of_three_draws_is_their_median_and_largest() {
+    let scenario = repo().join("scenarios/robust.json");
+    let spread = |k: &str| {
+        let doc = TestCommand::new(&[
+            "simulate",
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--case",
+            "roll-step",
+            "--samples",
+            k,
+            "--seed",
+            "9",
+            "--json",
+        ])
+        .run()
+        .json();
+        let c = &doc["cases"][0]["axes"]["roll"]["cost"];
+        ["median", "worst", "mean"].map(|key| c[key].as_f64().unwrap())
+    };
+    let [m1, w1, c0] = spread("1");
+    assert!(m1 == c0 && w1 == c0, "one draw: {m1} {w1} {c0}");
+    let [m2, w2, mean2] = spread("2");
+    let c1 = 2.0 * mean2 - c0;
+    assert!(
+        (m2 - mean2).abs() < 1e-12,
+        "the median of two is their mean"
+    );
+    assert!((w2 - c0.max(c1)).abs() < 1e-12, "{w2} vs {c0}, {c1}");
+    let [m3, w3, mean3] = spread("3");
+    let c2 = 3.0 * mean3 - c0 - c1;
+    let mut costs = [c0, c1, c2];
+    costs.sort_by(f64::total_cmp);
+    assert!(costs[2] - costs[0] > 1e-3, "the draws differ: {costs:?}");
+    assert!((m3 - costs[1]).abs() < 1e-9, "{m3} vs {costs:?}");
+    assert!((w3 - costs[2]).abs() < 1e-9, "{w3} vs {costs:?}");
 }
 
 #[test]
@@ -329,9 +375,51 @@ fn assess_reports_the_paper_gains_stable_with_their_margins() {
     assert!((roll["phase_margin_deg"].as_f64().unwrap() - 18.041).abs() < 1e-3);
     assert!((roll["crossover_rad_s"].as_f64().unwrap() - 12.1023).abs() < 1e-4);
     assert!((roll["gain_margin_upper"].as_f64().unwrap() - 3.6719).abs() < 1e-4);
-    // The same margins beside the metrics in simulate.
+    // python-control's 1/min|1 + L(jw)|: Ms 3.46018650 at 12.9338 rad/s; the
+    // closed form of spec 4b on a dense grid here agrees.
+    let python_control = 3.46018650;
+    assert!((spec_ms(0.048, 0.15, 1.0, 0.01, 1.2, 100.0) - python_control).abs() < 1e-7);
+    assert!((roll["ms"].as_f64().unwrap() - python_control).abs() < 1e-7);
     let sim = TestCommand::new(&["simulate", "--json"]).run().json();
-    assert_eq!(sim["axes"]["roll"]["margins"]["ms"], roll["ms"]);
+    let ms = sim["axes"]["roll"]["margins"]["ms"].as_f64().unwrap();
+    assert!((ms - python_control).abs() < 1e-7, "{ms}");
+}
+
+/// Ms = max |1 / (1 + L(jw))| of spec 4b's loop L = C P, P = 1/(J s^2 (tau s
+/// + 1)), C = kp + ki/s + kd N s/(s + N), written out here in plain complex
+/// arithmetic: a log grid of 20,000 points a decade over 1e-3 .. 1e4 rad/s,
+/// then golden-section search around its largest point.
+fn spec_ms(j: f64, tau: f64, kp: f64, ki: f64, kd: f64, n: f64) -> f64 {
+    let mul = |a: (f64, f64), b: (f64, f64)| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
+    let inv = |a: (f64, f64)| {
+        let d = a.0 * a.0 + a.1 * a.1;
+        (a.0 / d, -a.1 / d)
+    };
+    let sensitivity = |w: f64| {
+        // C(jw): N jw / (N + jw) = (N w^2 + j N^2 w) / (N^2 + w^2).
+        let d = n * n + w * w;
+        let c = (kp + kd * n * w * w / d, -ki / w + kd * n * n * w / d);
+        // P(jw) = 1 / (-J w^2 (1 + j tau w)).
+        let p = inv((-j * w * w, -j * w * w * tau * w));
+        let l = mul(c, p);
+        1.0 / ((1.0 + l.0).powi(2) + l.1.powi(2)).sqrt()
+    };
+    let points = 7 * 20_000;
+    let w_at = |k: usize| 10f64.powf(-3.0 + 7.0 * k as f64 / points as f64);
+    let best = (0..=points)
+        .max_by(|&a, &b| sensitivity(w_at(a)).total_cmp(&sensitivity(w_at(b))))
+        .unwrap();
+    let (mut lo, mut hi) = (w_at(best.saturating_sub(1)), w_at((best + 1).min(points)));
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    for _ in 0..100 {
+        let (a, b) = (hi - g * (hi - lo), lo + g * (hi - lo));
+        if sensitivity(a) > sensitivity(b) {
+            hi = b
+        } else {
+            lo = a
+        }
+    }
+    sensitivity(0.5 * (lo + hi))
 }
 
 #[test]
@@ -421,11 +509,13 @@ fn optimize_writes_a_gain_file_that_simulate_reproduces() {
         gust["cases"][0]["axes"]["roll"]["recovery_time_s"],
         roll["regulation"]["metrics"]["recovery_time_s"]
     );
-    let sim = step;
-    assert_eq!(
-        file["assessment"]["axes"]["roll"]["ms"],
-        sim["axes"]["roll"]["margins"]["ms"]
-    );
+    // The nominal Ms the file states, against spec 4b's closed form of the
+    // tuned loop on the flight vehicle (Ix 0.048, tau_m 0.15).
+    let g = &file["axes"]["roll"];
+    let gain = |k: &str| g[k].as_f64().unwrap();
+    let want = spec_ms(0.048, 0.15, gain("kp"), gain("ki"), gain("kd"), gain("n"));
+    let stated = file["assessment"]["axes"]["roll"]["ms"].as_f64().unwrap();
+    assert!((stated - want).abs() < 1e-6 * want, "{stated} vs {want}");
 }
 
 #[test]

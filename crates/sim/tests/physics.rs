@@ -254,7 +254,8 @@ fn a_force_pulse_on_a_hovering_vehicle_is_ballistic_in_x() {
 #[test]
 fn gains_that_flip_the_vehicle_are_a_diverged_outcome_not_an_error() {
     let (mut s, i) = paper_case("roll-step");
-    // Positive feedback on roll: the loop pushes away from the reference.
+    // No roll control at all (zero gains), and a held roll torque: nothing
+    // resists it, so the vehicle tips over.
     s.gains.roll = PidGains {
         kp: 0.0,
         ki: 0.0,

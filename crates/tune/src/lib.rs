@@ -14,7 +14,7 @@
 //! let all: Vec<usize> = (0..scenario.cases.len()).collect();
 //! let outcomes = evaluate_suite(&scenario, &all, &scenario.gains, &draws(None), 0, &CostWeights::default());
 //! let roll = axis_cost(&outcomes, Axis::Roll).unwrap();
-//! assert!((roll - 4.741).abs() < 0.01 * 4.741); // spec 4b: the paper gains' roll cost
+//! assert!((roll - 4.741).abs() < 5e-4); // spec 4b: the paper gains' roll cost, 4.741
 //! ```
 
 pub mod assess;

@@ -397,15 +397,45 @@ fn effort_of_constant_u() {
     );
 }
 
+/// Five samples, every metric worked by hand (linear interpolation for the
+/// crossings, trapezoids for the integrals, zero-order hold for the effort),
+/// through both the streaming accumulator and the stored-array form.
 #[test]
-fn batch_equals_streaming() {
-    let spec = SHIFTED;
-    let s = sample(spec, 1e-3, 5.0, 300, second_order(0.3), |t| (3.0 * t).sin());
-    let mut acc = StepAccumulator::new(spec);
-    for i in 0..s.t.len() {
-        acc.push(s.t[i], s.y[i], s.u[i]);
+fn five_samples_by_hand() {
+    let t = [0.0, 1.0, 2.0, 3.0, 4.0];
+    let y = [0.0, 0.5, 1.1, 0.99, 1.0];
+    let u = [2.0, 1.0, -1.0, 0.5, 0.0];
+    let mut acc = StepAccumulator::new(UNIT);
+    for i in 0..t.len() {
+        acc.push(t[i], y[i], u[i]);
     }
-    assert_eq!(metrics_of(spec, &s), acc.finish());
+    for m in [acc.finish(), step_metrics(UNIT, &t, &y, &u)] {
+        // 10 % at 0 + 0.1/0.5 = 0.2 s; 90 % at 1 + 0.4/0.6 s.
+        close(
+            ok(&m.rise_time_s),
+            1.0 + 0.4 / 0.6 - 0.2,
+            1e-15,
+            "rise time",
+        );
+        close(ok(&m.overshoot_pct), 10.0, 1e-12, "overshoot");
+        close(ok(&m.peak), 1.1, 1e-15, "peak");
+        close(ok(&m.peak_time_s), 2.0, 0.0, "peak time");
+        // Into the band at y = 1.02, between 1.1 (t = 2) and 0.99 (t = 3).
+        close(ok(&m.settling_time_s), 2.0 + 0.08 / 0.11, 1e-14, "settling");
+        // |e| = 1, 0.5, 0.1, 0.01, 0 at t = 0..4.
+        close(ok(&m.iae), 0.75 + 0.3 + 0.055 + 0.005, 1e-15, "IAE");
+        close(ok(&m.ise), 0.625 + 0.13 + 0.00505 + 0.00005, 1e-15, "ISE");
+        close(ok(&m.itae), 0.25 + 0.35 + 0.115 + 0.015, 1e-15, "ITAE");
+        close(ok(&m.effort), 4.0 + 1.0 + 1.0 + 0.25, 1e-15, "effort");
+        close(ok(&m.steady_state_error), 0.0, 0.0, "final error");
+        let j = step_cost(&m, &CostWeights::default());
+        close(
+            j,
+            1.0 + 0.4 / 0.6 - 0.2 + 2.0 + 0.08 / 0.11 + 0.5 + 0.73,
+            1e-14,
+            "cost",
+        );
+    }
 }
 
 /// Any finite f64, mostly of moderate size.
@@ -444,6 +474,38 @@ fn signal_of(value: BoxedStrategy<f64>) -> impl Strategy<Value = (StepSpec, Vec<
     })
 }
 
+/// Spec 4b's default cost written out from its text: the diverged penalty
+/// 1000 + 1000 (1 - f), else t_r + t_s + OS/20 + ITAE/|A| with the rise
+/// fallback T_w (2 - p) and the settling fallback T_w (1 + min(10, max(0,
+/// e/0.02 - 1))); the catch-all 2000 where a term is not a number.
+fn spec_4b_cost(m: &StepMetrics) -> f64 {
+    let tw = m.window_s;
+    if let Some(t_div) = m.diverged_at_s {
+        let f = ((t_div - m.t0) / tw).clamp(0.0, 1.0);
+        return if f.is_nan() {
+            2000.0
+        } else {
+            1000.0 + 1000.0 * (1.0 - f)
+        };
+    }
+    let t_r = match m.rise_time_s {
+        Ok(v) => v,
+        Err(Missing::NeverReached { reached, .. }) => tw * (2.0 - reached),
+        Err(_) => f64::NAN,
+    };
+    let t_s = match m.settling_time_s {
+        Ok(v) => v,
+        Err(Missing::NeverSettled { final_error }) => {
+            tw * (1.0 + (final_error / 0.02 - 1.0).max(0.0).min(10.0))
+        }
+        Err(_) => f64::NAN,
+    };
+    let os = m.overshoot_pct.unwrap_or(f64::NAN);
+    let itae = m.itae.unwrap_or(f64::NAN) / m.amplitude.abs();
+    let j = t_r + t_s + os / 20.0 + itae;
+    if j.is_finite() { j } else { 2000.0 }
+}
+
 fn check_no_nan(m: &StepMetrics) {
     for (key, x) in m.named() {
         if let Ok(v) = x {
@@ -454,7 +516,11 @@ fn check_no_nan(m: &StepMetrics) {
     assert!(m.rise_progress.is_finite() && (0.0..=1.0).contains(&m.rise_progress));
     assert!(!m.final_error.is_nan());
     let c = step_cost(m, &CostWeights::default());
-    assert!(c.is_finite() && c >= 0.0, "cost {c}");
+    let want = spec_4b_cost(m);
+    assert!(
+        (c - want).abs() <= 1e-12 * want.abs(),
+        "{c} vs {want}: {m:?}"
+    );
     let j = m.to_json();
     for (key, x) in m.named() {
         assert_eq!(j[key].is_number(), x.is_ok(), "{key}");

@@ -195,7 +195,7 @@ fn tuned_roll_beats_table_2_within_the_robustness_limit_on_every_draw() {
     // Spec 4b: Table 2 costs 4.741 on the nominal roll step, with Ms 3.46
     // there; the neighbourhood's worst draw is worse still.
     let nominal = paper.step.as_ref().unwrap().nominal.cost;
-    assert!((nominal - 4.741).abs() < 1e-3, "{nominal}");
+    assert!((nominal - 4.74051800).abs() < 1e-6, "{nominal}");
     assert!(paper.ms > 3.46, "{}", paper.ms);
     assert!(outcome.seed_scores.is_none(), "the seed is the paper's");
     // The paper suite is tuned on the neighbourhood: 8 draws, nominal first.

@@ -21,16 +21,18 @@ fn paper_gains_cost_what_spec_4b_says() {
         0,
         &CostWeights::default(),
     );
-    // Spec 4b, computed by an independent implementation of the spec.
+    // Spec 4b's 4.741, 4.285, 6.243, 11.805, to the nine digits of an
+    // independent implementation of spec sections 2-4b in Python (its own
+    // plant, RK4, PID, mixer, anti-windup and metrics; none of this code).
     for (axis, expected) in [
-        (Axis::Roll, 4.741),
-        (Axis::Pitch, 4.285),
-        (Axis::Yaw, 6.243),
-        (Axis::Altitude, 11.805),
+        (Axis::Roll, 4.74051800),
+        (Axis::Pitch, 4.28528258),
+        (Axis::Yaw, 6.24310641),
+        (Axis::Altitude, 11.8048175),
     ] {
         let cost = axis_cost(&outcomes, axis).unwrap();
         assert!(
-            (cost - expected).abs() < 0.01 * expected,
+            (cost - expected).abs() < 1e-7 * expected,
             "{axis}: {cost} vs {expected}"
         );
     }
@@ -50,7 +52,7 @@ fn paper_gains_cost_what_spec_4b_says() {
 /// The paper gains on the flight suite's gust cases (spec 4c), nominal:
 /// numbers from an independent implementation of spec sections 2-4c in
 /// Python (its own RK4, PID, mixer, anti-windup and metrics; none of this
-/// code), which also reproduces spec 4b's step costs to 1e-4.
+/// code; the step costs are checked to nine digits above).
 #[test]
 fn paper_gains_regulation_costs_are_what_an_independent_implementation_gives() {
     let s = quadtune_sim::flight_scenario();

@@ -1,12 +1,14 @@
 //! Properties that hold for any input: parsing never panics on arbitrary or
-//! mutated files, the cost is finite for any finite gains (0, 1e-12, 1e6
-//! and everything between), and the metrics shift with time and scale with
-//! amplitude as they must.
+//! mutated files, any finite gains (0, 1e-12, 1e6 and everything between)
+//! cost what spec 4b gives their outcome, and the metrics shift with time
+//! and scale with amplitude as they must.
 
 use std::path::Path;
 
 use proptest::prelude::*;
-use quadtune_sim::{Axis, Draw, Gains, PAPER_SCENARIO_JSON, PidGains, Scenario, paper_scenario};
+use quadtune_sim::{
+    Axis, Draw, Gains, PAPER_SCENARIO_JSON, PidGains, RolloutStatus, Scenario, paper_scenario,
+};
 use quadtune_tune::cost::{CostWeights, step_cost};
 use quadtune_tune::evaluate::evaluate_case;
 use quadtune_tune::gains::GainFile;
@@ -104,7 +106,9 @@ fn second_order(zeta: f64, wn: f64, t: f64) -> f64 {
     }
 }
 
-fn roll_cost(g: PidGains) -> f64 {
+/// The roll step of [`short_roll_case`] (step at 0.5 s, so T_w = 1.5 s)
+/// flown with roll gains `g`: how it ended and its cost.
+fn roll_rollout(g: PidGains) -> (RolloutStatus, f64) {
     let s = short_roll_case();
     let gains = Gains { roll: g, ..s.gains };
     let o = evaluate_case(
@@ -117,33 +121,64 @@ fn roll_cost(g: PidGains) -> f64 {
         None,
     );
     let a = o.axis(Axis::Roll).unwrap();
-    step_cost(&a.metrics, &CostWeights::default())
+    (
+        o.report.status,
+        step_cost(&a.metrics, &CostWeights::default()),
+    )
+}
+
+/// Spec 4b's two regimes, whatever the gains: a rollout that diverged at
+/// t_div costs 1000 + 1000 (1 - (t_div - 0.5)/1.5); one that flew to the end
+/// kept |roll| <= 90 deg, so every term is bounded (t_r <= 2 T_w, t_s <=
+/// 11 T_w, overshoot < 100 (pi/2 / 0.2 - 1) %, ITAE/|A| < T_w^2/2 (pi/2 +
+/// 0.2)/0.2): less than 70, far below any diverged cost.
+fn check_cost_regime(g: PidGains) -> Result<(), String> {
+    let (status, cost) = roll_rollout(g);
+    match status {
+        RolloutStatus::Completed if cost < 70.0 => Ok(()),
+        RolloutStatus::Diverged { t_s, .. }
+            if (cost - (1000.0 + 1000.0 * (1.0 - (t_s - 0.5) / 1.5))).abs() < 1e-9 =>
+        {
+            Ok(())
+        }
+        other => Err(format!("{g:?}: {other:?} with cost {cost}")),
+    }
 }
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 
     #[test]
-    fn the_cost_is_finite_for_any_finite_gains(
+    fn any_finite_gains_cost_what_their_outcome_says(
         kp in -12.0..6.0f64, ki in -12.0..6.0f64, kd in -12.0..6.0f64, n in 0.0..6.0f64, b in 0.0..1.0f64, c in 0.0..1.0f64,
     ) {
         let g = PidGains { kp: 10f64.powf(kp), ki: 10f64.powf(ki), kd: 10f64.powf(kd), n: 10f64.powf(n), b, c };
-        let cost = roll_cost(g);
-        prop_assert!(cost.is_finite() && cost >= 0.0, "{:?}: {}", g, cost);
+        prop_assert!(check_cost_regime(g).is_ok(), "{}", check_cost_regime(g).unwrap_err());
     }
 }
 
 #[test]
 fn extreme_gains_are_scored_not_crashed() {
     for (kp, ki, kd) in [
-        (0.0, 0.0, 0.0),
         (1e-12, 1e-12, 1e-12),
         (1e6, 1e6, 1e6),
         (1e6, 0.0, 0.0),
         (0.0, 1e6, 0.0),
         (0.0, 0.0, 1e6),
     ] {
-        let cost = roll_cost(PidGains::new(kp, ki, kd));
-        assert!(cost.is_finite() && cost > 0.0, "({kp}, {ki}, {kd}): {cost}");
+        check_cost_regime(PidGains::new(kp, ki, kd)).unwrap();
     }
+}
+
+/// With no roll control the vehicle stays level (nothing else moves it), so
+/// the roll step is never followed: spec 4b's fallbacks give t_r = 2 T_w,
+/// t_s = T_w (1 + min(10, 1/0.02 - 1)) = 11 T_w, no overshoot, and ITAE/|A|
+/// = T_w^2 / 2 (|e| = |A| throughout; the trapezoid is exact), with T_w = 1.5.
+#[test]
+fn zero_roll_gains_leave_the_vehicle_level_at_the_fallback_cost() {
+    let (status, cost) = roll_rollout(PidGains::new(0.0, 0.0, 0.0));
+    assert_eq!(status, RolloutStatus::Completed);
+    let tw: f64 = 1.5;
+    let want = 2.0 * tw + 11.0 * tw + tw * tw / 2.0;
+    assert!((cost - want).abs() < 1e-9, "{cost} vs {want}");
 }
