@@ -385,10 +385,10 @@ fn assess_reports_the_paper_gains_stable_with_their_margins() {
     assert!((ms - python_control).abs() < 1e-7, "{ms}");
 }
 
-/// Ms = max |1 / (1 + L(jw))| of spec 4b's loop L = C P, P = 1/(J s^2 (tau s
-/// + 1)), C = kp + ki/s + kd N s/(s + N), written out here in plain complex
-/// arithmetic: a log grid of 20,000 points a decade over 1e-3 .. 1e4 rad/s,
-/// then golden-section search around its largest point.
+/// Ms = max |1 / (1 + L(jw))| of spec 4b's loop L = C P, with
+/// P = 1/(J s^2 (tau s + 1)) and C = kp + ki/s + kd N s/(s + N), written out
+/// here in plain complex arithmetic: a log grid of 20,000 points a decade
+/// over 1e-3 .. 1e4 rad/s, then golden-section search around its largest point.
 fn spec_ms(j: f64, tau: f64, kp: f64, ki: f64, kd: f64, n: f64) -> f64 {
     let mul = |a: (f64, f64), b: (f64, f64)| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
     let inv = |a: (f64, f64)| {
