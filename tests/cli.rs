@@ -709,6 +709,36 @@ fn report_check_passes_on_the_committed_results_and_names_an_edited_number() {
     );
 }
 
+/// The committed results are sized for their readers: a gain file (24
+/// numbers a tool reads, with its scores and a thinned log) within 64 KB,
+/// each picture within 40 KB, the whole of results/ within 1.5 MB.
+#[test]
+fn committed_results_are_sized_for_their_readers() {
+    let mut total = 0;
+    let mut walk = vec![repo().join("results")];
+    while let Some(dir) = walk.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk.push(path);
+                continue;
+            }
+            let size = std::fs::metadata(&path).unwrap().len();
+            total += size;
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            let limit = if name.ends_with("-gains.json") {
+                64 << 10
+            } else if name.ends_with(".svg") {
+                40 << 10
+            } else {
+                u64::MAX
+            };
+            assert!(size <= limit, "{}: {size} bytes", path.display());
+        }
+    }
+    assert!(total < 1_500_000, "results/ holds {total} bytes");
+}
+
 #[test]
 fn report_regenerates_byte_identically() {
     let dir = results_copy();

@@ -140,10 +140,57 @@ pub struct AxisTuning {
     pub termination: Vec<String>,
     /// Stopped by a request (Ctrl-C) before its budget.
     pub interrupted: bool,
-    /// (rollouts, best objective) after each iteration, the seed's first.
-    pub convergence: Vec<(usize, f64)>,
+    /// The search's stages in order, each on its own objective.
+    pub convergence: Vec<Phase>,
     /// The convex design this search started from, if any.
     pub convex: Option<crate::convex::ConvexReport>,
+}
+
+/// One stage of an axis's search, on one objective: the best value so far
+/// against the rollouts flown (counted from the start of the whole search).
+/// Within a stage the best never rises; the next stage scores another
+/// objective (more draws, another aggregate) and starts a new line.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Phase {
+    /// What the stage minimised, e.g. "pso on the nominal draw".
+    pub stage: String,
+    /// (rollouts, best objective): the stage's first point, its
+    /// improvements and its last point, at most [`PHASE_POINTS`] of them.
+    pub best: Vec<(usize, f64)>,
+}
+
+/// Points a [`Phase`] keeps at most: a gain file carries 24 numbers that
+/// tools read, and its log should not outweigh them a thousandfold.
+pub const PHASE_POINTS: usize = 64;
+
+impl Phase {
+    /// The stage `stage` from its per-iteration log, thinned by [`thin`].
+    pub fn new(stage: impl Into<String>, log: &[(usize, f64)]) -> Self {
+        Self {
+            stage: stage.into(),
+            best: thin(log, PHASE_POINTS),
+        }
+    }
+}
+
+/// A best-so-far log (values non-increasing) cut to what its staircase
+/// shows: the first point, every point that improves on the one before, and
+/// the last point; if that is more than `max` (at least 2), `max` of them
+/// evenly spread, the first and last kept.
+pub fn thin(log: &[(usize, f64)], max: usize) -> Vec<(usize, f64)> {
+    let mut kept: Vec<(usize, f64)> = Vec::new();
+    for (i, &p) in log.iter().enumerate() {
+        let improves = kept.last().is_none_or(|last| p.1 < last.1);
+        if improves || i + 1 == log.len() {
+            kept.push(p);
+        }
+    }
+    let max = max.max(2);
+    if kept.len() <= max {
+        return kept;
+    }
+    let last = kept.len() - 1;
+    (0..max).map(|k| kept[k * last / (max - 1)]).collect()
 }
 
 /// Stops the inner solver at the rollout budget or on request.
@@ -230,7 +277,7 @@ pub fn tune_axis(
         rollouts: found.evaluations,
         termination: found.termination,
         interrupted: found.interrupted,
-        convergence: found.convergence,
+        convergence: vec![Phase::new(search.method.name(), &found.convergence)],
         convex: None,
     })
 }
@@ -538,4 +585,38 @@ pub fn combined(base: &Gains, tuned: &[AxisTuning]) -> Gains {
         *g.axis_mut(t.axis) = t.gains;
     }
     g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The staircase of a best-so-far log is its first point, its drops and
+    /// its last point; a long one is cut to `max` points, the ends kept.
+    #[test]
+    fn thinning_keeps_the_staircase_of_a_log() {
+        let log = [
+            (0, 9.0),
+            (10, 9.0),
+            (20, 5.0),
+            (30, 5.0),
+            (40, 5.0),
+            (50, 2.0),
+            (60, 2.0),
+        ];
+        assert_eq!(
+            thin(&log, 10),
+            vec![(0, 9.0), (20, 5.0), (50, 2.0), (60, 2.0)]
+        );
+        assert_eq!(thin(&log[..1], 10), vec![(0, 9.0)]);
+        assert!(thin(&[], 10).is_empty());
+        // 1000 drops: 64 points, evenly spread over them, first and last kept.
+        let long: Vec<(usize, f64)> = (0..1000).map(|k| (k, 1000.0 - k as f64)).collect();
+        let cut = thin(&long, PHASE_POINTS);
+        assert_eq!(cut.len(), PHASE_POINTS);
+        assert_eq!((cut[0], cut[PHASE_POINTS - 1]), (long[0], long[999]));
+        assert!(cut.windows(2).all(|w| w[0].0 < w[1].0 && w[0].1 > w[1].1));
+        let gaps: Vec<usize> = cut.windows(2).map(|w| w[1].0 - w[0].0).collect();
+        assert!(gaps.iter().all(|&g| (15..=16).contains(&g)), "{gaps:?}");
+    }
 }

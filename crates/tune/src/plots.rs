@@ -144,6 +144,9 @@ where
             .map_err(err)?;
         chart
             .configure_mesh()
+            .max_light_lines(1)
+            .x_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick(*v))
             .x_desc(labels.0)
             .y_desc(labels.1)
             .draw()
@@ -161,6 +164,17 @@ where
         root.present().map_err(err)?;
     }
     Ok(svg)
+}
+
+/// A tick label: whole numbers without a decimal point, others to at most
+/// four decimals, trailing zeros dropped.
+fn tick(v: f64) -> String {
+    if v == v.round() && v.abs() < 1e15 {
+        format!("{v:.0}")
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
 }
 
 fn err<E: std::fmt::Debug>(e: E) -> String {
@@ -441,21 +455,23 @@ pub fn envelope(
     )
 }
 
-/// Best objective against rollouts, log scale.
-pub fn convergence(title: &str, log: &[(f64, f64)]) -> Result<String> {
-    let positive: Vec<(f64, f64)> = log
-        .iter()
-        .copied()
-        .filter(|p| p.1 > 0.0 && p.1.is_finite())
-        .collect();
-    let x_end = positive.last().map_or(1.0, |p| p.0).max(1.0);
-    let (lo, hi) = positive
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-            (lo.min(p.1), hi.max(p.1))
-        });
+/// Best objective against rollouts, log scale: one staircase for each phase
+/// of the search (label, points), each on its own objective, so that no line
+/// rises where the next phase starts scoring something else. The y axis
+/// spans whole decades, so that every decade the curves cross is labelled.
+pub fn convergence(title: &str, phases: &[(String, Vec<(f64, f64)>)]) -> Result<String> {
+    let positive = |p: &&(f64, f64)| p.1 > 0.0 && p.1.is_finite();
+    let points = || phases.iter().flat_map(|(_, ps)| ps.iter().filter(positive));
+    let x_end = points().map(|p| p.0).fold(1.0, f64::max);
+    let (lo, hi) = points().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+        (lo.min(p.1), hi.max(p.1))
+    });
     let (lo, hi) = if lo.is_finite() {
-        (lo * 0.9, hi * 1.1)
+        let (lo, hi) = (
+            10f64.powf(lo.log10().floor()),
+            10f64.powf(hi.log10().ceil()),
+        );
+        (lo, if hi > lo { hi } else { 10.0 * lo })
     } else {
         (0.1, 10.0)
     };
@@ -464,11 +480,27 @@ pub fn convergence(title: &str, log: &[(f64, f64)]) -> Result<String> {
         (0.0, x_end),
         (lo..hi).log_scale(),
         ("rollouts", "best objective"),
-        None,
+        Some(SeriesLabelPosition::UpperRight),
         |chart| {
-            chart
-                .draw_series(LineSeries::new(positive, COLOURS[1].stroke_width(2)))
-                .map_err(err)?;
+            for (i, (stage, ps)) in phases.iter().enumerate() {
+                let ps: Vec<(f64, f64)> = ps.iter().filter(positive).copied().collect();
+                // Flat to the next improvement, then down to it.
+                let mut stairs = Vec::with_capacity(2 * ps.len());
+                for (k, &p) in ps.iter().enumerate() {
+                    if k > 0 {
+                        stairs.push((p.0, ps[k - 1].1));
+                    }
+                    stairs.push(p);
+                }
+                let colour = COLOURS[(i + 1) % COLOURS.len()];
+                chart
+                    .draw_series(LineSeries::new(stairs, colour.stroke_width(2)))
+                    .map_err(err)?
+                    .label(stage.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                    });
+            }
             Ok(())
         },
     )

@@ -434,13 +434,21 @@ pub fn pictures(
         ));
     }
     if let Some(log) = convergence.and_then(Value::as_array) {
-        let points: Vec<(f64, f64)> = log
+        // Each phase: {"stage": name, "best": [[rollouts, best], ...]}.
+        let phases: Vec<(String, Vec<(f64, f64)>)> = log
             .iter()
-            .filter_map(|p| Some((p.get(0)?.as_f64()?, p.get(1)?.as_f64()?)))
+            .filter_map(|phase| {
+                let points = phase["best"]
+                    .as_array()?
+                    .iter()
+                    .filter_map(|p| Some((p.get(0)?.as_f64()?, p.get(1)?.as_f64()?)))
+                    .collect();
+                Some((phase["stage"].as_str()?.to_string(), points))
+            })
             .collect();
         out.push((
             PathBuf::from(format!("{stem}-{axis}-convergence.svg")),
-            plots::convergence(&format!("{axis}: best objective against rollouts"), &points)?,
+            plots::convergence(&format!("{axis}: best objective against rollouts"), &phases)?,
         ));
     }
     Ok(out)

@@ -21,7 +21,7 @@ use crate::gains::GAINS_SCHEMA;
 use crate::margins::FrequencyGrid;
 use crate::objective::{AxisObjective, Param, SearchSpace, TuningSettings};
 use crate::optimize::{
-    AxisTuning, Method, Progress, SearchSettings, combined, tune_axes, tune_axis,
+    AxisTuning, Method, Phase, Progress, SearchSettings, combined, tune_axes, tune_axis,
 };
 
 /// Rollouts per tuned axis and draw when neither flag nor scenario sets a budget.
@@ -416,6 +416,10 @@ fn convex_axis(
         progress.clone(),
         stop.clone(),
     )?;
+    name_first_stage(
+        std::slice::from_mut(&mut t),
+        "nm on b and c of the convex design",
+    );
     if request.method == Method::ConvexThenNelderMead && !t.interrupted {
         let mut o = request.objective(axis, &request.seed_gains, suite);
         o.space = SearchSpace::new(t.gains, &request.fixed, request.settings.bounds_decades);
@@ -426,11 +430,8 @@ fn convex_axis(
             progress,
             stop,
         )?;
-        t.termination.push(format!(
-            "nm from the convex design at {:.4}:",
-            p.seed_objective
-        ));
-        append(&mut t, p);
+        let stage = format!("nm from the convex design at {:.4}", p.seed_objective);
+        append(&mut t, stage, p);
     }
     t.termination
         .insert(0, format!("convex: {}", design.termination));
@@ -451,16 +452,47 @@ fn setpoint_space(request: &TuningRequest, g: &PidGains) -> SearchSpace {
     SearchSpace::new(*g, &fixed, request.settings.bounds_decades)
 }
 
-/// Folds a later stage's search into `t`: its gains and log, rollouts added.
-fn append(t: &mut AxisTuning, p: AxisTuning) {
+/// Folds a later stage's search, `stage`, into `t`: its gains, its
+/// terminations under the stage's name, its log as a phase of its own, its
+/// rollouts added.
+fn append(t: &mut AxisTuning, stage: String, p: AxisTuning) {
     t.gains = p.gains;
     t.objective = p.objective;
     t.rollouts += p.rollouts;
     t.interrupted |= p.interrupted;
+    t.termination.push(format!("{stage}:"));
     t.termination.extend(p.termination);
-    let offset = t.convergence.last().map_or(0, |c| c.0);
-    t.convergence
-        .extend(p.convergence.into_iter().map(|(r, c)| (r + offset, c)));
+    let offset = t
+        .convergence
+        .last()
+        .and_then(|phase| phase.best.last())
+        .map_or(0, |c| c.0);
+    t.convergence.extend(p.convergence.into_iter().map(|phase| {
+        Phase {
+            stage: stage.clone(),
+            best: phase
+                .best
+                .into_iter()
+                .map(|(r, c)| (r + offset, c))
+                .collect(),
+        }
+    }));
+}
+
+/// "1 draw", "8 draws".
+fn draws(n: usize) -> String {
+    if n == 1 {
+        "1 draw".into()
+    } else {
+        format!("{n} draws")
+    }
+}
+
+/// Names the first stage of each of `tunings`.
+fn name_first_stage(tunings: &mut [AxisTuning], stage: &str) {
+    for phase in tunings.iter_mut().filter_map(|t| t.convergence.first_mut()) {
+        phase.stage = stage.to_string();
+    }
 }
 
 /// The search settings of `request` for an axis with `budget` rollouts of
@@ -531,6 +563,10 @@ fn coarse_then_fine(
         })
         .collect();
     let mut tunings = tune_axes(objectives, &searches, progress.clone(), stop.clone())?;
+    name_first_stage(
+        &mut tunings,
+        &format!("pso on draw {one} alone, every draw's loops"),
+    );
     if tunings.iter().any(|t| t.interrupted) {
         return Ok(tunings);
     }
@@ -564,12 +600,12 @@ fn coarse_then_fine(
         .collect();
     let fine = tune_axes(objectives, &searches, progress, stop)?;
     for (t, p) in tunings.iter_mut().zip(fine) {
-        t.termination.push(format!(
-            "nm on all {} draws from {:.4}:",
-            suite.draws.len(),
+        let stage = format!(
+            "nm on all {} from {:.4}",
+            draws(suite.draws.len()),
             p.seed_objective
-        ));
-        append(t, p);
+        );
+        append(t, stage, p);
     }
     Ok(tunings)
 }
@@ -623,7 +659,10 @@ pub fn run(
                 )
             })
             .collect();
-        tune_axes(objectives, &searches, progress.clone(), stop.clone())?
+        let mut tunings = tune_axes(objectives, &searches, progress.clone(), stop.clone())?;
+        let stage = format!("{} on {}", request.method.name(), draws(suite.draws.len()));
+        name_first_stage(&mut tunings, &stage);
+        tunings
     };
     if joint && !tunings.iter().any(|t| t.interrupted) {
         // Gauss-Seidel: one axis at a time, each with the others at their
@@ -651,11 +690,11 @@ pub fn run(
             o.space.start = t.gains;
             let search = SearchSettings::new(Method::NelderMead, request.seed, second);
             let p = tune_axis(o, &search, progress.clone(), stop.clone())?;
-            t.termination.push(format!(
-                "joint pass on {} draws from {:.4}:",
-                widened.draws.len(),
+            let stage = format!(
+                "joint pass on {} from {:.4}",
+                draws(widened.draws.len()),
                 p.seed_objective
-            ));
+            );
             // The pass may not break a limit that the gains it started from
             // held on the suite's own draws (the wider set can be out of
             // reach of a short polish).
@@ -664,13 +703,13 @@ pub fn run(
             if penalty(&p.gains) > penalty(&t.gains) {
                 let kept = t.gains;
                 let objective = t.objective;
+                append(t, stage, p);
                 t.termination
                     .push("joint pass dropped: it broke a limit the start held".into());
-                append(t, p);
                 t.gains = kept;
                 t.objective = objective;
             } else {
-                append(t, p);
+                append(t, stage, p);
             }
         }
     }

@@ -247,5 +247,17 @@ fn a_written_gain_file_reads_back_as_the_same_gains() {
     assert_eq!(v["provenance"]["seed"], 7);
     assert_eq!(v["provenance"]["method"], "pso+nm");
     assert!(v["assessment"]["axes"]["roll"]["ms"].is_f64());
-    assert!(v["convergence"]["roll"].as_array().unwrap().len() > 1);
+    // The log: one named phase per stage, its best never rising within it.
+    let phases = v["convergence"]["roll"].as_array().unwrap();
+    assert!(!phases.is_empty());
+    for phase in phases {
+        assert!(phase["stage"].is_string(), "{phase}");
+        let best: Vec<f64> = phase["best"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p[1].as_f64().unwrap())
+            .collect();
+        assert!(best.windows(2).all(|w| w[1] <= w[0]), "{phase}");
+    }
 }
