@@ -313,17 +313,29 @@ pub const UNCONTROLLED: [usize; 4] = [idx::X, idx::VX, idx::Y, idx::VY];
 /// not converge. The matrix is balanced first (Parlett and Reinsch's diagonal
 /// scaling by powers of 2, a similarity: eigenvalues unchanged, rounding
 /// exact), which the loops' mix of 1e-5 and 1e5 entries needs for the
-/// iteration to converge; the iteration count is bounded, so a bad matrix is
-/// an answer, never a hang.
+/// iteration to converge. nalgebra's iteration has no exceptional shifts and
+/// can stall where eigenvalues repeat (the three motor modes that a roll or
+/// pitch loop does not move); the transpose, and the unbalanced matrix and
+/// its transpose, have the same eigenvalues and take other paths, so each is
+/// tried in turn before the answer is `None`. The iteration count is
+/// bounded, so a bad matrix is an answer, never a hang.
 pub fn eigenvalues(m: &DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
     if m.iter().any(|v| !v.is_finite()) {
         return None;
     }
-    let mut a = m.clone();
-    let _sweeps = balance(&mut a);
-    let n = a.nrows().max(1);
-    nalgebra::linalg::Schur::try_new(a, f64::EPSILON, 1000 * n)
-        .map(|s| s.complex_eigenvalues().iter().copied().collect())
+    let n = m.nrows().max(1);
+    let mut balanced = m.clone();
+    balance(&mut balanced);
+    (0..4).find_map(|attempt| {
+        let a = match attempt {
+            0 => balanced.clone(),
+            1 => balanced.transpose(),
+            2 => m.clone(),
+            _ => m.transpose(),
+        };
+        nalgebra::linalg::Schur::try_new(a, f64::EPSILON, 1000 * n)
+            .map(|s| s.complex_eigenvalues().iter().copied().collect())
+    })
 }
 
 /// Returns the sweeps it took (at most 100).
@@ -400,6 +412,99 @@ mod tests {
                 .sum();
             assert!(c / r < 4.0 && r / c < 4.0, "row {i}: c {c}, r {r}");
         }
+    }
+
+    /// Regression: a stable roll loop (found by a search) on which the QR
+    /// iteration stalls, balanced, at its threefold motor eigenvalue; it was
+    /// judged unstable. numpy.linalg.eigvals: -100.2453, -6.6667 (three
+    /// times), -3.1817 +/- 3.5290j, -0.028965183483887 +/- 0.106573j.
+    #[test]
+    fn a_loop_the_balanced_iteration_stalls_on_still_gets_its_eigenvalues() {
+        let m = DMatrix::from_column_slice(
+            8,
+            8,
+            &[
+                0.0,
+                0.0,
+                -15741.053478174557,
+                15741.053478174557,
+                15741.053478174557,
+                -15741.053478174557,
+                -1.0,
+                -100.0,
+                1.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                -0.0,
+                -0.0,
+                0.0,
+                0.03657288380903259,
+                -6.66666666672268,
+                0.0,
+                0.0,
+                0.0,
+                -0.0,
+                -0.0,
+                0.0,
+                -0.03657288380903259,
+                0.0,
+                -6.66666666672268,
+                0.0,
+                0.0,
+                -0.0,
+                -0.0,
+                0.0,
+                -0.03657288380903259,
+                0.0,
+                0.0,
+                -6.66666666672268,
+                0.0,
+                -0.0,
+                -0.0,
+                0.0,
+                0.03657288380903259,
+                0.0,
+                0.0,
+                0.0,
+                -6.66666666672268,
+                -0.0,
+                -0.0,
+                0.0,
+                0.0,
+                1.8869184788815991,
+                -1.8869184788815991,
+                -1.8869184788815991,
+                1.8869184788815991,
+                0.0,
+                0.0,
+                -0.0,
+                -0.0,
+                -15731.559498315153,
+                15731.559498315153,
+                15731.559498315153,
+                -15731.559498315153,
+                0.0,
+                -100.0,
+            ],
+        );
+        let mut balanced = m.clone();
+        balance(&mut balanced);
+        assert!(
+            nalgebra::linalg::Schur::try_new(balanced, f64::EPSILON, 8000).is_none(),
+            "the case this guards: the balanced iteration stalls"
+        );
+        let l = eigenvalues(&m).expect("eigenvalues");
+        let slowest = l.iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max);
+        assert!((slowest - -0.028965183483887).abs() < 1e-9, "{l:?}");
+        let motors = l
+            .iter()
+            .filter(|l| (l.re + 6.666666666722).abs() < 1e-6)
+            .count();
+        assert_eq!(motors, 3, "{l:?}");
+        assert!(l.iter().any(|l| (l.re + 100.24532998242).abs() < 1e-8));
     }
 
     #[test]

@@ -440,7 +440,9 @@ pub fn minimise<P: SearchProblem>(
                 .take(search.nm_starts.saturating_sub(1))
                 .cloned(),
         );
-        let mut step = if swarm_budget > 0 {
+        // A polish starts from a swarm's point with a small simplex; a
+        // restart with the full one, to step over the kink it stopped at.
+        let polish_step = if swarm_budget > 0 {
             0.4 * search.nm_initial_step
         } else {
             search.nm_initial_step
@@ -462,8 +464,15 @@ pub fn minimise<P: SearchProblem>(
             };
             let p = problem.take().expect("problem present");
             let solver = Budgeted {
-                inner: NelderMead::new(initial_simplex(&start, step))
-                    .with_sd_tolerance(search.nm_sd_tolerance)?,
+                inner: NelderMead::new(initial_simplex(
+                    &start,
+                    if from_restart {
+                        search.nm_initial_step
+                    } else {
+                        polish_step
+                    },
+                ))
+                .with_sd_tolerance(search.nm_sd_tolerance)?,
                 rollouts: rollouts.clone(),
                 limit: budget_end,
                 // Reflection, then contraction or a shrink of the other d points.
@@ -484,7 +493,6 @@ pub fn minimise<P: SearchProblem>(
             }
             if from_restart {
                 stale_restarts = if improved { 0 } else { stale_restarts + 1 };
-                step = search.nm_initial_step;
             }
             interrupted |= matches!(
                 state.get_termination_reason(),
