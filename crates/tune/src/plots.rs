@@ -43,7 +43,8 @@ type Result<T> = std::result::Result<T, String>;
 /// `points` (in time order) thinned for a picture of [`SIZE`] spanning `x`
 /// and `y`: per pixel column the lowest and the highest point, in their
 /// order (one, where they are less than a pixel row apart), and the first
-/// and last points. A 10 s trajectory at 1 kHz keeps under 1,600 of its
+/// and last points; then, of those, what [`simplify`] needs to stay within
+/// half a pixel. A 10 s trajectory at 1 kHz keeps a few hundred of its
 /// 10,001 points and draws the same line.
 pub fn decimate(
     points: impl IntoIterator<Item = (f64, f64)>,
@@ -96,7 +97,51 @@ pub fn decimate(
     {
         out.push(p);
     }
-    out
+    let scale = (columns / span, 1.0 / row.max(f64::MIN_POSITIVE));
+    simplify(&out, scale, 0.5)
+}
+
+/// Douglas-Peucker: the points of `line` that keep every dropped point within
+/// `tolerance` of the simplified line, distances measured in pixels
+/// (`scale` = pixels per unit of x and of y). The ends are kept. Runs that
+/// the picture draws as one straight stroke (a flat stretch, a steady ramp)
+/// come down to their two ends.
+fn simplify(line: &[(f64, f64)], scale: (f64, f64), tolerance: f64) -> Vec<(f64, f64)> {
+    if line.len() < 3 {
+        return line.to_vec();
+    }
+    let px = |p: (f64, f64)| (p.0 * scale.0, p.1 * scale.1);
+    let mut keep = vec![false; line.len()];
+    let (first, last) = (0, line.len() - 1);
+    keep[first] = true;
+    keep[last] = true;
+    let mut spans = vec![(first, last)];
+    while let Some((a, b)) = spans.pop() {
+        let (pa, pb) = (px(line[a]), px(line[b]));
+        let (dx, dy) = (pb.0 - pa.0, pb.1 - pa.1);
+        let length = dx.hypot(dy);
+        let distance = |p: (f64, f64)| {
+            let (ex, ey) = (p.0 - pa.0, p.1 - pa.1);
+            if length > 0.0 {
+                (ex * dy - ey * dx).abs() / length
+            } else {
+                ex.hypot(ey)
+            }
+        };
+        let farthest = (a + 1..b)
+            .map(|i| (i, distance(px(line[i]))))
+            .max_by(|u, v| u.1.total_cmp(&v.1));
+        if let Some((i, d)) = farthest
+            && d > tolerance
+        {
+            keep[i] = true;
+            spans.extend([(a, i), (i, b)]);
+        }
+    }
+    line.iter()
+        .zip(keep)
+        .filter_map(|(&p, k)| k.then_some(p))
+        .collect()
 }
 
 /// A chart on linear axes: draws the frame, lets `body` add the series, then
@@ -510,10 +555,34 @@ pub fn convergence(title: &str, phases: &[(String, Vec<(f64, f64)>)]) -> Result<
 mod decimation_tests {
     use super::*;
 
-    /// Per pixel column the thinned line keeps the original's lowest and
-    /// highest point, and its ends; it has at most two points a column.
+    /// Pixel coordinates of a picture spanning `x` and `y`.
+    fn pixels(x: (f64, f64), y: (f64, f64)) -> impl Fn((f64, f64)) -> (f64, f64) {
+        move |p| {
+            (
+                (p.0 - x.0) / (x.1 - x.0) * f64::from(SIZE.0),
+                (p.1 - y.0) / (y.1 - y.0) * f64::from(SIZE.1),
+            )
+        }
+    }
+
+    /// Distance [px] from `p` to the polyline `line`.
+    fn distance_to(line: &[(f64, f64)], p: (f64, f64)) -> f64 {
+        line.windows(2)
+            .map(|w| {
+                let (a, b) = (w[0], w[1]);
+                let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                let t = (((p.0 - a.0) * dx + (p.1 - a.1) * dy) / (dx * dx + dy * dy).max(1e-300))
+                    .clamp(0.0, 1.0);
+                (p.0 - a.0 - t * dx).hypot(p.1 - a.1 - t * dy)
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// The thinned line keeps the ends, and passes within 1.5 px of every
+    /// point of the original (a pixel column's extremes, then half a pixel
+    /// of simplification): the same picture from a small part of the points.
     #[test]
-    fn thinning_keeps_every_columns_extremes_and_the_ends() {
+    fn thinning_draws_the_same_line_from_few_points() {
         let n = 10_001;
         let points: Vec<(f64, f64)> = (0..n)
             .map(|k| {
@@ -523,29 +592,31 @@ mod decimation_tests {
             .collect();
         let (x, y) = ((0.0, 10.0), (-1.5, 1.5));
         let thin = decimate(points.iter().copied(), x, y);
-        assert!(thin.len() <= 2 * SIZE.0 as usize + 2, "{}", thin.len());
-        assert!(thin.len() < n / 5, "{}", thin.len());
+        assert!(thin.len() < n / 10, "{}", thin.len());
         assert_eq!(thin.first(), points.first());
         assert_eq!(thin.last(), points.last());
-        let row = (y.1 - y.0) / f64::from(SIZE.1);
-        // The last sample, t = 10 s exactly, falls in the last column.
-        let column = |t: f64| {
-            (((t - x.0) / (x.1 - x.0) * f64::from(SIZE.0)).floor() as i64)
-                .min(i64::from(SIZE.0) - 1)
-        };
-        for c in 0..i64::from(SIZE.0) {
-            let of = |v: &[(f64, f64)]| -> Vec<f64> {
-                v.iter().filter(|p| column(p.0) == c).map(|p| p.1).collect()
-            };
-            let (all, kept) = (of(&points), of(&thin));
-            if all.is_empty() {
-                continue;
-            }
-            let max = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let min = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
-            // Exactly, or within a pixel row where the column is flat.
-            assert!(max(&all) - max(&kept) < row, "column {c}");
-            assert!(min(&kept) - min(&all) < row, "column {c}");
-        }
+        let px = pixels(x, y);
+        let drawn: Vec<(f64, f64)> = thin.iter().map(|&p| px(p)).collect();
+        let worst = points
+            .iter()
+            .map(|&p| distance_to(&drawn, px(p)))
+            .fold(0.0, f64::max);
+        assert!(worst <= 1.5, "{worst} px");
+    }
+
+    /// A flat stretch then a steady ramp: three points draw it.
+    #[test]
+    fn straight_runs_come_down_to_their_ends() {
+        let points: Vec<(f64, f64)> = (0..=10_000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                (t, if t < 5.0 { 0.2 } else { 0.2 + 0.1 * (t - 5.0) })
+            })
+            .collect();
+        let thin = decimate(points.iter().copied(), (0.0, 10.0), (0.0, 1.0));
+        assert_eq!(thin.len(), 3, "{thin:?}");
+        assert_eq!(thin[0], points[0]);
+        assert!((thin[1].0 - 5.0).abs() < 0.02, "{thin:?}");
+        assert_eq!(thin[2], points[10_000]);
     }
 }
