@@ -496,7 +496,7 @@ fn spec_4b_cost(m: &StepMetrics) -> f64 {
     let t_s = match m.settling_time_s {
         Ok(v) => v,
         Err(Missing::NeverSettled { final_error }) => {
-            tw * (1.0 + (final_error / 0.02 - 1.0).max(0.0).min(10.0))
+            tw * (1.0 + (final_error / 0.02 - 1.0).clamp(0.0, 10.0))
         }
         Err(_) => f64::NAN,
     };
