@@ -13,11 +13,12 @@ use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_mai
 use quadtune_sim::scenario::ROBUST_SCENARIO_JSON;
 use quadtune_sim::{Draw, Fast, RolloutSpec, Scenario, Straightforward, paper_scenario};
 use quadtune_tune::bench;
-use quadtune_tune::cost::CostWeights;
 use quadtune_tune::evaluate::{LANES, evaluate_jobs};
+use quadtune_tune::metrics::cost::CostWeights;
 use quadtune_tune::objective::TuningSettings;
-use quadtune_tune::optimize::Silent;
-use quadtune_tune::session::{self, TuningRequest};
+use quadtune_tune::request::TuningRequest;
+use quadtune_tune::search::Silent;
+use quadtune_tune::tuning;
 
 fn rollout(c: &mut Criterion) {
     let scenario = paper_scenario();
@@ -82,7 +83,7 @@ fn optimize(c: &mut Criterion) {
     g.bench_function("paper_all_axes_pso_nm", |b| {
         b.iter_batched(
             || Arc::new(AtomicBool::new(false)),
-            |stop| session::run(&request, Arc::new(Silent), stop).expect("tunes"),
+            |stop| tuning::run(&request, Arc::new(Silent), stop).expect("tunes"),
             BatchSize::PerIteration,
         )
     });

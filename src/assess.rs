@@ -8,8 +8,8 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use quadtune_sim::Axis;
-use quadtune_tune::assess::{Assessment, LoopModel, Mode, state_name};
-use quadtune_tune::margins::Margins;
+use quadtune_tune::analysis::assess::{Assessment, LoopModel, Mode, state_name};
+use quadtune_tune::analysis::margins::Margins;
 
 use crate::inputs;
 

@@ -4,15 +4,9 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
-use anyhow::{Result, anyhow, bail};
+use anyhow::{Result, anyhow};
 use quadtune_tune::bench;
-use quadtune_tune::objective::TuningSettings;
-use quadtune_tune::optimize::Silent;
-use quadtune_tune::session::{self, TuningRequest};
-use serde_json::json;
 
 use crate::inputs;
 
@@ -69,20 +63,22 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         None
     } else {
         note("optimize --axis all --method pso+nm at the default budget");
-        Some(optimize(scenario, &loaded.source, settings)?)
+        Some(
+            bench::optimize(scenario, &loaded.source, settings)
+                .map_err(|e| anyhow!("optimize: {e}"))?,
+        )
     };
-
-    let report = json!({
-        "schema": "quadtune.bench/1",
-        "scenario": scenario.name,
-        "instruction_set": bench::instruction_set(),
-        "threads": threads,
-        "rollout": rollout,
-        "parallel": parallel,
-        "candidate": candidate,
-        "memory": memory,
-        "optimize": optimize,
-    });
+    let report = bench::BenchReport {
+        schema: "quadtune.bench/1",
+        scenario: scenario.name.clone(),
+        instruction_set: bench::instruction_set(),
+        threads,
+        rollout,
+        parallel,
+        candidate,
+        memory,
+        optimize,
+    };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -95,94 +91,50 @@ fn note(what: &str) {
     eprintln!("quadtune: bench: {what}");
 }
 
-/// The whole default tuning run: wall time, rollouts and the objective sum.
-fn optimize(
-    scenario: &quadtune_sim::Scenario,
-    source: &str,
-    settings: TuningSettings,
-) -> Result<serde_json::Value> {
-    let request = TuningRequest::defaults(Arc::new(scenario.clone()), source, settings);
-    if request.axes.is_empty() {
-        bail!("the scenario steps or regulates no axis, so there is nothing to tune");
-    }
-    let stop = Arc::new(AtomicBool::new(false));
-    let (outcome, took) = bench::timed(|| session::run(&request, Arc::new(Silent), stop));
-    let outcome = outcome.map_err(|e| anyhow!("optimize: {e}"))?;
-    let rollouts: usize = outcome.tunings.iter().map(|t| t.rollouts).sum();
-    let seconds = took.as_secs_f64();
-    Ok(json!({
-        "budget": outcome.budget,
-        "rollouts": rollouts,
-        "seconds": seconds,
-        "rollouts_per_s": rollouts as f64 / seconds,
-        "cost": outcome.scores.iter().map(|s| s.cost).sum::<f64>(),
-    }))
-}
-
-fn table(r: &serde_json::Value) -> String {
-    let f = |p: &str| {
-        r.pointer(p)
-            .and_then(serde_json::Value::as_f64)
-            .unwrap_or(f64::NAN)
-    };
+fn table(r: &bench::BenchReport) -> String {
+    let ro = &r.rollout;
     let mut out = format!(
         "scenario {}, {}, {} threads\n\n",
-        r["scenario"].as_str().unwrap_or("?"),
-        r["instruction_set"].as_str().unwrap_or("?"),
-        r["threads"]
+        r.scenario, r.instruction_set, r.threads
     );
     out += &format!(
         "one rollout ({}, {} steps, metrics only, one core):\n\
          \x20 straightforward  {:8.3} ms\n\
          \x20 fast            {:8.3} ms   x{:.2}\n\
          \x20 fast, {} lanes   {:8.3} ms   x{:.2}   {:.1} ns/step, {:.2e} plant steps/s/core\n\n",
-        r["rollout"]["case"].as_str().unwrap_or("?"),
-        r["rollout"]["steps"],
-        1e3 * f("/rollout/straightforward_s"),
-        1e3 * f("/rollout/fast_s"),
-        f("/rollout/speedup"),
+        ro.case,
+        ro.steps,
+        1e3 * ro.straightforward_s,
+        1e3 * ro.fast_s,
+        ro.speedup,
         quadtune_tune::evaluate::LANES,
-        1e3 * f("/rollout/batched_s"),
-        f("/rollout/batched_speedup"),
-        f("/rollout/ns_per_step"),
-        f("/rollout/steps_per_s_per_core"),
+        1e3 * ro.batched_s,
+        ro.batched_speedup,
+        ro.ns_per_step,
+        ro.steps_per_s_per_core,
     );
     out += "batch    1 thread   all threads   speed-up   efficiency   rollouts/s\n";
-    for p in r["parallel"].as_array().into_iter().flatten() {
-        let g = |k: &str| p[k].as_f64().unwrap_or(f64::NAN);
+    for p in &r.parallel {
         out += &format!(
             "{:5}   {:8.3} s   {:9.3} s   {:8.2}   {:10.3}   {:10.0}\n",
-            p["rollouts"].as_u64().unwrap_or(0),
-            g("one_thread_s"),
-            g("parallel_s"),
-            g("speedup"),
-            g("efficiency"),
-            g("rollouts_per_s")
+            p.rollouts, p.one_thread_s, p.parallel_s, p.speedup, p.efficiency, p.rollouts_per_s
         );
     }
+    let c = &r.candidate;
     out += &format!(
         "\none candidate, every case and draw: {} rollouts in {:.3} s ({:.0} rollouts/s)\n",
-        r["candidate"]["rollouts"],
-        f("/candidate/seconds"),
-        f("/candidate/rollouts_per_s")
+        c.rollouts, c.seconds, c.rollouts_per_s
     );
-    if r["memory"].is_object() {
+    if let Some(m) = &r.memory {
         out += &format!(
             "peak memory, metrics only: {} KiB for {} s, {} KiB for {} s\n",
-            r["memory"]["short_peak_kib"],
-            f("/memory/short_s"),
-            r["memory"]["long_peak_kib"],
-            f("/memory/long_s")
+            m.short_peak_kib, m.short_s, m.long_peak_kib, m.long_s
         );
     }
-    if r["optimize"].is_object() {
+    if let Some(o) = &r.optimize {
         out += &format!(
             "optimize --axis all (pso+nm, default budget {}): {:.1} s wall, {} rollouts ({:.0}/s), cost {:.4}\n",
-            r["optimize"]["budget"],
-            f("/optimize/seconds"),
-            r["optimize"]["rollouts"],
-            f("/optimize/rollouts_per_s"),
-            f("/optimize/cost")
+            o.budget, o.seconds, o.rollouts, o.rollouts_per_s, o.cost
         );
     }
     out

@@ -12,8 +12,8 @@ use anyhow::{Context, Result, anyhow};
 use indicatif::ProgressBar;
 use quadtune_sim::Axis;
 use quadtune_tune::front::{self, MsLimit};
-use quadtune_tune::optimize::{Method, Progress};
-use quadtune_tune::session::{self, TuningRequest};
+use quadtune_tune::request::{ConvexSettings, Search, TuningRequest};
+use quadtune_tune::search::{Method, Progress};
 
 use crate::{inputs, output};
 
@@ -71,14 +71,15 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         .collect::<Result<_>>()?;
     let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
     let settings = loaded.tuning_settings()?;
-    for &axis in &axes {
-        if session::measured_cases(&loaded.scenario, axis).is_empty() {
-            anyhow::bail!(
-                "--axis: no case of scenario {:?} steps or regulates {axis}",
-                loaded.scenario.name
-            );
-        }
-    }
+    let scenario = Arc::new(loaded.scenario);
+    let mut template = TuningRequest::defaults(scenario.clone(), &loaded.source, settings);
+    template.axes = axes.clone();
+    template.plan.search = Search::of(
+        Method::from_name(&args.method).expect("clap checked the method"),
+        ConvexSettings::default(),
+    );
+    template.plan.seed = args.seed;
+    crate::optimize::refuse(&template.problems())?;
     let plot_dir = match &args.plot {
         Some(d) => d.clone(),
         None => args
@@ -90,21 +91,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
     output::check_writable(&args.out)?;
     output::check_writable(&plot_dir.join("probe"))?;
 
-    let scenario = Arc::new(loaded.scenario);
-    let mut template = TuningRequest::defaults(scenario.clone(), &loaded.source, settings);
-    template.method = Method::from_name(&args.method).expect("clap checked the method");
-    template.seed = args.seed;
-    let measured = session::measured_axes(&scenario).len().max(1);
-    let per_point = match args.budget {
-        Some(b) => b as usize,
-        None => {
-            template.axes = vec![axes[0]];
-            settings
-                .budget
-                .map_or_else(|| template.budget(), |b| b / measured)
-        }
-    };
-    template.budget = Some(per_point);
+    let per_point = front::budget_per_point(&mut template, args.budget.map(|b| b as usize));
 
     let total = per_point * axes.len() * limits.len();
     let bar = output::rollout_bar(total);
@@ -123,14 +110,15 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
     .map_err(|e| anyhow!("front: {e}"))?;
     bar.finish_and_clear();
 
-    let doc = result.to_json(&template, per_point);
-    let text = serde_json::to_string_pretty(&doc)? + "\n";
+    let text = result.to_file(&template, per_point).to_text();
     output::write_atomically(&args.out, |w| w.write_all(text.as_bytes()))
         .with_context(|| "writing the front file")?;
-    for (name, svg) in quadtune_tune::report::front_pictures(&result).map_err(|e| anyhow!(e))? {
+    for (name, svg) in
+        quadtune_tune::output::report::front_pictures(&result).map_err(|e| anyhow!(e))?
+    {
         output::write_atomically(&plot_dir.join(name), |w| w.write_all(svg.as_bytes()))?;
     }
-    print!("{}", quadtune_tune::report::front_table(&result));
+    print!("{}", quadtune_tune::output::report::front_table(&result));
     println!("wrote {}", args.out.display());
     if result.interrupted {
         eprintln!(

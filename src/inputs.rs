@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use quadtune_sim::{Gains, Scenario, flight_scenario, paper_scenario};
-use quadtune_tune::gains::GainFile;
+use quadtune_tune::output::gain_file::GainFile;
 
 /// A scenario and where it came from.
 pub struct LoadedScenario {

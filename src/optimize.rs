@@ -9,11 +9,12 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::ProgressBar;
-use quadtune_sim::Axis;
-use quadtune_tune::convex::ConvexLimits;
-use quadtune_tune::objective::{Aggregate, Param, TuningSettings};
-use quadtune_tune::optimize::{Method, Progress};
-use quadtune_tune::session::{self, TuningOutcome, TuningRequest};
+use quadtune_sim::{Axis, Problems};
+use quadtune_tune::objective::{Aggregate, TuningSettings};
+use quadtune_tune::request::{self, ConvexSettings, Search, SearchPlan, TuningRequest};
+use quadtune_tune::search::convex::ConvexLimits;
+use quadtune_tune::search::{Method, Progress};
+use quadtune_tune::tuning::{self, TuningOutcome};
 
 use crate::{inputs, output};
 
@@ -76,73 +77,73 @@ pub struct Args {
     seed_gains: Option<PathBuf>,
 }
 
+/// `--axis`'s list.
 pub fn parse_axes(s: &str) -> Result<Vec<Axis>> {
-    if s == "all" {
-        return Ok(Axis::ALL.to_vec());
-    }
-    let mut axes = Vec::new();
-    for name in s.split(',') {
-        let axis = Axis::from_name(name.trim()).ok_or_else(|| {
-            anyhow!("--axis: unknown axis {name:?}; expected roll, pitch, yaw, altitude or all")
-        })?;
-        if !axes.contains(&axis) {
-            axes.push(axis);
-        }
-    }
-    Ok(axes)
+    request::parse_axes(s).map_err(|e| anyhow!("--axis: {e}"))
 }
 
-fn parse_fix(s: &str) -> Result<Vec<(Param, f64)>> {
-    s.split(',')
-        .map(|item| {
-            let (name, value) = item
-                .split_once('=')
-                .ok_or_else(|| anyhow!("--fix: expected NAME=VALUE, got {item:?}"))?;
-            let param = Param::from_name(name.trim()).ok_or_else(|| {
-                anyhow!("--fix: unknown parameter {name:?}; expected kp, ki, kd, b or c")
-            })?;
-            let v: f64 = value
-                .trim()
-                .parse()
-                .map_err(|_| anyhow!("--fix: {name}: not a number: {value:?}"))?;
-            let ok = match param {
-                Param::B | Param::C => (0.0..=1.0).contains(&v),
-                _ => v.is_finite() && v > 0.0,
-            };
-            if !ok {
-                bail!("--fix: {name} = {v} is out of range (gains > 0, b and c in [0, 1])");
-            }
-            Ok((param, v))
-        })
-        .collect()
+/// The flag that sets a request field, for messages in the user's words.
+fn flag_of(path: &str) -> &str {
+    const FLAGS: [(&str, &str); 11] = [
+        ("axes", "--axis"),
+        ("fixed", "--fix"),
+        ("search.convex.ms", "--ms"),
+        ("search.convex.mt", "--mt"),
+        ("search.convex.mks", "--mks"),
+        ("budget", "--budget"),
+        ("tuning.max_ms", "--max-ms"),
+        ("tuning.min_phase_margin_deg", "--min-phase-margin"),
+        ("tuning.aggregate", "--aggregate"),
+        ("tuning.neighbourhood", "--neighbourhood"),
+        ("tuning.budget", "--budget"),
+    ];
+    FLAGS
+        .iter()
+        .find(|(field, _)| path == *field || path.starts_with(&format!("{field}.")))
+        .map_or(path, |(_, flag)| flag)
 }
 
-/// Applies the flags to the scenario's tuning settings.
-fn settings(args: &Args, mut s: TuningSettings) -> Result<TuningSettings> {
-    if let Some(ms) = &args.max_ms {
-        s.max_ms = match ms.as_str() {
+/// Refuses `problems`, every one, each under the flag that caused it.
+pub fn refuse(problems: &Problems) -> Result<()> {
+    if problems.is_empty() {
+        return Ok(());
+    }
+    let lines: Vec<String> = problems
+        .0
+        .iter()
+        .map(|p| format!("{}: {}", flag_of(&p.path), p.reason))
+        .collect();
+    bail!("{}", lines.join("\n"))
+}
+
+/// Applies the flags to the scenario's tuning settings (their ranges are
+/// checked with the rest of the request).
+pub fn settings(
+    mut s: TuningSettings,
+    max_ms: Option<&str>,
+    min_phase_margin: Option<f64>,
+    aggregate: Option<&str>,
+    neighbourhood: Option<&str>,
+) -> Result<TuningSettings> {
+    if let Some(ms) = max_ms {
+        s.max_ms = match ms {
             "none" => None,
             v => Some(
                 v.parse::<f64>()
-                    .ok()
-                    .filter(|x| x.is_finite() && *x > 1.0)
-                    .ok_or_else(|| anyhow!("--max-ms: expected a number > 1 or none, got {v:?}"))?,
+                    .map_err(|_| anyhow!("--max-ms: expected a number > 1 or none, got {v:?}"))?,
             ),
         };
     }
-    if let Some(pm) = args.min_phase_margin {
-        if !(0.0..=90.0).contains(&pm) {
-            bail!("--min-phase-margin: expected degrees in [0, 90], got {pm}");
-        }
+    if let Some(pm) = min_phase_margin {
         s.min_phase_margin_deg = Some(pm);
     }
-    if let Some(n) = &args.neighbourhood {
-        s.neighbourhood = match n.as_str() {
+    if let Some(n) = neighbourhood {
+        s.neighbourhood = match n {
             "off" => None,
             v => Some(v.parse().map_err(|e| anyhow!("--neighbourhood: {e}"))?),
         };
     }
-    if let Some(a) = &args.aggregate {
+    if let Some(a) = aggregate {
         s.aggregate = a
             .parse::<Aggregate>()
             .map_err(|e| anyhow!("--aggregate: {e}"))?;
@@ -175,32 +176,44 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
     let axes = parse_axes(&args.axis)?;
     let method = Method::from_name(&args.method).expect("clap checked the method");
     let fixed = match &args.fix {
-        Some(f) => parse_fix(f)?,
+        Some(f) => request::parse_fixed(f).map_err(|e| anyhow!("--fix: {e}"))?,
         None => Vec::new(),
     };
-    if !(args.ms.is_finite() && args.ms > 1.0) {
-        bail!("--ms: expected a number > 1, got {}", args.ms);
-    }
-    if !(args.mt.is_finite() && args.mt > 1.0) {
-        bail!("--mt: expected a number > 1, got {}", args.mt);
-    }
-    if let Some(mks) = args.mks
-        && !(mks.is_finite() && mks > 0.0)
-    {
-        bail!("--mks: expected a number > 0, got {mks}");
-    }
     let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
-    let settings = settings(args, loaded.tuning_settings()?)?;
+    let settings = settings(
+        loaded.tuning_settings()?,
+        args.max_ms.as_deref(),
+        args.min_phase_margin,
+        args.aggregate.as_deref(),
+        args.neighbourhood.as_deref(),
+    )?;
     let (seed_gains, seed_gains_source) =
         inputs::gains(args.seed_gains.as_ref(), &loaded.scenario)?;
-    for &axis in &axes {
-        if session::measured_cases(&loaded.scenario, axis).is_empty() {
-            bail!(
-                "--axis: no case of scenario {:?} steps or regulates {axis}, so there is nothing to tune it on",
-                loaded.scenario.name
-            );
-        }
+    let convex = ConvexSettings {
+        ms: args.ms,
+        mt: args.mt,
+        mks: args.mks,
+    };
+    let request = TuningRequest {
+        scenario: Arc::new(loaded.scenario.clone()),
+        scenario_source: loaded.source.clone(),
+        axes,
+        seed_gains,
+        seed_gains_source,
+        settings,
+        fixed,
+        plan: SearchPlan {
+            search: Search::of(method, convex),
+            seed: args.seed,
+            budget: args.budget.map(|b| b as usize),
+        },
+    };
+    let mut problems = request.problems();
+    if request.plan.search.convex().is_none() {
+        // The convex flags are checked even when another search ignores them.
+        convex.problems("search.convex", &mut problems);
     }
+    refuse(&problems)?;
     let out = args
         .out
         .clone()
@@ -209,32 +222,16 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
     if let Some(dir) = &args.plot {
         output::check_writable(&dir.join("probe"))?;
     }
-
-    let request = TuningRequest {
-        scenario: Arc::new(loaded.scenario.clone()),
-        scenario_source: loaded.source.clone(),
-        axes: axes.clone(),
-        seed_gains,
-        seed_gains_source,
-        settings,
-        fixed,
-        method,
-        seed: args.seed,
-        budget: args.budget.map(|b| b as usize),
-        convex_ms: args.ms,
-        convex_mt: args.mt,
-        convex_mks: args.mks,
-    };
     let bar = output::rollout_bar(request.budget());
     let progress = Arc::new(Bar {
         bar: bar.clone(),
         state: Mutex::new([(0, f64::INFINITY); 4]),
     });
-    let outcome = session::run(&request, progress, stop).map_err(|e| anyhow!("optimize: {e}"))?;
+    let outcome = tuning::run(&request, progress, stop).map_err(|e| anyhow!("optimize: {e}"))?;
     bar.finish_and_clear();
 
     let file = outcome.gain_file(&request);
-    let text = serde_json::to_string_pretty(&file)? + "\n";
+    let text = file.to_text();
     output::write_atomically(&out, |w| w.write_all(text.as_bytes()))
         .with_context(|| "writing the gain file")?;
     if let Some(dir) = &args.plot {
@@ -242,8 +239,12 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
             .file_stem()
             .map_or_else(|| "gains".to_string(), |s| s.to_string_lossy().into_owned());
         for &axis in &request.axes {
-            let log = file.pointer(&format!("/convergence/{axis}"));
-            let pictures = quadtune_tune::report::pictures(
+            let log = file
+                .convergence
+                .as_ref()
+                .and_then(|c| c.get(&axis))
+                .map(Vec::as_slice);
+            let pictures = quadtune_tune::output::report::pictures(
                 &stem,
                 &request.scenario,
                 &request.settings,
@@ -277,10 +278,10 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
 fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
     let mut s = format!(
         "{} on {} ({}), seed {}, {} of {} rollouts\n\n",
-        request.method.name(),
+        request.plan.search.method().name(),
         request.scenario.name,
         request.scenario_source,
-        request.seed,
+        request.plan.seed,
         o.tunings.iter().map(|t| t.rollouts).sum::<usize>(),
         o.budget,
     );

@@ -6,14 +6,13 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, bail};
 use quadtune_sim::{Axis, Gains, Scenario};
-use quadtune_tune::front::{FRONT_SCHEMA, Front};
-use quadtune_tune::gains::{GAINS_SCHEMA, GainFile};
+use quadtune_tune::front::{FRONT_SCHEMA, Front, FrontFile};
 use quadtune_tune::objective::TuningSettings;
-use quadtune_tune::report::{self, Comparison};
-use quadtune_tune::session::TuningRequest;
-use serde_json::Value;
+use quadtune_tune::output::gain_file::{GAINS_SCHEMA, GainFile};
+use quadtune_tune::output::report::{self, Comparison};
+use quadtune_tune::request::TuningRequest;
 
 use crate::output;
 
@@ -47,34 +46,24 @@ pub struct CompareArgs {
     plot: Option<PathBuf>,
 }
 
-/// A gain file: its gains (validated) and the whole document.
+/// A gain file and where it was read.
 struct Loaded {
     path: PathBuf,
     gains: GainFile,
-    doc: Value,
 }
 
 fn load(path: &Path) -> Result<Loaded> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?;
-    let gains = GainFile::from_json(&text, path)?;
-    let doc: Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     Ok(Loaded {
         path: path.to_path_buf(),
-        gains,
-        doc,
+        gains: GainFile::from_file(path)?,
     })
 }
 
-/// The suite a file names: the built-in paper suite, or a scenario file
-/// found as written or relative to the parent of the file's directory.
-fn scenario_of(file: &Loaded) -> Result<(Arc<Scenario>, PathBuf)> {
-    let named = file
-        .doc
-        .pointer("/provenance/scenario")
-        .and_then(Value::as_str)
-        .unwrap_or("built-in paper suite");
+/// The suite a file names (`named`, the built-in paper suite where it names
+/// none): a built-in suite, or a scenario file found as written or relative
+/// to the parent of the file's directory.
+fn scenario_named(file: &Path, named: Option<&str>) -> Result<(Arc<Scenario>, PathBuf)> {
+    let named = named.unwrap_or("built-in paper suite");
     if let Some(built_in) = crate::inputs::BuiltIn::named(named) {
         return Ok((
             Arc::new(built_in.scenario()),
@@ -83,7 +72,6 @@ fn scenario_of(file: &Loaded) -> Result<(Arc<Scenario>, PathBuf)> {
     }
     let as_written = PathBuf::from(named);
     let beside = file
-        .path
         .parent()
         .and_then(Path::parent)
         .map(|root| root.join(named))
@@ -93,17 +81,14 @@ fn scenario_of(file: &Loaded) -> Result<(Arc<Scenario>, PathBuf)> {
     } else {
         beside
     };
-    let scenario = Scenario::from_file(&path).with_context(|| {
-        format!(
-            "{}: provenance.scenario names {named:?}",
-            file.path.display()
-        )
-    })?;
+    let scenario = Scenario::from_file(&path)
+        .with_context(|| format!("{}: provenance.scenario names {named:?}", file.display()))?;
     Ok((Arc::new(scenario), path))
 }
 
-fn settings_of(file: &Loaded) -> Result<TuningSettings> {
-    report::recorded_settings(&file.doc, &file.path).map_err(|e| anyhow!(e))
+fn scenario_of(file: &Loaded) -> Result<(Arc<Scenario>, PathBuf)> {
+    let named = file.gains.provenance.as_ref().map(|p| p.scenario.as_str());
+    scenario_named(&file.path, named)
 }
 
 /// The pictures of `axes` into `dir`, written atomically; returns their names.
@@ -116,14 +101,16 @@ fn write_pictures(
     reference: &Gains,
     candidate: &Gains,
     axes: &[Axis],
-    doc: Option<&Value>,
+    file: Option<&GainFile>,
     write: bool,
 ) -> Result<Vec<(Axis, Vec<PathBuf>)>> {
     let mut names = Vec::new();
     for &axis in axes {
-        let log = doc.and_then(|d| d.pointer(&format!("/convergence/{axis}")));
-        let pics = report::pictures(stem, scenario, settings, reference, candidate, axis, log)
-            .map_err(|e| anyhow!(e))?;
+        let log = file
+            .and_then(|f| f.convergence.as_ref())
+            .and_then(|c| c.get(&axis))
+            .map(Vec::as_slice);
+        let pics = report::pictures(stem, scenario, settings, reference, candidate, axis, log)?;
         let mut files = Vec::new();
         for (name, svg) in pics {
             if write {
@@ -139,7 +126,7 @@ fn write_pictures(
 /// What a JSON file of the results directory is.
 enum ResultFile {
     Gains(Box<Loaded>),
-    Front(PathBuf, Value),
+    Front(PathBuf, Box<FrontFile>),
 }
 
 /// Reads the gain and front files of `dir`, in name order; any other JSON
@@ -155,11 +142,14 @@ fn result_files(dir: &Path) -> Result<Vec<ResultFile>> {
     for path in paths {
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("{}: cannot read", path.display()))?;
-        let doc: Value =
+        let doc: serde_json::Value =
             serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-        match doc.get("schema").and_then(Value::as_str) {
+        match doc.get("schema").and_then(serde_json::Value::as_str) {
             Some(GAINS_SCHEMA) => files.push(ResultFile::Gains(Box::new(load(&path)?))),
-            Some(FRONT_SCHEMA) => files.push(ResultFile::Front(path, doc)),
+            Some(FRONT_SCHEMA) => {
+                let front = FrontFile::from_json(&text, &path)?;
+                files.push(ResultFile::Front(path, Box::new(front)))
+            }
             other => eprintln!(
                 "quadtune: skipping {}: not a gain or front file (schema {})",
                 path.display(),
@@ -169,13 +159,6 @@ fn result_files(dir: &Path) -> Result<Vec<ResultFile>> {
     }
     Ok(files)
 }
-
-/// Largest rise of a tuned axis's nominal cost on a plant a few percent off
-/// the model that `report --check` accepts. The aim is 15 %; the altitude
-/// loop's costs rise 16-18 % when the thrust coefficient alone is 3 % low
-/// (a steady thrust deficit of 0.4 N, the size of the gust case's offset),
-/// so the gate guards against regressions beyond that, not the aim.
-const PERTURBATION_TOLERANCE: f64 = 0.20;
 
 pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
     let dir = &args.dir;
@@ -224,8 +207,8 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
             ResultFile::Gains(file) => {
                 md += &gains_section(file, &plots, args.check, &mut failures)?;
             }
-            ResultFile::Front(path, doc) => {
-                md += &front_section(path, doc, &plots, args.check, &mut failures)?;
+            ResultFile::Front(path, front) => {
+                md += &front_section(path, front, &plots, args.check, &mut failures)?;
             }
         }
     }
@@ -274,7 +257,7 @@ fn gains_section(
 ) -> Result<String> {
     let path = &file.path;
     let (scenario, _) = scenario_of(file)?;
-    let settings = settings_of(file)?;
+    let settings = report::recorded_settings(&file.gains);
     let c: Comparison = report::compare(
         &scenario,
         settings,
@@ -282,7 +265,7 @@ fn gains_section(
         &file.gains.axes,
         &file.gains.tuned,
     );
-    failures.extend(report::check(path, &file.doc, &c));
+    failures.extend(report::check(path, &file.gains, &c));
     let name = file_name(path);
     let stem = path
         .file_stem()
@@ -290,7 +273,7 @@ fn gains_section(
     let mut md = format!(
         "\n## {name}\n\nSuite `{}`; {}; joint gains {} at hover.\n\n{}",
         scenario.name,
-        report::provenance_line(&file.doc),
+        report::provenance_line(&file.gains),
         if c.stable { "stable" } else { "UNSTABLE" },
         report::table(&c, "paper", "tuned")
     );
@@ -299,24 +282,10 @@ fn gains_section(
         "\nOn plants a few percent off the model, one parameter at a time (none of them a draw \
          the tuner flew): each tuned axis's worst case cost against its nominal claim \
          (`--check` fails beyond +{:.0} %), and against its claim over the tuning draws:\n\n{}",
-        100.0 * PERTURBATION_TOLERANCE,
+        100.0 * report::PERTURBATION_TOLERANCE,
         report::perturbation_table(&perturbed)
     );
-    for r in &perturbed {
-        if r.change() > PERTURBATION_TOLERANCE {
-            failures.push(format!(
-                "{}: {}: its {:?} cost is {:.1} % over its nominal claim ({:.4} against {:.4}) on the plant {}, more than {:.0} %",
-                path.display(),
-                r.axis,
-                r.response,
-                100.0 * r.change(),
-                r.worst,
-                r.nominal,
-                r.worst_plant,
-                100.0 * PERTURBATION_TOLERANCE
-            ));
-        }
-    }
+    failures.extend(report::perturbation_failures(path, &perturbed));
     let pics = write_pictures(
         plots,
         &stem,
@@ -325,7 +294,7 @@ fn gains_section(
         &scenario.gains,
         &file.gains.axes,
         &file.gains.tuned,
-        Some(&file.doc),
+        Some(&file.gains),
         !check,
     )?;
     md += "\nPictures:\n\n";
@@ -350,23 +319,14 @@ fn gains_section(
 /// the table, what robustness costs, the pictures.
 fn front_section(
     path: &Path,
-    doc: &Value,
+    file: &FrontFile,
     plots: &Path,
     check: bool,
     failures: &mut Vec<String>,
 ) -> Result<String> {
-    let front = Front::from_json(doc).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    let loaded = Loaded {
-        path: path.to_path_buf(),
-        gains: GainFile {
-            schema: GAINS_SCHEMA.into(),
-            axes: Gains::PAPER,
-            tuned: Vec::new(),
-        },
-        doc: doc.clone(),
-    };
-    let (scenario, _) = scenario_of(&loaded)?;
-    let settings = settings_of(&loaded)?;
+    let front = Front::of_file(file);
+    let (scenario, _) = scenario_named(path, Some(&file.provenance.scenario))?;
+    let settings = file.provenance.settings;
     let template = TuningRequest::defaults(scenario.clone(), "", settings);
     failures.extend(quadtune_tune::front::check(
         &path.display().to_string(),
@@ -382,15 +342,15 @@ fn front_section(
          the objective's parts over the draws. MATLAB PID Tuner's robustness slider, as a measured \
          curve. {}.\n\n{}",
         scenario.name,
-        report::provenance_line(doc),
+        report::front_provenance_line(&file.provenance),
         report::front_table(&front)
     );
     md += "\nPictures:";
-    for (file, svg) in report::front_pictures(&front).map_err(|e| anyhow!(e))? {
+    for (picture, svg) in report::front_pictures(&front)? {
         if !check {
-            output::write_atomically(&plots.join(&file), |w| w.write_all(svg.as_bytes()))?;
+            output::write_atomically(&plots.join(&picture), |w| w.write_all(svg.as_bytes()))?;
         }
-        md += &format!(" [{}](plots/{})", file.display(), file.display());
+        md += &format!(" [{}](plots/{})", picture.display(), picture.display());
     }
     md += "\n";
     Ok(md)
@@ -402,7 +362,7 @@ pub fn run_compare(args: &CompareArgs) -> Result<ExitCode> {
         Some(p) => (Arc::new(Scenario::from_file(p)?), p.clone()),
         None => scenario_of(&a)?,
     };
-    let settings = settings_of(&a)?;
+    let settings = report::recorded_settings(&a.gains);
     if let Some(dir) = &args.plot {
         output::check_writable(&dir.join("probe"))?;
     }
@@ -430,7 +390,7 @@ pub fn run_compare(args: &CompareArgs) -> Result<ExitCode> {
             &a.gains.axes,
             &b.gains.axes,
             &axes,
-            Some(&b.doc),
+            Some(&b.gains),
             true,
         )?;
         for (_, names) in pics {

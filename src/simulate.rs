@@ -8,11 +8,11 @@ use std::process::ExitCode;
 
 use anyhow::{Result, bail};
 use quadtune_sim::{Axis, Draw, RolloutStatus, Scenario, Trajectory};
-use quadtune_tune::cost::CostWeights;
 use quadtune_tune::evaluate::{
     AxisOutcome, CaseOutcome, Response, Spread, axis_cost, draws, evaluate_case, evaluate_suite,
     mean_cost,
 };
+use quadtune_tune::metrics::cost::CostWeights;
 use serde_json::{Map, Value, json};
 
 use crate::{inputs, output};
@@ -91,7 +91,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
                         };
                         let path = trajectory_path(plot, &name, several);
                         let title = format!("{}: {}, {gains_source}", case.name, step.axis);
-                        let svg = quadtune_tune::plots::step_response(
+                        let svg = quadtune_tune::output::plots::step_response(
                             &title,
                             step.axis,
                             step.value,
@@ -109,7 +109,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         evaluate_suite(scenario, &cases, &gains, &draws(samples), seed, &weights)
     };
 
-    let margins = quadtune_tune::assess::LoopModel::new(scenario);
+    let margins = quadtune_tune::analysis::assess::LoopModel::new(scenario);
     let margins = Axis::ALL.map(|a| margins.margins(&gains, a));
     let report = Report {
         margins: &margins,
@@ -145,7 +145,7 @@ fn trajectory_path(out: &Path, case: &str, several: bool) -> PathBuf {
 
 struct Report<'a> {
     /// Margins of the nominal loops at hover, by axis index.
-    margins: &'a [quadtune_tune::margins::Margins; 4],
+    margins: &'a [quadtune_tune::analysis::margins::Margins; 4],
     scenario: &'a Scenario,
     scenario_source: &'a str,
     gains_source: &'a str,
@@ -207,7 +207,8 @@ impl Report<'_> {
                 continue;
             }
             total += step.unwrap_or(0.0) + regulation.unwrap_or(0.0);
-            let margins = quadtune_tune::assess::margins_json(&self.margins[axis.index()]);
+            let margins =
+                quadtune_tune::analysis::assess::margins_json(&self.margins[axis.index()]);
             axes.insert(
                 axis.name().into(),
                 json!({ "cost": step, "regulation_cost": regulation, "margins": margins }),

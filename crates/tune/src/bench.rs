@@ -13,8 +13,8 @@ use quadtune_sim::{
 use rayon::ThreadPoolBuilder;
 use serde::Serialize;
 
-use crate::cost::CostWeights;
 use crate::evaluate::{CaseObserver, Job, LANES, evaluate_jobs};
+use crate::metrics::cost::CostWeights;
 
 /// Single-rollout timings of one case, all in one run so they compare.
 #[derive(Debug, Clone, Serialize)]
@@ -278,4 +278,68 @@ pub fn instruction_set() -> &'static str {
         }
     }
     std::env::consts::ARCH
+}
+
+/// The whole default tuning run.
+#[derive(Debug, Clone, Serialize)]
+pub struct OptimizeBench {
+    /// Its rollout budget.
+    pub budget: usize,
+    /// Rollouts it flew.
+    pub rollouts: usize,
+    /// Wall seconds.
+    pub seconds: f64,
+    /// Rollouts per second.
+    pub rollouts_per_s: f64,
+    /// The sum of the tuned axes' costs (penalties left out).
+    pub cost: f64,
+}
+
+/// Times `optimize --axis all` with every default on `scenario`.
+pub fn optimize(
+    scenario: &Scenario,
+    source: &str,
+    settings: crate::objective::TuningSettings,
+) -> crate::Result<OptimizeBench> {
+    let request = crate::request::TuningRequest::defaults(
+        std::sync::Arc::new(scenario.clone()),
+        source,
+        settings,
+    );
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let silent = std::sync::Arc::new(crate::search::Silent);
+    let (outcome, took) = timed(|| crate::tuning::run(&request, silent, stop));
+    let outcome = outcome?;
+    let rollouts: usize = outcome.tunings.iter().map(|t| t.rollouts).sum();
+    let seconds = took.as_secs_f64();
+    Ok(OptimizeBench {
+        budget: outcome.budget,
+        rollouts,
+        seconds,
+        rollouts_per_s: rollouts as f64 / seconds,
+        cost: outcome.scores.iter().map(|s| s.cost).sum(),
+    })
+}
+
+/// Every figure of `quadtune bench` (`quadtune.bench/1`).
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// `quadtune.bench/1`.
+    pub schema: &'static str,
+    /// The scenario's name.
+    pub scenario: String,
+    /// What the batch code was compiled for ([`instruction_set`]).
+    pub instruction_set: &'static str,
+    /// Threads of the parallel figures.
+    pub threads: usize,
+    /// One rollout.
+    pub rollout: RolloutBench,
+    /// Batches on one thread and on all.
+    pub parallel: Vec<ParallelBench>,
+    /// One candidate on every case and draw.
+    pub candidate: CandidateBench,
+    /// Peak memory (None where /proc cannot tell).
+    pub memory: Option<MemoryBench>,
+    /// The whole default run (None when skipped).
+    pub optimize: Option<OptimizeBench>,
 }

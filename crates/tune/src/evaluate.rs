@@ -11,7 +11,7 @@ use quadtune_sim::{
 };
 use rayon::prelude::*;
 
-use crate::cost::{CostWeights, regulation_cost, step_cost};
+use crate::metrics::cost::{CostWeights, regulation_cost, step_cost};
 use crate::metrics::{Metric, RegulationMetrics, StepAccumulator, StepMetrics, StepSpec};
 
 /// What an axis outcome measures.

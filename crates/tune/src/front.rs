@@ -12,10 +12,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use quadtune_sim::{Axis, Gains, PidGains};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use std::collections::BTreeMap;
 
-use crate::optimize::Progress;
-use crate::session::{self, AxisScore, TuningRequest, score_axis};
+use crate::error::Result;
+use crate::objective::TuningSettings;
+use crate::request::TuningRequest;
+use crate::search::Progress;
+use crate::suite::AxisScore;
 
 /// The front-file schema this version reads and writes.
 pub const FRONT_SCHEMA: &str = "quadtune.front/1";
@@ -122,15 +125,29 @@ fn limited(template: &TuningRequest, axis: Axis, limit: f64) -> TuningRequest {
     r
 }
 
+/// Each point's budget: `asked`, else the template's budget for one axis
+/// (the scenario's budget shared over the axes it measures); set in the
+/// template's plan, and returned.
+pub fn budget_per_point(template: &mut TuningRequest, asked: Option<usize>) -> usize {
+    let measured = crate::suite::measured_axes(&template.scenario).len().max(1);
+    let per_point = asked.unwrap_or_else(|| {
+        let mut one = template.clone();
+        one.axes.truncate(1);
+        template
+            .settings
+            .budget
+            .map_or_else(|| one.budget(), |b| b / measured)
+    });
+    template.plan.budget = Some(per_point);
+    per_point
+}
+
 /// Scores the paper gains (the scenario's) on `axis` as the front states them.
 pub fn paper_score(template: &TuningRequest, axis: Axis) -> FrontScore {
     let request = limited(template, axis, template.settings.max_ms.unwrap_or(2.0));
     let paper = request.scenario.gains;
     let suite = request.suite();
-    FrontScore::of(
-        &score_axis(&request, &suite, axis, &paper),
-        *paper.axis(axis),
-    )
+    FrontScore::of(&suite.score_axis(axis, &paper), *paper.axis(axis))
 }
 
 /// Re-scores `gains` on `axis` under `ms_limit`: what `report --check`
@@ -139,7 +156,7 @@ pub fn rescore(template: &TuningRequest, axis: Axis, ms_limit: f64, gains: PidGa
     let request = limited(template, axis, ms_limit);
     let all = with_axis(&request.scenario.gains, axis, gains);
     let suite = request.suite();
-    FrontScore::of(&score_axis(&request, &suite, axis, &all), gains)
+    FrontScore::of(&suite.score_axis(axis, &all), gains)
 }
 
 /// Tunes each of `axes` alone (the other loops at the paper gains) under each
@@ -152,7 +169,7 @@ pub fn front(
     progress: Arc<dyn Progress>,
     stop: Arc<AtomicBool>,
     done: &dyn Fn(&FrontPoint),
-) -> Result<Front, argmin::core::Error> {
+) -> Result<Front> {
     let mut paper = Vec::new();
     let mut points = Vec::new();
     let mut interrupted = false;
@@ -169,7 +186,7 @@ pub fn front(
             };
             let mut request = limited(template, axis, ms_limit);
             request.seed_gains = request.scenario.gains;
-            let outcome = session::run(&request, progress.clone(), stop.clone())?;
+            let outcome = crate::tuning::run(&request, progress.clone(), stop.clone())?;
             interrupted |= outcome.interrupted;
             let score = outcome
                 .scores
@@ -194,56 +211,81 @@ pub fn front(
     })
 }
 
+/// A front file (`quadtune.front/1`), whole.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrontFile {
+    /// Must be [`FRONT_SCHEMA`].
+    pub schema: String,
+    /// How the front was found.
+    pub provenance: FrontProvenance,
+    /// The paper gains' figures per axis.
+    pub paper: BTreeMap<Axis, FrontScore>,
+    /// The points, axis-major.
+    pub points: Vec<FrontPoint>,
+}
+
+/// How a front was found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrontProvenance {
+    /// `quadtune VERSION`.
+    pub tool: String,
+    /// The search's name.
+    pub method: String,
+    /// Seed of its random numbers.
+    pub seed: u64,
+    /// Where the scenario came from.
+    pub scenario: String,
+    /// The scenario's `name`.
+    pub scenario_name: String,
+    /// Rollouts each point's search was allowed.
+    pub budget_per_point: usize,
+    /// Stopped early on request.
+    pub interrupted: bool,
+    /// The objective's settings (each point's Ms limit its own).
+    pub settings: TuningSettings,
+}
+
+impl FrontFile {
+    /// Parses a front file; `origin` names it in errors.
+    pub fn from_json(text: &str, origin: &std::path::Path) -> Result<FrontFile> {
+        let file: FrontFile = quadtune_sim::error::parse_json(text, origin, FRONT_SCHEMA)?;
+        Ok(file)
+    }
+
+    /// The file as it is written: pretty JSON and a newline.
+    pub fn to_text(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a front file serialises") + "\n"
+    }
+}
+
 impl Front {
     /// The front file: schema, provenance, the paper gains' figures per axis
     /// and the points.
-    pub fn to_json(&self, template: &TuningRequest, budget_per_point: usize) -> Value {
-        let paper: serde_json::Map<String, Value> = self
-            .paper
-            .iter()
-            .map(|(a, s)| (a.name().to_string(), json!(s)))
-            .collect();
-        json!({
-            "schema": FRONT_SCHEMA,
-            "provenance": {
-                "tool": concat!("quadtune ", env!("CARGO_PKG_VERSION")),
-                "method": template.method.name(),
-                "seed": template.seed,
-                "scenario": template.scenario_source,
-                "scenario_name": template.scenario.name,
-                "budget_per_point": budget_per_point,
-                "interrupted": self.interrupted,
-                "settings": template.settings,
+    pub fn to_file(&self, template: &TuningRequest, budget_per_point: usize) -> FrontFile {
+        FrontFile {
+            schema: FRONT_SCHEMA.into(),
+            provenance: FrontProvenance {
+                tool: concat!("quadtune ", env!("CARGO_PKG_VERSION")).into(),
+                method: template.plan.search.method().name().into(),
+                seed: template.plan.seed,
+                scenario: template.scenario_source.clone(),
+                scenario_name: template.scenario.name.clone(),
+                budget_per_point,
+                interrupted: self.interrupted,
+                settings: template.settings,
             },
-            "paper": paper,
-            "points": self.points,
-        })
+            paper: self.paper.iter().cloned().collect(),
+            points: self.points.clone(),
+        }
     }
 
-    /// Reads the paper figures and points of a front file.
-    pub fn from_json(doc: &Value) -> Result<Front, String> {
-        if doc.get("schema").and_then(Value::as_str) != Some(FRONT_SCHEMA) {
-            return Err(format!("schema: expected {FRONT_SCHEMA:?}"));
+    /// The paper figures and points of a front file.
+    pub fn of_file(file: &FrontFile) -> Front {
+        Front {
+            paper: file.paper.iter().map(|(a, s)| (*a, s.clone())).collect(),
+            points: file.points.clone(),
+            interrupted: file.provenance.interrupted,
         }
-        let points: Vec<FrontPoint> =
-            serde_json::from_value(doc.get("points").cloned().unwrap_or(Value::Null))
-                .map_err(|e| format!("points: {e}"))?;
-        let mut paper = Vec::new();
-        for axis in Axis::ALL {
-            if let Some(v) = doc.pointer(&format!("/paper/{axis}")) {
-                let s: FrontScore =
-                    serde_json::from_value(v.clone()).map_err(|e| format!("paper.{axis}: {e}"))?;
-                paper.push((axis, s));
-            }
-        }
-        Ok(Front {
-            paper,
-            points,
-            interrupted: doc
-                .pointer("/provenance/interrupted")
-                .and_then(Value::as_bool)
-                .unwrap_or(false),
-        })
     }
 
     /// The paper gains' figures on `axis`.

@@ -7,7 +7,7 @@
 //!
 //! ```
 //! use quadtune_sim::{Axis, paper_scenario};
-//! use quadtune_tune::cost::CostWeights;
+//! use quadtune_tune::metrics::cost::CostWeights;
 //! use quadtune_tune::evaluate::{axis_cost, draws, evaluate_suite};
 //!
 //! let scenario = paper_scenario();
@@ -17,17 +17,17 @@
 //! assert!((roll - 4.741).abs() < 5e-4); // spec 4b: the paper gains' roll cost, 4.741
 //! ```
 
-pub mod assess;
+pub mod analysis;
 pub mod bench;
-pub mod convex;
-pub mod cost;
+pub mod error;
 pub mod evaluate;
 pub mod front;
-pub mod gains;
-pub mod margins;
 pub mod metrics;
 pub mod objective;
-pub mod optimize;
-pub mod plots;
-pub mod report;
-pub mod session;
+pub mod output;
+pub mod request;
+pub mod search;
+pub mod suite;
+pub mod tuning;
+
+pub use error::{Error, Result};

@@ -19,9 +19,9 @@ use quadtune_sim::{Axis, Draw, Gains, PidGains, Scenario};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::assess::LoopModel;
-use crate::cost::CostWeights;
+use crate::analysis::assess::LoopModel;
 use crate::evaluate::{AxisOutcome, CaseOutcome, Job, Response, evaluate_jobs};
+use crate::metrics::cost::CostWeights;
 
 /// How the costs of an axis's rollouts (cases x draws) combine.
 #[derive(Debug, Clone, Copy, PartialEq)]

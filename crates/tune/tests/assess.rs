@@ -8,7 +8,7 @@ use quadtune_sim::scenario::ReferenceStep;
 use quadtune_sim::{
     Axis, Draw, Gains, PidGains, RolloutSpec, Trajectory, idx, paper_scenario, run,
 };
-use quadtune_tune::assess::LoopModel;
+use quadtune_tune::analysis::assess::LoopModel;
 
 type C = Complex<f64>;
 

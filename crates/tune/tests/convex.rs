@@ -8,8 +8,9 @@ use std::sync::atomic::AtomicBool;
 use nalgebra::Complex;
 use quadtune_sim::{Axis, paper_scenario};
 use quadtune_tune::objective::TuningSettings;
-use quadtune_tune::optimize::{Method, Silent};
-use quadtune_tune::session::{self, TuningRequest};
+use quadtune_tune::request::{ConvexSettings, Search, SearchPlan, TuningRequest};
+use quadtune_tune::search::Silent;
+use quadtune_tune::tuning;
 
 #[test]
 fn convex_gains_meet_their_limits_on_a_ten_times_finer_grid() {
@@ -22,15 +23,14 @@ fn convex_gains_meet_their_limits_on_a_ten_times_finer_grid() {
         seed_gains_source: "Table 2".into(),
         settings: TuningSettings::default(),
         fixed: Vec::new(),
-        method: Method::Convex,
-        seed: 7,
-        budget: Some(400),
-        convex_ms: 1.4,
-        convex_mt: 1.3,
-        convex_mks: None,
+        plan: SearchPlan {
+            search: Search::Convex(ConvexSettings::default()),
+            seed: 7,
+            budget: Some(400),
+        },
     };
     let outcome =
-        session::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
+        tuning::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
     for t in &outcome.tunings {
         let c = t.convex.as_ref().unwrap();
         assert!(c.solves >= 2 && c.ki > 0.0, "{:?}", c);

@@ -5,16 +5,16 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use quadtune_sim::{Axis, flight_scenario};
-use quadtune_tune::front::{self, Front, MsLimit};
+use quadtune_tune::front::{self, Front, FrontFile, MsLimit};
 use quadtune_tune::objective::TuningSettings;
-use quadtune_tune::optimize::Silent;
-use quadtune_tune::session::TuningRequest;
+use quadtune_tune::request::TuningRequest;
+use quadtune_tune::search::Silent;
 
 fn template(budget: usize) -> TuningRequest {
     let scenario = Arc::new(flight_scenario());
     let settings = TuningSettings::of(&scenario, "scenarios/flight.json".as_ref()).unwrap();
     let mut t = TuningRequest::defaults(scenario, "scenarios/flight.json", settings);
-    t.budget = Some(budget);
+    t.plan.budget = Some(budget);
     t
 }
 
@@ -47,8 +47,9 @@ fn a_short_front_holds_its_limits_and_reads_back_checked() {
         assert!(p.score.j_step + p.score.j_reg < paper.j_step + paper.j_reg);
     }
     // The file reads back as the same front, and its claims recompute.
-    let doc = f.to_json(&t, 1600);
-    let back = Front::from_json(&doc).unwrap();
+    let text = f.to_file(&t, 1600).to_text();
+    let file = FrontFile::from_json(&text, "front.json".as_ref()).unwrap();
+    let back = Front::of_file(&file);
     assert_eq!(back.points, f.points);
     assert_eq!(back.paper, f.paper);
     let failures = front::check("front.json", &back, &t, 1e-9);

@@ -9,7 +9,7 @@
 //!   dt/2 in time.
 
 use proptest::prelude::*;
-use quadtune_tune::cost::*;
+use quadtune_tune::metrics::cost::*;
 use quadtune_tune::metrics::*;
 
 const DT: f64 = 1e-4;

@@ -8,11 +8,11 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use argmin::core::{CostFunction, Error};
 use quadtune_sim::{Axis, Gains, paper_scenario};
-use quadtune_tune::convex::ConvexLimits;
-use quadtune_tune::gains::GainFile;
 use quadtune_tune::objective::TuningSettings;
-use quadtune_tune::optimize::{Method, SearchProblem, SearchSettings, Silent, minimise};
-use quadtune_tune::session::{self, TuningRequest};
+use quadtune_tune::output::gain_file::GainFile;
+use quadtune_tune::request::{SearchPlan, TuningRequest};
+use quadtune_tune::search::{Method, SearchProblem, SearchSettings, Silent, StageEnd, minimise};
+use quadtune_tune::tuning;
 
 /// Rosenbrock in log-space: x_i = log10 of a gain spanning 1e-2 .. 1e2, mapped
 /// from u in [0, 1]; minimum 0 at x = (1, 1, 1), i.e. u = 0.75.
@@ -48,7 +48,7 @@ impl SearchProblem for LogRosenbrock {
     }
 }
 
-fn search(method: Method, budget: usize, stop: bool) -> quadtune_tune::optimize::Found {
+fn search(method: Method, budget: usize, stop: bool) -> quadtune_tune::search::Found {
     let problem = LogRosenbrock {
         evaluations: Arc::new(AtomicUsize::new(0)),
     };
@@ -126,12 +126,14 @@ fn a_search_keeps_within_its_budget_and_stops_when_asked() {
 
 /// The Nelder-Mead runs in the order they were started: the polishes from
 /// the listed starts, then the restarts around the best.
-fn nelder_mead_runs(found: &quadtune_tune::optimize::Found) -> Vec<String> {
+fn nelder_mead_runs(found: &quadtune_tune::search::Found) -> Vec<String> {
     found
         .termination
         .iter()
-        .filter(|t| t.starts_with("nm "))
-        .map(|t| t.split(':').next().unwrap().to_string())
+        .filter_map(|t| match t {
+            StageEnd::Run { run, .. } if run.starts_with("nm ") => Some(run.clone()),
+            _ => None,
+        })
         .collect()
 }
 
@@ -168,12 +170,10 @@ fn roll_request(budget: usize) -> TuningRequest {
         seed_gains_source: "Table 2".into(),
         settings: TuningSettings::default(),
         fixed: Vec::new(),
-        method: Method::SwarmThenNelderMead,
-        seed: 7,
-        budget: Some(budget),
-        convex_ms: ConvexLimits::DEFAULT_MS,
-        convex_mt: ConvexLimits::DEFAULT_MT,
-        convex_mks: None,
+        plan: SearchPlan {
+            budget: Some(budget),
+            ..SearchPlan::default()
+        },
     }
 }
 
@@ -181,7 +181,7 @@ fn roll_request(budget: usize) -> TuningRequest {
 fn tuned_roll_beats_table_2_within_the_robustness_limit_on_every_draw() {
     let request = roll_request(4000);
     let outcome =
-        session::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
+        tuning::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
     let roll = outcome
         .scores
         .iter()
@@ -225,7 +225,7 @@ fn the_same_seed_gives_the_same_gain_file_on_one_thread_and_two() {
         pool.install(|| {
             let request = roll_request(300);
             let o =
-                session::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
+                tuning::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
             serde_json::to_string(&o.gain_file(&request)).unwrap()
         })
     };
@@ -236,7 +236,7 @@ fn the_same_seed_gives_the_same_gain_file_on_one_thread_and_two() {
 fn a_written_gain_file_reads_back_as_the_same_gains() {
     let request = roll_request(100);
     let outcome =
-        session::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
+        tuning::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
     let text = serde_json::to_string_pretty(&outcome.gain_file(&request)).unwrap();
     let read = GainFile::from_json(&text, Path::new("g.json")).unwrap();
     let expected: Gains = outcome.gains;

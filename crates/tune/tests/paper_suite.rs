@@ -3,8 +3,8 @@
 
 use quadtune_sim::scenario::ROBUST_SCENARIO_JSON;
 use quadtune_sim::{Axis, Scenario, paper_scenario};
-use quadtune_tune::cost::CostWeights;
 use quadtune_tune::evaluate::{CaseOutcome, Response, axis_cost, draws, evaluate_suite, mean_cost};
+use quadtune_tune::metrics::cost::CostWeights;
 
 fn all_cases(s: &Scenario) -> Vec<usize> {
     (0..s.cases.len()).collect()

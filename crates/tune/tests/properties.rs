@@ -9,10 +9,10 @@ use proptest::prelude::*;
 use quadtune_sim::{
     Axis, Draw, Gains, PAPER_SCENARIO_JSON, PidGains, RolloutStatus, Scenario, paper_scenario,
 };
-use quadtune_tune::cost::{CostWeights, step_cost};
 use quadtune_tune::evaluate::evaluate_case;
-use quadtune_tune::gains::GainFile;
+use quadtune_tune::metrics::cost::{CostWeights, step_cost};
 use quadtune_tune::metrics::{StepSpec, step_metrics};
+use quadtune_tune::output::gain_file::GainFile;
 
 const GAINS: &str = r#"{"schema": "quadtune.gains/1", "axes": {
   "roll": {"kp": 1.0, "ki": 0.01, "kd": 1.2}, "pitch": {"kp": 1.0, "ki": 0.01, "kd": 1.0},

@@ -1,8 +1,17 @@
-//! The searches: Nelder-Mead, particle swarm, and swarm-then-Nelder-Mead,
-//! all through argmin's `Executor` on an [`AxisObjective`]. A thin solver
-//! wrapper stops each search at its rollout budget or when asked to (Ctrl-C),
-//! and observers record the convergence log and report progress; nothing in
-//! here prints.
+//! The searches. [`minimise`] runs Nelder-Mead, particle swarms, or swarms
+//! then Nelder-Mead through argmin's `Executor` on an [`AxisObjective`]; a
+//! thin solver wrapper stops each run at its rollout budget or when asked to
+//! (Ctrl-C), and observers record the convergence log and report progress.
+//! The strategies built on it are one file each: [`swarm_nm`] (the default,
+//! `pso+nm`, and its swarm-count heuristic), [`block`] (the joint
+//! block-coordinate pass over the loops), [`convex_tuning`] (the
+//! frequency-domain design of [`convex`], then b and c). Every run ends
+//! with a typed [`StageEnd`]; nothing in here prints.
+
+pub mod block;
+pub mod convex;
+pub mod convex_tuning;
+pub mod swarm_nm;
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -109,6 +118,80 @@ impl SearchSettings {
     }
 }
 
+/// Why one run of a search (a swarm, a Nelder-Mead polish) stopped.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum StopReason {
+    /// The next iteration could have flown past the rollout budget.
+    Budget,
+    /// The solver's own test: Nelder-Mead's simplex collapsed.
+    Converged,
+    /// Stopped on request (Ctrl-C).
+    Interrupted,
+    /// Another reason argmin gave, in its words.
+    Other(String),
+}
+
+impl StopReason {
+    fn of(r: Option<&TerminationReason>) -> Self {
+        match r {
+            Some(TerminationReason::SolverExit(s)) if s == BUDGET_SPENT => StopReason::Budget,
+            Some(TerminationReason::SolverConverged) => StopReason::Converged,
+            Some(TerminationReason::Interrupt) => StopReason::Interrupted,
+            Some(TerminationReason::SolverExit(s)) => StopReason::Other(s.clone()),
+            Some(r) => StopReason::Other(r.text().to_string()),
+            None => StopReason::Other("not terminated".into()),
+        }
+    }
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StopReason::Budget => f.write_str(BUDGET_SPENT),
+            StopReason::Converged => f.write_str(TerminationReason::SolverConverged.text()),
+            StopReason::Interrupted => f.write_str(TerminationReason::Interrupt.text()),
+            StopReason::Other(s) => f.write_str(s),
+        }
+    }
+}
+
+/// What the budget wrapper tells argmin when the budget is spent.
+const BUDGET_SPENT: &str = "rollout budget spent";
+
+/// One line of an axis's search log: how each run ended, where a stage on
+/// another objective began, what the tuning decided. A gain file states
+/// each as one string (its `Display`).
+#[derive(Debug, Clone, PartialEq)]
+pub enum StageEnd {
+    /// Run `run` ("pso 3", "nm polish 1") stopped for `reason`.
+    Run {
+        /// Which run.
+        run: String,
+        /// Why it stopped.
+        reason: StopReason,
+    },
+    /// A stage on another objective began ("nm on all 8 draws from 12.5628").
+    Stage(String),
+    /// A decision or a design's end ("joint pass dropped: …", "convex: …").
+    Note(String),
+}
+
+impl std::fmt::Display for StageEnd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StageEnd::Run { run, reason } => write!(f, "{run}: {reason}"),
+            StageEnd::Stage(s) => write!(f, "{s}:"),
+            StageEnd::Note(s) => f.write_str(s),
+        }
+    }
+}
+
+impl Serialize for StageEnd {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
 /// Told after every iteration of a search.
 pub trait Progress: Send + Sync {
     /// `axis` has flown `rollouts` of its budget and its best objective is `best`.
@@ -136,21 +219,24 @@ pub struct AxisTuning {
     pub seed_objective: f64,
     /// Rollouts the search flew.
     pub rollouts: usize,
-    /// Why each stage stopped.
-    pub termination: Vec<String>,
+    /// How each stage and run ended.
+    pub termination: Vec<StageEnd>,
     /// Stopped by a request (Ctrl-C) before its budget.
     pub interrupted: bool,
     /// The search's stages in order, each on its own objective.
     pub convergence: Vec<Phase>,
+    /// Searched, or why not.
+    #[serde(skip_serializing_if = "TuningStatus::is_searched")]
+    pub status: TuningStatus,
     /// The convex design this search started from, if any.
-    pub convex: Option<crate::convex::ConvexReport>,
+    pub convex: Option<crate::search::convex::ConvexReport>,
 }
 
 /// One stage of an axis's search, on one objective: the best value so far
 /// against the rollouts flown (counted from the start of the whole search).
 /// Within a stage the best never rises; the next stage scores another
 /// objective (more draws, another aggregate) and starts a new line.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct Phase {
     /// What the stage minimised, e.g. "pso on the nominal draw".
     pub stage: String,
@@ -193,6 +279,22 @@ pub fn thin(log: &[(usize, f64)], max: usize) -> Vec<(usize, f64)> {
     (0..max).map(|k| kept[k * last / (max - 1)]).collect()
 }
 
+/// Whether an axis was searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TuningStatus {
+    /// The search ran (to its budget, its own end, or a stop).
+    Searched,
+    /// No start meets the convex design's limits: the seed gains are kept.
+    NoFeasibleStart,
+}
+
+impl TuningStatus {
+    fn is_searched(&self) -> bool {
+        *self == TuningStatus::Searched
+    }
+}
+
 /// Stops the inner solver at the rollout budget or on request.
 struct Budgeted<S> {
     inner: S,
@@ -227,7 +329,7 @@ impl<O, I: State, S: Solver<O, I>> Solver<O, I> for Budgeted<S> {
         }
         if self.rollouts.load(Ordering::Relaxed) + self.per_iteration > self.limit {
             return TerminationStatus::Terminated(TerminationReason::SolverExit(
-                "rollout budget spent".into(),
+                BUDGET_SPENT.into(),
             ));
         }
         self.inner.terminate(state)
@@ -278,6 +380,7 @@ pub fn tune_axis(
         termination: found.termination,
         interrupted: found.interrupted,
         convergence: vec![Phase::new(search.method.name(), &found.convergence)],
+        status: TuningStatus::Searched,
         convex: None,
     })
 }
@@ -327,8 +430,8 @@ pub struct Found {
     pub seed_objective: f64,
     /// Evaluations the search made (the start's not included).
     pub evaluations: usize,
-    /// Why each stage stopped.
-    pub termination: Vec<String>,
+    /// How each run ended.
+    pub termination: Vec<StageEnd>,
     /// Stopped on request.
     pub interrupted: bool,
     /// (evaluations, best) after each iteration, the start's first.
@@ -415,11 +518,10 @@ pub fn minimise<P: SearchProblem>(
             state.get_termination_reason(),
             Some(TerminationReason::Interrupt)
         );
-        termination.push(format!(
-            "pso {}: {}",
-            k + 1,
-            reason(state.get_termination_reason())
-        ));
+        termination.push(StageEnd::Run {
+            run: format!("pso {}", k + 1),
+            reason: StopReason::of(state.get_termination_reason()),
+        });
         problem = Some(result.problem.problem.expect("argmin returns the problem"));
     }
     swarm_bests.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -503,7 +605,10 @@ pub fn minimise<P: SearchProblem>(
             } else {
                 format!("nm polish {polishes}")
             };
-            termination.push(format!("{run}: {}", reason(state.get_termination_reason())));
+            termination.push(StageEnd::Run {
+                run,
+                reason: StopReason::of(state.get_termination_reason()),
+            });
             problem = Some(result.problem.problem.expect("argmin returns the problem"));
         }
     }
@@ -519,14 +624,6 @@ pub fn minimise<P: SearchProblem>(
         convergence,
     };
     Ok((found, objective))
-}
-
-fn reason(r: Option<&TerminationReason>) -> String {
-    match r {
-        Some(TerminationReason::SolverExit(s)) => s.clone(),
-        Some(r) => r.text().to_string(),
-        None => "not terminated".into(),
-    }
 }
 
 /// The seed point plus `particles - 1` uniform points of the box, with
@@ -570,6 +667,49 @@ fn initial_simplex(start: &[f64], step: f64) -> Vec<Vec<f64>> {
         simplex.push(v);
     }
     simplex
+}
+
+/// Folds a later stage's search, `stage`, into `t`: its gains, its
+/// terminations under the stage's name, its log as a phase of its own, its
+/// rollouts added.
+pub(crate) fn append(t: &mut AxisTuning, stage: String, p: AxisTuning) {
+    t.gains = p.gains;
+    t.objective = p.objective;
+    t.rollouts += p.rollouts;
+    t.interrupted |= p.interrupted;
+    t.termination.push(StageEnd::Stage(stage.clone()));
+    t.termination.extend(p.termination);
+    let offset = t
+        .convergence
+        .last()
+        .and_then(|phase| phase.best.last())
+        .map_or(0, |c| c.0);
+    t.convergence.extend(p.convergence.into_iter().map(|phase| {
+        Phase {
+            stage: stage.clone(),
+            best: phase
+                .best
+                .into_iter()
+                .map(|(r, c)| (r + offset, c))
+                .collect(),
+        }
+    }));
+}
+
+/// "1 draw", "8 draws".
+pub(crate) fn draws(n: usize) -> String {
+    if n == 1 {
+        "1 draw".into()
+    } else {
+        format!("{n} draws")
+    }
+}
+
+/// Names the first stage of each of `tunings`.
+pub(crate) fn name_first_stage(tunings: &mut [AxisTuning], stage: &str) {
+    for phase in tunings.iter_mut().filter_map(|t| t.convergence.first_mut()) {
+        phase.stage = stage.to_string();
+    }
 }
 
 /// Tunes several axes, each on its own objective, in parallel.

@@ -18,7 +18,7 @@ use nalgebra::Complex;
 use quadtune_sim::PidGains;
 
 /// The limits a design must meet.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ConvexLimits {
     /// max |S| ([`Self::DEFAULT_MS`] unless asked).
     pub ms: f64,
@@ -72,7 +72,7 @@ pub struct ConvexDesign {
 
 /// What a gain file records of a convex design (no wall time: files are
 /// reproducible byte for byte).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ConvexReport {
     /// The limits designed for.
     pub limits: ConvexLimits,
@@ -404,7 +404,7 @@ fn t_circle(mt: f64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::margins::{FrequencyGrid, margins};
+    use crate::analysis::margins::{FrequencyGrid, margins};
 
     fn first_order(w: f64) -> Complex<f64> {
         1.0 / Complex::new(1.0, w)

@@ -13,7 +13,9 @@ use quadtune_sim::linearise::{ClosedLoopState, eigenvalues};
 use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, Vehicle, idx};
 use serde_json::{Value, json};
 
-use crate::margins::{FrequencyGrid, Margins, margins_on, pid_response, sensitivity_peak};
+use crate::analysis::margins::{
+    FrequencyGrid, Margins, margins_on, pid_response, sensitivity_peak,
+};
 
 /// Real parts above this [1/s] count as unstable (continuous time).
 const CONTINUOUS_TOLERANCE: f64 = 1e-9;

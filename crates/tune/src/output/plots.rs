@@ -38,7 +38,7 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-type Result<T> = std::result::Result<T, String>;
+type Result<T> = crate::error::Result<T>;
 
 /// `points` (in time order) thinned for a picture of [`SIZE`] spanning `x`
 /// and `y`: per pixel column the lowest and the highest point, in their
@@ -222,8 +222,8 @@ fn tick(v: f64) -> String {
     }
 }
 
-fn err<E: std::fmt::Debug>(e: E) -> String {
-    format!("plotting failed: {e:?}")
+fn err<E: std::fmt::Debug>(e: E) -> crate::error::Error {
+    crate::error::Error::Plot(format!("{e:?}"))
 }
 
 /// The response of `axis` in each trajectory (label, trajectory), with the

@@ -1,0 +1,320 @@
+//! Gain files (spec sections 5-6, schema `quadtune.gains/1`): the four loops'
+//! gains that quadtune writes and other tools read, with what quadtune
+//! records beside them (provenance, score, assessment, convergence), all
+//! typed and written and read by serde. A reader checks `schema` and `axes`
+//! strictly; an information block that is absent, or not in quadtune's
+//! shape (another tool's file), reads as `None` rather than an error.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use quadtune_sim::error::{parse_json, read_text, validated};
+use quadtune_sim::{Axis, Error, Gains};
+use serde::{Deserialize, Deserializer, Serialize};
+use serde_json::Value;
+
+use crate::analysis::margins::Margins;
+use crate::objective::{Param, TuningSettings};
+use crate::search::Phase;
+use crate::search::convex::ConvexReport;
+
+/// The gain-file schema this version reads and writes.
+pub const GAINS_SCHEMA: &str = "quadtune.gains/1";
+
+/// A gain file, whole.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GainFile {
+    /// Must be [`GAINS_SCHEMA`].
+    pub schema: String,
+    /// All four loops; unknown fields refused.
+    pub axes: Gains,
+    /// The axes this file's producer tuned (the others keep their seed gains).
+    #[serde(default)]
+    pub tuned: Vec<Axis>,
+    /// How the gains were found.
+    #[serde(
+        default,
+        deserialize_with = "lenient",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub provenance: Option<Provenance>,
+    /// The gains scored beside the paper's, on the same cases and draws.
+    #[serde(
+        default,
+        deserialize_with = "lenient",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub score: Option<ScoreRecord>,
+    /// Stability and margins of the gains at hover.
+    #[serde(
+        default,
+        deserialize_with = "lenient",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub assessment: Option<AssessmentRecord>,
+    /// Each tuned axis's search, phase by phase.
+    #[serde(
+        default,
+        deserialize_with = "lenient",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub convergence: Option<BTreeMap<Axis, Vec<Phase>>>,
+}
+
+/// How the gains were found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// `quadtune VERSION`.
+    pub tool: String,
+    /// The search's name (`pso+nm`, `convex`, ...).
+    pub method: String,
+    /// Seed of its random numbers.
+    pub seed: u64,
+    /// Where the scenario came from (a path, or a built-in suite's name).
+    pub scenario: String,
+    /// The scenario's `name`.
+    pub scenario_name: String,
+    /// Where the seed gains came from.
+    pub seed_gains: String,
+    /// Rollouts the run was allowed.
+    pub budget: usize,
+    /// Rollouts it flew.
+    pub evaluations: usize,
+    /// Stopped early on request.
+    pub interrupted: bool,
+    /// The objective's settings.
+    pub settings: TuningSettings,
+    /// Parameters held fixed, by name.
+    #[serde(with = "fixed_map")]
+    pub fixed: Vec<(Param, f64)>,
+    /// Each tuned axis's search.
+    pub searches: BTreeMap<Axis, SearchRecord>,
+}
+
+/// One axis's search.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SearchRecord {
+    /// Rollouts it flew.
+    pub rollouts: usize,
+    /// How each stage and run ended, one line each.
+    pub termination: Vec<String>,
+    /// Stopped early on request.
+    pub interrupted: bool,
+    /// The convex design it started from, if any.
+    pub convex: Option<ConvexReport>,
+    /// Why it was not searched, if it was not (no feasible convex start).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub status: Option<String>,
+}
+
+/// The gains scored beside the paper's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScoreRecord {
+    /// Tuning draws per case.
+    pub draws: usize,
+    /// The sum over the axes of their cost (penalties left out).
+    pub cost: f64,
+    /// The same for the paper gains.
+    pub paper_cost: f64,
+    /// The sum of the axes' penalties.
+    pub penalty: f64,
+    /// The same for the paper gains.
+    pub paper_penalty: f64,
+    /// Every axis some case measures.
+    pub axes: BTreeMap<Axis, AxisScoreRecord>,
+}
+
+/// One axis's score, the paper gains' beside it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AxisScoreRecord {
+    /// Whether the file tuned this axis.
+    pub tuned: bool,
+    /// J_step + J_reg over the tuning draws, penalties left out (spec 4d).
+    pub cost: f64,
+    /// The paper gains' cost.
+    pub paper_cost: f64,
+    /// cost / paper_cost.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub ratio: f64,
+    /// J_step.
+    pub step_cost: f64,
+    /// The paper gains' J_step.
+    pub paper_step_cost: f64,
+    /// J_reg, if a case regulates the axis.
+    pub regulation_cost: Option<f64>,
+    /// The paper gains' J_reg.
+    pub paper_regulation_cost: Option<f64>,
+    /// Robustness and box penalties, beside the cost.
+    pub penalty: f64,
+    /// The paper gains' penalties.
+    pub paper_penalty: f64,
+    /// Ms, the worst over the tuning draws.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub ms: f64,
+    /// The paper gains' Ms.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub paper_ms: f64,
+    /// Phase margin [deg], the worst over the tuning draws.
+    pub phase_margin_deg: Option<f64>,
+    /// The paper gains' phase margin.
+    pub paper_phase_margin_deg: Option<f64>,
+    /// The step case: nominal cost, spread and metrics.
+    pub step: Option<ResponseRecord>,
+    /// The paper gains' step case.
+    pub paper_step: Option<ResponseRecord>,
+    /// The regulation case.
+    pub regulation: Option<ResponseRecord>,
+    /// The paper gains' regulation case.
+    pub paper_regulation: Option<ResponseRecord>,
+    /// The seed gains' cost, when they are not the paper's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed_cost: Option<f64>,
+    /// The seed gains' penalties, when they are not the paper's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed_penalty: Option<f64>,
+}
+
+/// One response of one axis: the nominal rollout's cost and metrics, and the
+/// spread of the cost over the suite's own draws (null without them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResponseRecord {
+    /// The nominal vehicle's cost.
+    pub nominal: f64,
+    /// The median over the suite's draws.
+    pub median: Option<f64>,
+    /// The worst over them.
+    pub worst: Option<f64>,
+    /// The nominal metrics, by their spec-6 keys (the step keys, or the
+    /// regulation keys), with `missing` reasons.
+    pub metrics: Value,
+}
+
+/// Stability and margins at hover.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AssessmentRecord {
+    /// Stable in continuous and in sampled time.
+    pub stable: bool,
+    /// The continuous-time closed loop's verdict.
+    pub continuous_stable: bool,
+    /// The sampled closed loop's verdict.
+    pub discrete_stable: bool,
+    /// Each loop's margins.
+    pub axes: BTreeMap<Axis, Margins>,
+}
+
+impl GainFile {
+    /// Reads, parses and validates a gain file.
+    pub fn from_file(path: &Path) -> Result<GainFile, Error> {
+        GainFile::from_json(&read_text(path)?, path)
+    }
+
+    /// Parses and validates gain-file JSON; `origin` names it in errors.
+    pub fn from_json(text: &str, origin: &Path) -> Result<GainFile, Error> {
+        let file: GainFile = parse_json(text, origin, GAINS_SCHEMA)?;
+        let mut problems = quadtune_sim::Problems::default();
+        file.axes.validate("axes", &mut problems);
+        validated(file, origin, problems)
+    }
+
+    /// The file as it is written: pretty JSON and a newline.
+    pub fn to_text(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a gain file serialises") + "\n"
+    }
+}
+
+/// An information block in quadtune's shape, or `None`.
+fn lenient<'de, D: Deserializer<'de>, T: serde::de::DeserializeOwned>(
+    d: D,
+) -> Result<Option<T>, D::Error> {
+    let v = Value::deserialize(d)?;
+    Ok(serde_json::from_value(v).ok())
+}
+
+/// A number, or NaN where the writer had no finite one (JSON's null).
+pub(crate) fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// Fixed parameters as a map from name to value, in the order given.
+mod fixed_map {
+    use serde::ser::SerializeMap;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    use crate::objective::Param;
+
+    pub fn serialize<S: Serializer>(v: &[(Param, f64)], s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(Some(v.len()))?;
+        for (p, x) in v {
+            m.serialize_entry(p.name(), x)?;
+        }
+        m.end()
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<(Param, f64)>, D::Error> {
+        let m = serde_json::Map::deserialize(d)?;
+        m.into_iter()
+            .map(|(k, v)| {
+                let p = Param::from_name(&k)
+                    .ok_or_else(|| serde::de::Error::custom(format!("unknown parameter {k:?}")))?;
+                let x = v
+                    .as_f64()
+                    .ok_or_else(|| serde::de::Error::custom(format!("{k}: not a number")))?;
+                Ok((p, x))
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PAPER: &str = r#"{
+      "schema": "quadtune.gains/1",
+      "axes": {
+        "roll":     {"kp": 1.0, "ki": 0.01, "kd": 1.2, "n": 100.0, "b": 1.0, "c": 1.0},
+        "pitch":    {"kp": 1.0, "ki": 0.01, "kd": 1.0, "n": 100.0, "b": 1.0, "c": 1.0},
+        "yaw":      {"kp": 0.8, "ki": 0.01, "kd": 1.1, "n": 100.0, "b": 1.0, "c": 1.0},
+        "altitude": {"kp": 3.0, "ki": 0.85, "kd": 3.0, "n": 100.0, "b": 1.0, "c": 1.0}
+      },
+      "tuned": ["roll"],
+      "provenance": {"tool": "quadtune 0.1.0", "method": "pso+nm"},
+      "score": {"cost": 0.42}
+    }"#;
+
+    #[test]
+    fn the_spec_example_reads_as_table_2() {
+        let f = GainFile::from_json(PAPER, Path::new("g.json")).unwrap();
+        assert_eq!(f.axes, Gains::PAPER);
+        assert_eq!(f.tuned, vec![Axis::Roll]);
+    }
+
+    #[test]
+    fn an_unknown_field_inside_an_axis_is_refused_with_its_path() {
+        let text = PAPER.replace(r#""kd": 1.2,"#, r#""kd": 1.2, "kf": 3,"#);
+        let err = GainFile::from_json(&text, Path::new("g.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("g.json: axes.roll.kf: unknown field `kf`"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn negative_gains_and_an_unknown_schema_are_refused() {
+        let text = PAPER.replace(r#""kp": 0.8"#, r#""kp": -0.8"#);
+        let err = GainFile::from_json(&text, Path::new("g.json"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(err, "g.json: axes.yaw.kp: must be >= 0, got -0.8");
+        let text = PAPER.replace("quadtune.gains/1", "quadtune.gains/2");
+        let err = GainFile::from_json(&text, Path::new("g.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("schema: expected \"quadtune.gains/1\""),
+            "{err}"
+        );
+    }
+}

@@ -1,0 +1,217 @@
+//! One `optimize` run from request to gain file: builds each tuned axis's
+//! objective (the cases that step or push it, on the tuning draws: the
+//! suite's Monte Carlo draws or the neighbourhood of spec 4d), runs the
+//! search on every axis in parallel, scores the joint gains, the paper
+//! gains (the scenario's `gains`) and the seed on the same cases and draws,
+//! assesses the result, and writes it all as a gain file (spec section 6)
+//! with provenance and the convergence log.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use std::collections::BTreeMap;
+
+use quadtune_sim::{Axis, Gains};
+
+use crate::analysis::assess::Assessment;
+use crate::error::{Error, Result};
+use crate::objective::AxisObjective;
+use crate::output::gain_file::{
+    AssessmentRecord, AxisScoreRecord, GAINS_SCHEMA, GainFile, Provenance, ScoreRecord,
+    SearchRecord,
+};
+use crate::request::{Search, TuningRequest};
+use crate::search::block::BlockCoordinate;
+use crate::search::convex_tuning::tune_convex;
+use crate::search::swarm_nm::{SwarmThenNelderMead, swarm_settings};
+use crate::search::{
+    AxisTuning, Progress, SearchSettings, TuningStatus, combined, draws, name_first_stage,
+    tune_axes,
+};
+use crate::suite::{AxisScore, ResponseScore};
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct TuningOutcome {
+    /// The joint gains: tuned axes replaced, the others the seed's.
+    pub gains: Gains,
+    /// Each tuned axis's search.
+    pub tunings: Vec<AxisTuning>,
+    /// The joint gains scored, for every axis some case measures.
+    pub scores: Vec<AxisScore>,
+    /// The paper gains (the scenario's `gains`) scored the same way.
+    pub paper_scores: Vec<AxisScore>,
+    /// The seed gains scored the same way, when they are not the paper's.
+    pub seed_scores: Option<Vec<AxisScore>>,
+    /// Stability and margins of the joint gains.
+    pub assessment: Assessment,
+    /// The run's budget.
+    pub budget: usize,
+    /// Draws each candidate flew per case.
+    pub tuning_draws: usize,
+    /// Stopped early on request.
+    pub interrupted: bool,
+}
+
+/// Runs the searches and scores the result. The request's problems are
+/// refused first, every one of them ([`Error::Invalid`]).
+pub fn run(
+    request: &TuningRequest,
+    progress: Arc<dyn Progress>,
+    stop: Arc<AtomicBool>,
+) -> Result<TuningOutcome> {
+    let problems = request.problems();
+    if !problems.is_empty() {
+        return Err(Error::Invalid(problems));
+    }
+    let suite = request.suite();
+    let budget = request.budget();
+    let n = request.axes.len().max(1);
+    let seed = request.plan.seed;
+    // Each loop alone first, then (with several loops or draws) a joint
+    // block-coordinate pass on a fifth of the budget.
+    let joint = n > 1 || suite.draws.len() > 1;
+    let first = if joint { budget * 8 / 10 } else { budget } / n;
+    let method = request.plan.search.method();
+    let mut tunings = match request.plan.search {
+        Search::Convex(_) | Search::ConvexThenNelderMead(_) => {
+            use rayon::prelude::*;
+            request
+                .axes
+                .par_iter()
+                .map(|&a| tune_convex(request, a, &suite, first, progress.clone(), stop.clone()))
+                .collect::<Result<Vec<_>>>()?
+        }
+        Search::SwarmThenNelderMead if suite.draws.len() > 1 => SwarmThenNelderMead::new(seed)
+            .tune(request, &suite, first, progress.clone(), stop.clone())?,
+        _ => {
+            let objectives: Vec<AxisObjective> = request
+                .axes
+                .iter()
+                .map(|&a| request.objective(a, &request.seed_gains, &suite))
+                .collect();
+            let searches: Vec<SearchSettings> = objectives
+                .iter()
+                .map(|o| swarm_settings(method, seed, first, o.rollouts_per_candidate(), None))
+                .collect();
+            let mut tunings = tune_axes(objectives, &searches, progress.clone(), stop.clone())?;
+            let stage = format!("{} on {}", method.name(), draws(suite.draws.len()));
+            name_first_stage(&mut tunings, &stage);
+            tunings
+        }
+    };
+    if joint && !tunings.iter().any(|t| t.interrupted) {
+        BlockCoordinate {
+            seed,
+            budget: budget / n - first,
+            hold_loops: matches!(request.plan.search, Search::Convex(_)),
+        }
+        .run(request, &suite, &mut tunings, progress, stop)?;
+    }
+    let gains = combined(&request.seed_gains, &tunings);
+    let paper = request.scenario.gains;
+    Ok(TuningOutcome {
+        scores: suite.score(&gains).0,
+        paper_scores: suite.score(&paper).0,
+        seed_scores: (request.seed_gains != paper).then(|| suite.score(&request.seed_gains).0),
+        assessment: suite.nominal.assess(&gains),
+        interrupted: tunings.iter().any(|t| t.interrupted),
+        gains,
+        tunings,
+        budget,
+        tuning_draws: suite.draws.len(),
+    })
+}
+
+impl TuningOutcome {
+    /// The gain file of spec section 6.
+    pub fn gain_file(&self, request: &TuningRequest) -> GainFile {
+        let mut score_axes = BTreeMap::new();
+        for (i, (t, p)) in self.scores.iter().zip(&self.paper_scores).enumerate() {
+            let seed = self.seed_scores.as_ref().map(|s| &s[i]);
+            score_axes.insert(
+                t.axis,
+                AxisScoreRecord {
+                    tuned: request.axes.contains(&t.axis),
+                    cost: t.cost,
+                    paper_cost: p.cost,
+                    ratio: t.cost / p.cost,
+                    step_cost: t.step_cost,
+                    paper_step_cost: p.step_cost,
+                    regulation_cost: t.regulation_cost,
+                    paper_regulation_cost: p.regulation_cost,
+                    penalty: t.penalty,
+                    paper_penalty: p.penalty,
+                    ms: t.ms,
+                    paper_ms: p.ms,
+                    phase_margin_deg: t.phase_margin_deg,
+                    paper_phase_margin_deg: p.phase_margin_deg,
+                    step: t.step.as_ref().map(ResponseScore::record),
+                    paper_step: p.step.as_ref().map(ResponseScore::record),
+                    regulation: t.regulation.as_ref().map(ResponseScore::record),
+                    paper_regulation: p.regulation.as_ref().map(ResponseScore::record),
+                    seed_cost: seed.map(|s| s.cost),
+                    seed_penalty: seed.map(|s| s.penalty),
+                },
+            );
+        }
+        let searches = self
+            .tunings
+            .iter()
+            .map(|t| {
+                let record = SearchRecord {
+                    rollouts: t.rollouts,
+                    termination: t.termination.iter().map(ToString::to_string).collect(),
+                    interrupted: t.interrupted,
+                    convex: t.convex.clone(),
+                    status: (t.status != TuningStatus::Searched)
+                        .then(|| "no feasible start for the convex design".to_string()),
+                };
+                (t.axis, record)
+            })
+            .collect();
+        let sum = |scores: &[AxisScore], f: fn(&AxisScore) -> f64| scores.iter().map(f).sum();
+        GainFile {
+            schema: GAINS_SCHEMA.into(),
+            axes: self.gains,
+            tuned: request.axes.clone(),
+            provenance: Some(Provenance {
+                tool: concat!("quadtune ", env!("CARGO_PKG_VERSION")).into(),
+                method: request.plan.search.method().name().into(),
+                seed: request.plan.seed,
+                scenario: request.scenario_source.clone(),
+                scenario_name: request.scenario.name.clone(),
+                seed_gains: request.seed_gains_source.clone(),
+                budget: self.budget,
+                evaluations: self.tunings.iter().map(|t| t.rollouts).sum(),
+                interrupted: self.interrupted,
+                settings: request.settings,
+                fixed: request.fixed.clone(),
+                searches,
+            }),
+            score: Some(ScoreRecord {
+                draws: self.tuning_draws,
+                cost: sum(&self.scores, |s| s.cost),
+                paper_cost: sum(&self.paper_scores, |s| s.cost),
+                penalty: sum(&self.scores, |s| s.penalty),
+                paper_penalty: sum(&self.paper_scores, |s| s.penalty),
+                axes: score_axes,
+            }),
+            assessment: Some(AssessmentRecord {
+                stable: self.assessment.is_stable(),
+                continuous_stable: self.assessment.stable,
+                discrete_stable: self.assessment.discrete_stable,
+                axes: Axis::ALL
+                    .into_iter()
+                    .map(|a| (a, self.assessment.margins[a.index()]))
+                    .collect(),
+            }),
+            convergence: Some(
+                self.tunings
+                    .iter()
+                    .map(|t| (t.axis, t.convergence.clone()))
+                    .collect(),
+            ),
+        }
+    }
+}

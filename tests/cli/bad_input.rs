@@ -1,0 +1,128 @@
+//! Bad input across commands: exit 2 naming the file, field or flag.
+
+use crate::common::{PAPER_GAINS, quadtune_sim_paper};
+use crate::util::TestCommand;
+
+#[test]
+fn every_kind_of_bad_input_exits_2_with_its_file_field_and_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let paper = quadtune_sim_paper();
+    let write = |name: &str, text: &str| std::fs::write(d.join(name), text).unwrap();
+    write("empty.json", "");
+    write(
+        "huge.json",
+        &paper.replacen("\"mass_kg\": 1.34", "\"mass_kg\": 1e999", 1),
+    );
+    write("notjson.json", "mass = 1.34\n");
+    write(
+        "tuning.json",
+        &paper.replacen(
+            "\"cases\": [",
+            "\"tuning\": {\"max_ms\": 0.5, \"budget\": 0}, \"cases\": [",
+            1,
+        ),
+    );
+    write(
+        "tuning-field.json",
+        &paper.replacen(
+            "\"cases\": [",
+            "\"tuning\": {\"max_mss\": 2}, \"cases\": [",
+            1,
+        ),
+    );
+    write(
+        "noaxis.json",
+        r#"{"schema": "quadtune.gains/1", "axes": {"roll": {"kp": 1, "ki": 0, "kd": 1}}}"#,
+    );
+    write("gains-as-scenario.json", PAPER_GAINS);
+    std::fs::create_dir(d.join("adir.json")).unwrap();
+    let cases: [(&[&str], &[&str]); 9] = [
+        (
+            &["simulate", "--scenario", "empty.json"],
+            &["empty.json", "EOF while parsing", "line 1"],
+        ),
+        (
+            &["simulate", "--scenario", "huge.json"],
+            &["huge.json", "number out of range"],
+        ),
+        (
+            &["simulate", "--scenario", "notjson.json"],
+            &["notjson.json", "line 1, column 1"],
+        ),
+        (
+            &["optimize", "--axis", "roll", "--scenario", "tuning.json"],
+            &[
+                "tuning.json: tuning.max_ms: must be > 1",
+                "tuning.json: tuning.budget: must be at least 1",
+            ],
+        ),
+        (
+            &[
+                "optimize",
+                "--axis",
+                "roll",
+                "--scenario",
+                "tuning-field.json",
+            ],
+            &["tuning-field.json: tuning.max_mss", "unknown field"],
+        ),
+        (
+            &["simulate", "--gains", "noaxis.json"],
+            &["noaxis.json: axes: missing field `pitch`"],
+        ),
+        (
+            &["simulate", "--scenario", "gains-as-scenario.json"],
+            &[
+                "gains-as-scenario.json: schema: expected \"quadtune.scenario/1\", got \"quadtune.gains/1\"",
+            ],
+        ),
+        (
+            &["simulate", "--scenario", "adir.json"],
+            &["adir.json: cannot read"],
+        ),
+        (
+            &["report", "--dir", "nowhere"],
+            &["nowhere: cannot read the directory"],
+        ),
+    ];
+    for (args, expected) in cases {
+        TestCommand::new(args)
+            .current_dir(d)
+            .run()
+            .assert_bad_input(expected);
+    }
+}
+
+#[test]
+fn a_bad_neighbourhood_or_ms_list_is_refused_with_the_flag() {
+    for (flag, value, says) in [
+        (
+            "--neighbourhood",
+            "0.05",
+            "--neighbourhood: expected FRACTION:DRAWS",
+        ),
+        (
+            "--neighbourhood",
+            "0.9:8",
+            "neighbourhood.fraction: must be in [0.000001, 0.5]",
+        ),
+        (
+            "--neighbourhood",
+            "0.05:0",
+            "neighbourhood.draws: must be in [1, 10000]",
+        ),
+    ] {
+        let ran = TestCommand::new(&["optimize", "--axis", "roll", flag, value]).run();
+        assert_eq!(ran.status, 2, "{flag} {value}");
+        assert!(ran.stderr.contains(says), "{flag} {value}: {}", ran.stderr);
+    }
+    let ran = TestCommand::new(&["front", "--axis", "roll", "--ms", "1.4,0.9"]).run();
+    assert_eq!(ran.status, 2);
+    assert!(
+        ran.stderr
+            .contains("--ms: expected a number > 1 or paper, got \"0.9\""),
+        "{}",
+        ran.stderr
+    );
+}
