@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use quadtune_sim::scenario::ROBUST_SCENARIO_JSON;
+use quadtune_sim::ROBUST_SCENARIO_JSON;
 use quadtune_sim::{Draw, Fast, RolloutSpec, Scenario, Straightforward, paper_scenario};
 use quadtune_tune::bench;
 use quadtune_tune::evaluate::{LANES, evaluate_jobs};

@@ -8,8 +8,8 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use quadtune_sim::Axis;
+use quadtune_tune::analysis::assess::margins_table;
 use quadtune_tune::analysis::assess::{Assessment, LoopModel, Mode, state_name};
-use quadtune_tune::analysis::margins::Margins;
 
 use crate::inputs;
 
@@ -130,34 +130,4 @@ fn mode(m: &Mode) -> String {
         m.time_constant_s,
         m.damping_ratio
     )
-}
-
-/// The margins table of the given axes, as `simulate` and `assess` print it.
-pub fn margins_table(margins: &[Margins; 4], axes: &[Axis]) -> String {
-    let opt = |v: Option<f64>, prec: usize| match v {
-        Some(x) => format!("{x:>9.prec$}"),
-        None => format!("{:>9}", "-"),
-    };
-    let mut s = format!(
-        "{:<9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
-        "axis", "PM_deg", "wc_rad/s", "DM_s", "GM_up", "@rad/s", "GM_low", "@rad/s", "Ms", "Mt"
-    );
-    for &axis in axes {
-        let m = &margins[axis.index()];
-        let _ = writeln!(
-            s,
-            "{:<9} {} {} {} {} {} {} {} {:>9.3} {:>9.3}",
-            axis.name(),
-            opt(m.phase_margin_deg, 2),
-            opt(m.crossover_rad_s, 3),
-            opt(m.delay_margin_s, 4),
-            opt(m.gain_margin_upper, 3),
-            opt(m.gain_margin_upper_freq_rad_s, 3),
-            opt(m.gain_margin_lower, 5),
-            opt(m.gain_margin_lower_freq_rad_s, 4),
-            m.ms,
-            m.mt
-        );
-    }
-    s
 }

@@ -40,7 +40,7 @@ pub struct Args {
     #[arg(long, default_value = "pso+nm", value_parser = ["nm", "pso", "pso+nm"])]
     method: String,
     /// Seed of the searches' random numbers.
-    #[arg(long, default_value_t = 7)]
+    #[arg(long, default_value_t = quadtune_tune::request::DEFAULT_SEED)]
     seed: u64,
     /// Rollouts of each point's search (default: the scenario's budget per
     /// axis, else 8000 per draw).

@@ -41,7 +41,7 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     scenario: Option<PathBuf>,
     /// Seed of the search's random numbers.
-    #[arg(long, default_value_t = 7)]
+    #[arg(long, default_value_t = quadtune_tune::request::DEFAULT_SEED)]
     seed: u64,
     /// Rollouts for the whole run (default: the scenario's, else 8000 per axis and draw).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]

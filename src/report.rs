@@ -142,9 +142,7 @@ fn result_files(dir: &Path) -> Result<Vec<ResultFile>> {
     for path in paths {
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("{}: cannot read", path.display()))?;
-        let doc: serde_json::Value =
-            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-        match doc.get("schema").and_then(serde_json::Value::as_str) {
+        match quadtune_tune::output::schema_of(&text).as_deref() {
             Some(GAINS_SCHEMA) => files.push(ResultFile::Gains(Box::new(load(&path)?))),
             Some(FRONT_SCHEMA) => {
                 let front = FrontFile::from_json(&text, &path)?;

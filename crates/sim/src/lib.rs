@@ -15,38 +15,55 @@
 //! assert!((last.state[quadtune_sim::idx::PHI] - 0.2).abs() < 0.01); // roll-step reached 0.2 rad
 //! ```
 
-pub mod axis;
-pub mod controller;
-pub mod dynamics;
-pub mod error;
-pub mod integrator;
-pub mod lanes;
-pub mod linearise;
-pub mod mixer;
-pub mod motors;
-pub mod pid;
-pub mod rollout;
-pub mod scenario;
-pub mod trig;
-pub mod validate;
-pub mod vehicle;
+#![deny(missing_docs)]
+
+mod axis;
+mod controller;
+mod dynamics;
+mod error;
+mod integrator;
+mod lanes;
+mod linearise;
+mod mixer;
+mod motors;
+mod pid;
+mod rollout;
+mod scenario;
+mod trig;
+mod validate;
+mod vehicle;
 
 pub use axis::Axis;
 pub use controller::{ControlOutput, ControllerSettings, FlightController, Gains};
 pub use dynamics::{
     External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx, rotation_matrix,
 };
-pub use error::Error;
-pub use linearise::{AxisPlant, CLOSED_LOOP_LEN, ClosedLoopState, HoverModel};
+pub use error::{Error, parse_json, read_text, validated};
+pub use lanes::{Lanes, Mask};
+pub use linearise::{
+    AxisPlant, CLOSED_LOOP_LEN, ClosedLoopState, HoverModel, UNCONTROLLED, eigenvalues,
+};
 pub use mixer::{Mixer, MixerOutput};
-pub use pid::{Pid, PidGains};
+pub use motors::{Rotors, motor_rate};
+pub use pid::{Pid, PidGains, PidOutput};
 pub use rollout::{
-    Divergence, Fast, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample, Stepper,
-    Straightforward, Trajectory, TrajectoryRow, run, run_batch, run_batch_portable, run_batch_with,
+    DIVERGED_DISTANCE_M, Divergence, Fast, Observer, RolloutReport, RolloutSpec, RolloutStatus,
+    Sample, Stepper, Straightforward, Trajectory, TrajectoryRow, run, run_batch, run_batch_with,
 };
 pub use scenario::{
-    Case, Draw, FLIGHT_SCENARIO_JSON, MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON,
-    Regulation, SCENARIO_SCHEMA, Scenario, SimSettings, flight_scenario, paper_scenario,
+    Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, FLIGHT_SCENARIO_JSON,
+    MAX_CONTROL_HZ, MAX_DURATION_S, MAX_SAMPLES, MonteCarlo, PAPER_SCENARIO_JSON,
+    ROBUST_SCENARIO_JSON, ReferenceStep, Regulation, SCENARIO_SCHEMA, Scenario, SensorNoise,
+    SimSettings, Source, Uncertainty, flight_scenario, mix_seed, paper_scenario,
 };
 pub use validate::{Problem, Problems};
 pub use vehicle::{GyroModel, Vehicle};
+
+/// Hooks for tests and benchmarks that hold the fast code to the reference:
+/// not part of the API.
+#[doc(hidden)]
+pub mod testing {
+    pub use crate::integrator::rk4_step;
+    pub use crate::rollout::run_batch_portable;
+    pub use crate::trig::sin_cos;
+}

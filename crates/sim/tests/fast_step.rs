@@ -6,7 +6,8 @@
 
 use std::path::Path;
 
-use quadtune_sim::scenario::ROBUST_SCENARIO_JSON;
+use quadtune_sim::ROBUST_SCENARIO_JSON;
+use quadtune_sim::testing::run_batch_portable;
 use quadtune_sim::*;
 
 fn robust_scenario() -> Scenario {

@@ -4,8 +4,8 @@
 
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
-use quadtune_sim::scenario::{ReferenceStep, SensorNoise};
 use quadtune_sim::*;
+use quadtune_sim::{ReferenceStep, SensorNoise};
 
 fn paper_case(name: &str) -> (Scenario, usize) {
     let s = paper_scenario();
@@ -229,7 +229,7 @@ fn the_same_noise_seed_gives_the_same_rollout_and_another_seed_another() {
 
 #[test]
 fn a_force_pulse_on_a_hovering_vehicle_is_ballistic_in_x() {
-    use quadtune_sim::scenario::{Disturbance, DisturbanceAxis, DisturbanceKind};
+    use quadtune_sim::{Disturbance, DisturbanceAxis, DisturbanceKind};
     let mut s = hover_scenario(Vehicle::PAPER, 3.0);
     s.cases[0].disturbances = vec![Disturbance {
         kind: DisturbanceKind::Force,
@@ -262,9 +262,9 @@ fn gains_that_flip_the_vehicle_are_a_diverged_outcome_not_an_error() {
         kd: 0.0,
         ..s.gains.roll
     };
-    s.cases[i].disturbances = vec![quadtune_sim::scenario::Disturbance {
-        kind: quadtune_sim::scenario::DisturbanceKind::Torque,
-        axis: quadtune_sim::scenario::DisturbanceAxis::Roll,
+    s.cases[i].disturbances = vec![quadtune_sim::Disturbance {
+        kind: quadtune_sim::DisturbanceKind::Torque,
+        axis: quadtune_sim::DisturbanceAxis::Roll,
         start_s: 1.0,
         duration_s: None,
         magnitude: 0.5,

@@ -248,7 +248,7 @@ pub struct FrontProvenance {
 impl FrontFile {
     /// Parses a front file; `origin` names it in errors.
     pub fn from_json(text: &str, origin: &std::path::Path) -> Result<FrontFile> {
-        let file: FrontFile = quadtune_sim::error::parse_json(text, origin, FRONT_SCHEMA)?;
+        let file: FrontFile = quadtune_sim::parse_json(text, origin, FRONT_SCHEMA)?;
         Ok(file)
     }
 

@@ -17,6 +17,8 @@
 //! assert!((roll - 4.741).abs() < 5e-4); // spec 4b: the paper gains' roll cost, 4.741
 //! ```
 
+#![deny(missing_docs)]
+
 pub mod analysis;
 pub mod bench;
 pub mod error;

@@ -218,7 +218,7 @@ impl TuningSettings {
             })?,
         };
         let problems = settings.problems();
-        quadtune_sim::error::validated(settings, origin, problems)
+        quadtune_sim::validated(settings, origin, problems)
     }
 
     /// Every problem of these settings, with paths below `tuning`.

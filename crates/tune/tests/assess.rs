@@ -4,7 +4,7 @@
 //! the sampled verdict against the nonlinear simulation.
 
 use nalgebra::Complex;
-use quadtune_sim::scenario::ReferenceStep;
+use quadtune_sim::ReferenceStep;
 use quadtune_sim::{
     Axis, Draw, Gains, PidGains, RolloutSpec, Trajectory, idx, paper_scenario, run,
 };

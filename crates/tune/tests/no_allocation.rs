@@ -31,9 +31,9 @@ fn a_scored_rollout_allocates_nothing() {
     scenario.cases[0].noise.roll_rad = 0.001;
     scenario.cases[0]
         .disturbances
-        .push(quadtune_sim::scenario::Disturbance {
-            kind: quadtune_sim::scenario::DisturbanceKind::Torque,
-            axis: quadtune_sim::scenario::DisturbanceAxis::Roll,
+        .push(quadtune_sim::Disturbance {
+            kind: quadtune_sim::DisturbanceKind::Torque,
+            axis: quadtune_sim::DisturbanceAxis::Roll,
             start_s: 5.0,
             duration_s: Some(0.5),
             magnitude: 0.1,

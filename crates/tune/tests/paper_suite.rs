@@ -1,7 +1,7 @@
 //! The paper suite scored end to end: the paper gains' default costs of spec
 //! 4b, and the robust suite's independence of the thread count.
 
-use quadtune_sim::scenario::ROBUST_SCENARIO_JSON;
+use quadtune_sim::ROBUST_SCENARIO_JSON;
 use quadtune_sim::{Axis, Scenario, paper_scenario};
 use quadtune_tune::evaluate::{CaseOutcome, Response, axis_cost, draws, evaluate_suite, mean_cost};
 use quadtune_tune::metrics::cost::CostWeights;

@@ -9,8 +9,8 @@
 //! so the verdict is about the loops alone.
 
 use nalgebra::{Complex, DMatrix};
-use quadtune_sim::linearise::{ClosedLoopState, eigenvalues};
 use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, Vehicle, idx};
+use quadtune_sim::{ClosedLoopState, eigenvalues};
 use serde_json::{Value, json};
 
 use crate::analysis::margins::{
@@ -145,6 +145,38 @@ pub fn margins_json(m: &Margins) -> Value {
         "mt": m.mt,
         "mt_freq_rad_s": m.mt_freq_rad_s,
     })
+}
+
+/// The margins table of the given axes, as `simulate` and `assess` print it.
+pub fn margins_table(margins: &[Margins; 4], axes: &[Axis]) -> String {
+    let opt = |v: Option<f64>, prec: usize| match v {
+        Some(x) => format!("{x:>9.prec$}"),
+        None => format!("{:>9}", "-"),
+    };
+    let mut s = format!(
+        "{:<9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
+        "axis", "PM_deg", "wc_rad/s", "DM_s", "GM_up", "@rad/s", "GM_low", "@rad/s", "Ms", "Mt"
+    );
+    for &axis in axes {
+        let m = &margins[axis.index()];
+        let _ = std::fmt::Write::write_fmt(
+            &mut s,
+            format_args!(
+                "{:<9} {} {} {} {} {} {} {} {:>9.3} {:>9.3}\n",
+                axis.name(),
+                opt(m.phase_margin_deg, 2),
+                opt(m.crossover_rad_s, 3),
+                opt(m.delay_margin_s, 4),
+                opt(m.gain_margin_upper, 3),
+                opt(m.gain_margin_upper_freq_rad_s, 3),
+                opt(m.gain_margin_lower, 5),
+                opt(m.gain_margin_lower_freq_rad_s, 4),
+                m.ms,
+                m.mt
+            ),
+        );
+    }
+    s
 }
 
 /// A readable name of a closed-loop state.

@@ -8,8 +8,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use quadtune_sim::error::{parse_json, read_text, validated};
 use quadtune_sim::{Axis, Error, Gains};
+use quadtune_sim::{parse_json, read_text, validated};
 use serde::{Deserialize, Deserializer, Serialize};
 use serde_json::Value;
 

@@ -647,7 +647,6 @@ pub fn perturbation_check(
     rows
 }
 
-/// The markdown table of a perturbation check.
 /// The perturbation rows of `origin` that rise beyond [`PERTURBATION_TOLERANCE`].
 pub fn perturbation_failures(origin: &Path, rows: &[PerturbationRow]) -> Vec<String> {
     rows.iter()
@@ -668,6 +667,7 @@ pub fn perturbation_failures(origin: &Path, rows: &[PerturbationRow]) -> Vec<Str
         .collect()
 }
 
+/// The markdown table of a perturbation check.
 pub fn perturbation_table(rows: &[PerturbationRow]) -> String {
     let mut s = String::from(
         "| axis | case | nominal | over the draws | worst perturbed | plant | against nominal | against the draws |\n\

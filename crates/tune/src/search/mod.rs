@@ -23,7 +23,7 @@ use argmin::core::{
 };
 use argmin::solver::neldermead::NelderMead;
 use argmin::solver::particleswarm::{Particle, ParticleSwarm};
-use quadtune_sim::scenario::mix_seed;
+use quadtune_sim::mix_seed;
 use quadtune_sim::{Axis, Gains, PidGains};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -447,101 +447,14 @@ pub fn minimise<P: SearchProblem>(
     progress: Arc<dyn Progress>,
     stop: Arc<AtomicBool>,
 ) -> Result<(Found, P), ArgminError> {
-    let axis = label;
-    let objective = problem;
-    let rollouts = objective.evaluations();
-    let per = objective.evaluations_per_candidate();
-    let dim = objective.dim();
-    let seed_u = objective.start();
-    let seed_objective = objective.cost(&seed_u)?;
-    // The seed's scoring is not part of the search's budget.
-    let seed_rollouts = rollouts.load(Ordering::Relaxed);
-    let log = Arc::new(Mutex::new(vec![(0, seed_objective)]));
-    let recorder = || Recorder {
-        axis,
-        rollouts: rollouts.clone(),
-        log: log.clone(),
-        progress: progress.clone(),
-    };
-    let budget_end = seed_rollouts + search.budget;
-    let mut termination = Vec::new();
-    let mut interrupted = false;
-    let mut best = (seed_u.clone(), seed_objective);
-    let mut problem = Some(objective);
-
+    let mut run = Run::new(problem, label, search, progress, stop)?;
     let swarm_budget = match search.method {
         Method::NelderMead | Method::Convex | Method::ConvexThenNelderMead => 0,
         Method::ParticleSwarm => search.budget,
         Method::SwarmThenNelderMead => (search.budget as f64 * search.swarm_share) as usize,
     };
-    // Independent swarms, each with its own random stream and the seed
-    // gains as one particle: one swarm often settles in one basin of this
-    // rugged cost, several rarely all pick a poor one.
-    let mut swarm_bests: Vec<(Vec<f64>, f64)> = Vec::new();
-    let swarms = if swarm_budget > 0 {
-        search.swarms.max(1)
-    } else {
-        0
-    };
-    for k in 0..swarms {
-        if interrupted {
-            break;
-        }
-        let p = problem.take().expect("problem present");
-        let particles = search.particles.max(2);
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(mix_seed(
-            search.seed,
-            0x7475_6e65 + axis.index() as u64,
-            k as u64,
-        ));
-        let init = initial_swarm(&p, &seed_u, seed_objective, particles, &mut rng)?;
-        let solver = Budgeted {
-            inner: ParticleSwarm::new((vec![0.0; dim], vec![1.0; dim]), particles)
-                .with_rng_generator(rng),
-            rollouts: rollouts.clone(),
-            limit: seed_rollouts + swarm_budget * (k + 1) / swarms,
-            per_iteration: particles * per,
-            stop: stop.clone(),
-        };
-        let result = Executor::new(p, solver)
-            .configure(|s| s.population(init).max_iters(u64::MAX))
-            .add_observer(recorder(), ObserverMode::Always)
-            .run()?;
-        let state = result.state();
-        if let Some(b) = state.get_best_param() {
-            swarm_bests.push((b.position.clone(), state.get_best_cost()));
-            if state.get_best_cost() < best.1 {
-                best = (b.position.clone(), state.get_best_cost());
-            }
-        }
-        interrupted |= matches!(
-            state.get_termination_reason(),
-            Some(TerminationReason::Interrupt)
-        );
-        termination.push(StageEnd::Run {
-            run: format!("pso {}", k + 1),
-            reason: StopReason::of(state.get_termination_reason()),
-        });
-        problem = Some(result.problem.problem.expect("argmin returns the problem"));
-    }
-    swarm_bests.sort_by(|a, b| a.1.total_cmp(&b.1));
-    let swarm_starts: Vec<Vec<f64>> = swarm_bests
-        .into_iter()
-        .map(|b| b.0)
-        .filter(|x| *x != best.0)
-        .collect();
+    let swarm_starts = run.swarms(swarm_budget)?;
     if search.method != Method::ParticleSwarm {
-        // Polish from the best point, then from the swarm's next-best
-        // particles, then restart around the best while the budget lasts: the
-        // step cost is rugged (settling time jumps where a ripple crosses the
-        // 2 % band), and a fresh simplex escapes the kinks one run stops at.
-        let mut starts: Vec<Vec<f64>> = vec![best.0.clone()];
-        starts.extend(
-            swarm_starts
-                .iter()
-                .take(search.nm_starts.saturating_sub(1))
-                .cloned(),
-        );
         // A polish starts from a swarm's point with a small simplex; a
         // restart with the full one, to step over the kink it stopped at.
         let polish_step = if swarm_budget > 0 {
@@ -549,8 +462,156 @@ pub fn minimise<P: SearchProblem>(
         } else {
             search.nm_initial_step
         };
+        run.nelder_mead(&swarm_starts, polish_step)?;
+    }
+    Ok(run.finish())
+}
+
+/// One search's state across its runs: the problem (lent to each argmin
+/// run in turn), the best point so far, the log, how each run ended.
+struct Run<'s, P> {
+    problem: Option<P>,
+    axis: Axis,
+    search: &'s SearchSettings,
+    progress: Arc<dyn Progress>,
+    stop: Arc<AtomicBool>,
+    rollouts: Arc<AtomicUsize>,
+    per: usize,
+    dim: usize,
+    seed_u: Vec<f64>,
+    seed_objective: f64,
+    seed_rollouts: usize,
+    budget_end: usize,
+    log: Arc<Mutex<Vec<(usize, f64)>>>,
+    best: (Vec<f64>, f64),
+    termination: Vec<StageEnd>,
+    interrupted: bool,
+}
+
+impl<'s, P: SearchProblem> Run<'s, P> {
+    /// Scores the start (not counted against the budget).
+    fn new(
+        problem: P,
+        axis: Axis,
+        search: &'s SearchSettings,
+        progress: Arc<dyn Progress>,
+        stop: Arc<AtomicBool>,
+    ) -> Result<Self, ArgminError> {
+        let rollouts = problem.evaluations();
+        let seed_u = problem.start();
+        let seed_objective = problem.cost(&seed_u)?;
+        let seed_rollouts = rollouts.load(Ordering::Relaxed);
+        Ok(Self {
+            per: problem.evaluations_per_candidate(),
+            dim: problem.dim(),
+            problem: Some(problem),
+            axis,
+            search,
+            progress,
+            stop,
+            budget_end: seed_rollouts + search.budget,
+            rollouts,
+            best: (seed_u.clone(), seed_objective),
+            seed_u,
+            seed_objective,
+            seed_rollouts,
+            log: Arc::new(Mutex::new(vec![(0, seed_objective)])),
+            termination: Vec::new(),
+            interrupted: false,
+        })
+    }
+
+    fn recorder(&self) -> Recorder {
+        Recorder {
+            axis: self.axis,
+            rollouts: self.rollouts.clone(),
+            log: self.log.clone(),
+            progress: self.progress.clone(),
+        }
+    }
+
+    fn budgeted<S>(&self, inner: S, limit: usize, per_iteration: usize) -> Budgeted<S> {
+        Budgeted {
+            inner,
+            rollouts: self.rollouts.clone(),
+            limit,
+            per_iteration,
+            stop: self.stop.clone(),
+        }
+    }
+
+    /// Independent swarms sharing `budget`, each with its own random stream
+    /// and the start as one particle: one swarm often settles in one basin
+    /// of this rugged cost, several rarely all pick a poor one. Returns the
+    /// other swarms' bests, best first, as starts for Nelder-Mead.
+    fn swarms(&mut self, budget: usize) -> Result<Vec<Vec<f64>>, ArgminError> {
+        let search = self.search;
+        let swarms = if budget > 0 { search.swarms.max(1) } else { 0 };
+        let mut bests: Vec<(Vec<f64>, f64)> = Vec::new();
+        for k in 0..swarms {
+            if self.interrupted {
+                break;
+            }
+            let p = self.problem.take().expect("problem present");
+            let particles = search.particles.max(2);
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(mix_seed(
+                search.seed,
+                0x7475_6e65 + self.axis.index() as u64,
+                k as u64,
+            ));
+            let init = initial_swarm(&p, &self.seed_u, self.seed_objective, particles, &mut rng)?;
+            let dim = self.dim;
+            let solver = self.budgeted(
+                ParticleSwarm::new((vec![0.0; dim], vec![1.0; dim]), particles)
+                    .with_rng_generator(rng),
+                self.seed_rollouts + budget * (k + 1) / swarms,
+                particles * self.per,
+            );
+            let result = Executor::new(p, solver)
+                .configure(|s| s.population(init).max_iters(u64::MAX))
+                .add_observer(self.recorder(), ObserverMode::Always)
+                .run()?;
+            let state = result.state();
+            if let Some(b) = state.get_best_param() {
+                bests.push((b.position.clone(), state.get_best_cost()));
+                if state.get_best_cost() < self.best.1 {
+                    self.best = (b.position.clone(), state.get_best_cost());
+                }
+            }
+            self.ended(format!("pso {}", k + 1), state.get_termination_reason());
+            self.problem = Some(result.problem.problem.expect("argmin returns the problem"));
+        }
+        bests.sort_by(|a, b| a.1.total_cmp(&b.1));
+        Ok(bests
+            .into_iter()
+            .map(|b| b.0)
+            .filter(|x| *x != self.best.0)
+            .collect())
+    }
+
+    /// Polish from the best point, then from the swarms' next-best points,
+    /// then restart around the best while the budget lasts, until two
+    /// restarts in a row find nothing: the step cost is rugged (settling
+    /// time jumps where a ripple crosses the 2 % band), and a fresh simplex
+    /// escapes the kinks one run stops at.
+    fn nelder_mead(
+        &mut self,
+        swarm_starts: &[Vec<f64>],
+        polish_step: f64,
+    ) -> Result<(), ArgminError> {
+        let search = self.search;
+        let mut starts: Vec<Vec<f64>> = vec![self.best.0.clone()];
+        starts.extend(
+            swarm_starts
+                .iter()
+                .take(search.nm_starts.saturating_sub(1))
+                .cloned(),
+        );
+        let (dim, per) = (self.dim, self.per);
         let (mut polishes, mut restarts, mut stale_restarts) = (0, 0, 0);
-        while !interrupted && rollouts.load(Ordering::Relaxed) + (dim + 1) * per <= budget_end {
+        while !self.interrupted
+            && self.rollouts.load(Ordering::Relaxed) + (dim + 1) * per <= self.budget_end
+        {
             // Decided before a start is taken: the last listed start is a
             // polish, not a restart.
             let from_restart = starts.is_empty();
@@ -559,36 +620,32 @@ pub fn minimise<P: SearchProblem>(
                     break;
                 }
                 restarts += 1;
-                best.0.clone()
+                self.best.0.clone()
             } else {
                 polishes += 1;
                 starts.remove(0)
             };
-            let p = problem.take().expect("problem present");
-            let solver = Budgeted {
-                inner: NelderMead::new(initial_simplex(
-                    &start,
-                    if from_restart {
-                        search.nm_initial_step
-                    } else {
-                        polish_step
-                    },
-                ))
-                .with_sd_tolerance(search.nm_sd_tolerance)?,
-                rollouts: rollouts.clone(),
-                limit: budget_end,
-                // Reflection, then contraction or a shrink of the other d points.
-                per_iteration: (dim + 2) * per,
-                stop: stop.clone(),
+            let step = if from_restart {
+                search.nm_initial_step
+            } else {
+                polish_step
             };
+            let p = self.problem.take().expect("problem present");
+            let solver = self.budgeted(
+                NelderMead::new(initial_simplex(&start, step))
+                    .with_sd_tolerance(search.nm_sd_tolerance)?,
+                self.budget_end,
+                // Reflection, then contraction or a shrink of the other d points.
+                (dim + 2) * per,
+            );
             let result = Executor::new(p, solver)
                 .configure(|s| s.max_iters(u64::MAX))
-                .add_observer(recorder(), ObserverMode::Always)
+                .add_observer(self.recorder(), ObserverMode::Always)
                 .run()?;
             let state = result.state();
-            let improved = state.get_best_param().is_some() && state.get_best_cost() < best.1;
+            let improved = state.get_best_param().is_some() && state.get_best_cost() < self.best.1;
             if improved {
-                best = (
+                self.best = (
                     state.get_best_param().cloned().unwrap_or_default(),
                     state.get_best_cost(),
                 );
@@ -596,34 +653,39 @@ pub fn minimise<P: SearchProblem>(
             if from_restart {
                 stale_restarts = if improved { 0 } else { stale_restarts + 1 };
             }
-            interrupted |= matches!(
-                state.get_termination_reason(),
-                Some(TerminationReason::Interrupt)
-            );
             let run = if from_restart {
                 format!("nm restart {restarts}")
             } else {
                 format!("nm polish {polishes}")
             };
-            termination.push(StageEnd::Run {
-                run,
-                reason: StopReason::of(state.get_termination_reason()),
-            });
-            problem = Some(result.problem.problem.expect("argmin returns the problem"));
+            self.ended(run, state.get_termination_reason());
+            self.problem = Some(result.problem.problem.expect("argmin returns the problem"));
         }
+        Ok(())
     }
-    let objective = problem.expect("problem present");
-    let convergence = log.lock().unwrap_or_else(|e| e.into_inner()).clone();
-    let found = Found {
-        objective: best.1,
-        best: best.0,
-        seed_objective,
-        evaluations: rollouts.load(Ordering::Relaxed) - seed_rollouts,
-        termination,
-        interrupted,
-        convergence,
-    };
-    Ok((found, objective))
+
+    /// Logs how run `run` ended.
+    fn ended(&mut self, run: String, reason: Option<&TerminationReason>) {
+        self.interrupted |= matches!(reason, Some(TerminationReason::Interrupt));
+        self.termination.push(StageEnd::Run {
+            run,
+            reason: StopReason::of(reason),
+        });
+    }
+
+    fn finish(self) -> (Found, P) {
+        let convergence = self.log.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let found = Found {
+            objective: self.best.1,
+            best: self.best.0,
+            seed_objective: self.seed_objective,
+            evaluations: self.rollouts.load(Ordering::Relaxed) - self.seed_rollouts,
+            termination: self.termination,
+            interrupted: self.interrupted,
+            convergence,
+        };
+        (found, self.problem.expect("problem present"))
+    }
 }
 
 /// The seed point plus `particles - 1` uniform points of the box, with

@@ -72,6 +72,9 @@ impl SwarmThenNelderMead {
         Ok(self)
     }
 
+    /// Tunes each of the request's axes on `suite` with `budget` rollouts
+    /// each: swarms on one draw with every draw's loops, then Nelder-Mead
+    /// on every draw from the better of their best and the seed.
     pub fn tune(
         &self,
         request: &TuningRequest,
