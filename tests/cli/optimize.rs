@@ -225,3 +225,33 @@ fn kill_9_during_optimize_leaves_the_old_gain_file_intact() {
         .current_dir(dir.path())
         .run();
 }
+
+/// A convex design whose limits no start meets is that axis's status, not
+/// an error of the run: the seed gains are kept and the file says why.
+#[test]
+fn a_convex_design_with_no_feasible_start_keeps_the_seed_gains_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let ran = TestCommand::new(&[
+        "optimize", "--axis", "roll", "--method", "convex", "--mks", "1e-9", "--budget", "200",
+        "--out", "g.json",
+    ])
+    .current_dir(dir.path())
+    .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("g.json")).unwrap()).unwrap();
+    let roll = &file["provenance"]["searches"]["roll"];
+    assert_eq!(
+        roll["status"], "no feasible start for the convex design",
+        "{roll}"
+    );
+    assert_eq!(roll["rollouts"], 0);
+    assert!(
+        roll["termination"][0]
+            .as_str()
+            .unwrap()
+            .starts_with("convex: no feasible start"),
+        "{roll}"
+    );
+    assert_eq!(file["axes"]["roll"]["kp"], 1.0, "the seed (Table 2) kept");
+}

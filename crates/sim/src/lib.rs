@@ -1,7 +1,10 @@
 //! quadtune-sim: the quadrotor of "Quadcopter prototype stability assessment
 //! with PID controller and Euler-Lagrange approach" (Table 1, eqs. 17-30), its
 //! four PID loops (Table 2) and the scenario files that describe what to fly.
-//! It knows nothing of tuning: it flies gains and reports samples.
+//! It knows nothing of tuning: it flies gains and reports samples. Its
+//! modules are private; everything a user needs is re-exported here, flat,
+//! and the hooks that tests and benchmarks hold the fast code to sit in a
+//! hidden `testing` module.
 //!
 //! ```
 //! use quadtune_sim::{Draw, RolloutSpec, RolloutStatus, Trajectory, paper_scenario, run};

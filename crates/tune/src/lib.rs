@@ -1,9 +1,23 @@
-//! quadtune-tune: what makes gains good. Step-response and regulation
-//! metrics and their costs (spec sections 4, 4b and 4c), rollouts scored in
-//! parallel over cases and draws, the flight objective of 4d and the
-//! searches on it, the robustness/performance front, the report, and the
-//! gain files quadtune writes and other tools read. It knows nothing of the
-//! command line.
+//! quadtune-tune: what makes gains good, and finding them. It knows nothing
+//! of the command line: a shell builds a [`request::TuningRequest`] (the
+//! loops, the seed gains, the objective's [`objective::TuningSettings`] and a
+//! [`request::SearchPlan`], each serde with a `problems()` that names every
+//! bad field at once), and gets back an outcome and a typed
+//! [`output::gain_file::GainFile`].
+//!
+//! - [`metrics`]: the step and regulation metrics of spec sections 4 and 4c,
+//!   streaming, and their costs (4b, 4c);
+//! - [`evaluate`]: rollouts scored in parallel over cases and draws;
+//! - [`suite`]: the cases, draws and loop models gains are judged on, and
+//!   [`suite::Suite::score`], the one way they are scored;
+//! - [`objective`]: the flight objective of 4d on one axis;
+//! - [`analysis`]: margins, eigenvalues, modes;
+//! - [`search`]: [`search::minimise`] on argmin and one module per strategy
+//!   (`pso+nm`, the joint block-coordinate pass, the convex design);
+//! - [`tuning`]: one run, from request to gain file; [`front`]: the
+//!   robustness/performance front;
+//! - [`output`]: the gain file, the pictures, the report, simulate's report;
+//! - [`error`]: the one error type.
 //!
 //! ```
 //! use quadtune_sim::{Axis, paper_scenario};

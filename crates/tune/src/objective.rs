@@ -119,7 +119,7 @@ pub struct TuningSettings {
     /// Each searched gain ranges this many decades either side of its seed (default 2).
     pub bounds_decades: f64,
     /// Rollouts for a whole `optimize` run (default
-    /// [`crate::session::DEFAULT_ROLLOUTS_PER_AXIS`] per tuned axis and draw).
+    /// [`crate::request::DEFAULT_ROLLOUTS_PER_AXIS`] per tuned axis and draw).
     pub budget: Option<usize>,
     /// The draws a suite without Monte Carlo draws is tuned on (spec 4d:
     /// the nominal vehicle and 7 draws of +/-5 % by default; null: the

@@ -1,7 +1,7 @@
 //! Stability assessment of a gain set at hover: the closed loop's eigenvalues
 //! in continuous time and sampled at `control_hz` (with a verdict each), the
 //! slowest and least-damped modes and the axis each belongs to, and every
-//! axis's margins ([`crate::margins`]) with the loop broken at the plant input.
+//! axis's margins ([`crate::analysis::margins`]) with the loop broken at the plant input.
 //!
 //! At hover the four axes decouple and x, vx, y, vy feed nothing back
 //! (position is not controlled by these loops); such states are split off

@@ -287,6 +287,8 @@ mod tests {
         let f = GainFile::from_json(PAPER, Path::new("g.json")).unwrap();
         assert_eq!(f.axes, Gains::PAPER);
         assert_eq!(f.tuned, vec![Axis::Roll]);
+        // Another tool's information blocks: read as absent, not refused.
+        assert!(f.provenance.is_none() && f.score.is_none());
     }
 
     #[test]

@@ -14,7 +14,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use quadtune_sim::{Axis, PidGains};
 
 use super::{
-    AxisTuning, Method, Progress, SearchSettings, StageEnd, append, combined, draws, tune_axis,
+    AxisTuning, Method, Progress, SearchSettings, StageEnd, TuningStatus, append, combined, draws,
+    tune_axis,
 };
 use crate::error::Result;
 use crate::objective::Aggregate;
@@ -52,6 +53,9 @@ impl BlockCoordinate {
         for i in order {
             if stop.load(Ordering::Relaxed) {
                 break;
+            }
+            if tunings[i].status != TuningStatus::Searched {
+                continue;
             }
             let current = combined(&request.seed_gains, tunings);
             let t = &mut tunings[i];

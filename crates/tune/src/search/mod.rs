@@ -32,23 +32,19 @@ use serde::Serialize;
 
 use crate::objective::AxisObjective;
 
-/// Which search.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Which search, by name ([`crate::request::Search`] carries each with its
+/// settings and says what each does).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Method {
-    /// Nelder-Mead from a simplex around the seed gains.
-    #[serde(rename = "nm")]
+    /// `nm`.
     NelderMead,
-    /// Particle swarm in the search box, the seed gains one of its particles.
-    #[serde(rename = "pso")]
+    /// `pso`.
     ParticleSwarm,
-    /// The swarm with most of the budget, then Nelder-Mead from its best.
-    #[serde(rename = "pso+nm")]
+    /// `pso+nm`.
     SwarmThenNelderMead,
-    /// The convex-concave frequency-domain design, then b and c on the step cost.
-    #[serde(rename = "convex")]
+    /// `convex`.
     Convex,
-    /// The convex design as the start of Nelder-Mead on the step cost.
-    #[serde(rename = "convex+nm")]
+    /// `convex+nm`.
     ConvexThenNelderMead,
 }
 
@@ -79,7 +75,7 @@ impl Method {
 }
 
 /// Search settings.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SearchSettings {
     /// Which search.
     pub method: Method,
