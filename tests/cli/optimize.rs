@@ -220,10 +220,20 @@ fn kill_9_during_optimize_leaves_the_old_gain_file_intact() {
     child.wait().unwrap();
     assert_eq!(std::fs::read_to_string(&path).unwrap(), PAPER_GAINS);
     assert_eq!(files_in(dir.path()), ["g.json"]);
-    // And the file still reads as the gains it held.
-    TestCommand::new(&["simulate", "--gains", "g.json", "--case", "roll-step"])
-        .current_dir(dir.path())
-        .run();
+    // And the file still reads as the gains it held: Table 2's roll cost.
+    let doc = TestCommand::new(&[
+        "simulate",
+        "--gains",
+        "g.json",
+        "--case",
+        "roll-step",
+        "--json",
+    ])
+    .current_dir(dir.path())
+    .run()
+    .json();
+    let cost = doc["cost"].as_f64().unwrap();
+    assert!((cost - 4.74051800).abs() < 1e-6, "{cost}");
 }
 
 /// A convex design whose limits no start meets is that axis's status, not
