@@ -42,6 +42,27 @@ enum Command {
     Assess(assess::Args),
     /// Throughput of the simulator and the tuner on a scenario (--json for machines).
     Bench(bench::Args),
+    /// Print the JSON Schema of a file contract (the committed copies are in schemas/).
+    Schema(SchemaArgs),
+}
+
+/// Flags of `quadtune schema`.
+#[derive(Debug, clap::Args)]
+struct SchemaArgs {
+    /// Which contract.
+    #[arg(value_parser = ["gains", "scenario", "front"])]
+    kind: String,
+}
+
+/// Prints one schema on stdout.
+fn schema(args: &SchemaArgs) -> anyhow::Result<ExitCode> {
+    let file = format!("quadtune.{}-1.schema.json", args.kind);
+    let (_, text) = quadtune_tune::output::schemas()
+        .into_iter()
+        .find(|(name, _)| *name == file)
+        .expect("clap checked the kind");
+    print!("{text}");
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Set by the first Ctrl-C: searches stop at their next iteration and keep the
@@ -72,6 +93,7 @@ fn main() -> ExitCode {
         Command::Compare(args) => report::run_compare(&args),
         Command::Optimize(args) => optimize::run(&args, interrupt_flag()),
         Command::Front(args) => front::run(&args, interrupt_flag()),
+        Command::Schema(args) => schema(&args),
     };
     match result {
         Ok(code) => code,

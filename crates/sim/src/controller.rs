@@ -12,7 +12,7 @@ use crate::validate::Problems;
 use crate::vehicle::Vehicle;
 
 /// The gains of the four loops (a scenario's seed gains, or a gain file's).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Gains {
     /// Roll loop: phi -> U2c [N m].
@@ -64,7 +64,7 @@ impl Gains {
 }
 
 /// Controller options that are readings of the paper, not gains.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerSettings {
     /// Clamping anti-windup on all four integrators (default: on).

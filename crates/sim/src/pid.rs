@@ -9,7 +9,7 @@ use crate::lanes::{self, Lanes, and};
 use crate::validate::Problems;
 
 /// Gains of one loop: `u = Kp (b r - y) + Ki int(e) + Kd N s/(s+N) (c r - y)`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PidGains {
     /// Proportional gain Kp.

@@ -30,10 +30,11 @@ pub const MAX_CONTROL_HZ: f64 = 1e6;
 pub const MAX_SAMPLES: usize = 1_000_000;
 
 /// A suite of cases on one vehicle.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
-    /// Must be [`SCENARIO_SCHEMA`].
+    /// Must be `quadtune.scenario/1` ([`SCENARIO_SCHEMA`]).
+    #[schemars(extend("const" = "quadtune.scenario/1"))]
     pub schema: String,
     /// Short name, written into results.
     pub name: String,
@@ -62,7 +63,7 @@ pub struct Scenario {
 }
 
 /// How time is discretised (spec section 3).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimSettings {
     /// Controller rate [Hz] (default 1000); its output is held between samples.
@@ -99,7 +100,7 @@ impl SimSettings {
 }
 
 /// One simulated manoeuvre.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Case {
     /// Name, unique in the scenario; letters, digits, `-`, `_`, `.`.
@@ -123,7 +124,7 @@ pub struct Case {
 
 /// What a regulation case measures: the deviation of `axis` from its hover
 /// reference after the first disturbance, in units of `scale`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Regulation {
     /// The axis the disturbances push.
@@ -142,7 +143,7 @@ impl Regulation {
 }
 
 /// The reference of `axis` steps from 0 to `value` at `time_s`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ReferenceStep {
     /// Which loop's reference steps.
@@ -154,7 +155,7 @@ pub struct ReferenceStep {
 }
 
 /// Whether a disturbance pushes the centre of mass or turns the body.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum DisturbanceKind {
     /// A force [N] along a world axis x, y or z.
@@ -164,7 +165,7 @@ pub enum DisturbanceKind {
 }
 
 /// The direction of a disturbance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum DisturbanceAxis {
     /// World x (forces).
@@ -184,7 +185,7 @@ pub enum DisturbanceAxis {
 /// A step (no `duration_s`) or a pulse of force or torque: a wind gust, a
 /// payload. It is held over each integrator step from the step's start, so its
 /// edges fall on integrator steps (within dt of the times written).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Disturbance {
     /// Force or torque.
@@ -210,7 +211,7 @@ impl Disturbance {
 
 /// Standard deviations of white Gaussian noise on each measurement, sampled
 /// at the controller rate.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorNoise {
     /// On the measured roll [rad].
@@ -236,7 +237,7 @@ impl SensorNoise {
 }
 
 /// Seeded Monte Carlo draws of the plant's parameters.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct MonteCarlo {
     /// Number of draws a robust evaluation uses (default 1).
@@ -300,7 +301,7 @@ impl MonteCarlo {
 
 /// Each parameter of the plant is drawn uniformly from `nominal (1 +/- f)`.
 /// The controller keeps the nominal values (mixer, hover feed-forward).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Uncertainty {
     /// Mass m.

@@ -7,7 +7,9 @@ use serde::{Deserialize, Serialize};
 use crate::validate::Problems;
 
 /// Which gyroscopic rotor terms enter the roll and pitch equations (spec section 2).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum GyroModel {
     /// Eqs. 17-18 as printed: `I_rotor theta' (W1 + W4 - W2 - W3) / Ix` and
@@ -29,7 +31,7 @@ pub enum GyroModel {
 /// In a scenario file every field is required except `motor_kv_rad_s_per_v`,
 /// `omega_min_rad_s` and `gyro`, so that no constant of the user's vehicle is
 /// silently taken from the paper's.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Vehicle {
     /// Mass m [kg] (Table 1: 1.34).

@@ -56,7 +56,7 @@ impl std::fmt::Display for MsLimit {
 }
 
 /// One axis's gains scored for the front.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FrontScore {
     /// J_step over the draws (4b, aggregated).
@@ -90,7 +90,7 @@ impl FrontScore {
 }
 
 /// One point of the front.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FrontPoint {
     /// The tuned axis.
     pub axis: Axis,
@@ -212,9 +212,10 @@ pub fn front(
 }
 
 /// A front file (`quadtune.front/1`), whole.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FrontFile {
-    /// Must be [`FRONT_SCHEMA`].
+    /// Must be `quadtune.front/1` ([`FRONT_SCHEMA`]).
+    #[schemars(extend("const" = "quadtune.front/1"))]
     pub schema: String,
     /// How the front was found.
     pub provenance: FrontProvenance,
@@ -225,7 +226,7 @@ pub struct FrontFile {
 }
 
 /// How a front was found.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FrontProvenance {
     /// `quadtune VERSION`.
     pub tool: String,

@@ -86,6 +86,20 @@ impl std::fmt::Display for Aggregate {
     }
 }
 
+impl schemars::JsonSchema for Aggregate {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "Aggregate".into()
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "description": "How an axis's rollouts combine: mean, worst, mean+worst, or cvar:LEVEL with LEVEL in [0, 1).",
+            "type": "string",
+            "pattern": "^(mean|worst|mean\\+worst|cvar:(0|0?\\.[0-9]+)([eE]-?[0-9]+)?)$"
+        })
+    }
+}
+
 impl Serialize for Aggregate {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         s.collect_str(self)
@@ -101,7 +115,7 @@ impl<'de> Deserialize<'de> for Aggregate {
 
 /// The tuning objective's settings: a scenario's `tuning` block, overridable
 /// by flags. Every field is optional in the file.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TuningSettings {
     /// Weights of the step cost (spec 4b defaults).
@@ -129,7 +143,7 @@ pub struct TuningSettings {
 
 /// A box of +/- `fraction` on m, Ix, Iy, Iz, the thrust and drag
 /// coefficients and tau_m, `draws` draws with the nominal vehicle first.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Neighbourhood {
     /// Relative half-width of the box (default 0.05).
@@ -265,7 +279,7 @@ impl TuningSettings {
 }
 
 /// A searched parameter of one loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Param {
     /// Kp, searched in log10.

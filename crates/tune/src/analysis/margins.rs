@@ -36,7 +36,9 @@ impl FrequencyGrid {
 
 /// The margins of one loop. `None` where a margin does not exist (no gain
 /// crossover, no phase crossover on that side).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 pub struct Margins {
     /// Smallest phase margin over the gain crossovers [deg].
     pub phase_margin_deg: Option<f64>,
@@ -54,15 +56,19 @@ pub struct Margins {
     pub gain_margin_lower_freq_rad_s: Option<f64>,
     /// Peak sensitivity max |1/(1+L)|.
     #[serde(deserialize_with = "crate::output::gain_file::nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub ms: f64,
     /// Where it peaks [rad/s].
     #[serde(deserialize_with = "crate::output::gain_file::nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub ms_freq_rad_s: f64,
     /// Peak complementary sensitivity max |L/(1+L)|.
     #[serde(deserialize_with = "crate::output::gain_file::nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub mt: f64,
     /// Where it peaks [rad/s].
     #[serde(deserialize_with = "crate::output::gain_file::nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub mt_freq_rad_s: f64,
 }
 

@@ -17,7 +17,9 @@ const SETTLE_CAP: f64 = 10.0;
 ///
 /// Deserialises strictly (unknown fields refused); absent fields take their
 /// default. A zero weight drops its term, missing metric or not.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(deny_unknown_fields, default)]
 pub struct CostWeights {
     /// Weight of the rise time t_r (1/s); default 1.

@@ -22,9 +22,10 @@ use crate::search::convex::ConvexReport;
 pub const GAINS_SCHEMA: &str = "quadtune.gains/1";
 
 /// A gain file, whole.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct GainFile {
-    /// Must be [`GAINS_SCHEMA`].
+    /// Must be `quadtune.gains/1` ([`GAINS_SCHEMA`]).
+    #[schemars(extend("const" = "quadtune.gains/1"))]
     pub schema: String,
     /// All four loops; unknown fields refused.
     pub axes: Gains,
@@ -62,7 +63,7 @@ pub struct GainFile {
 }
 
 /// How the gains were found.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Provenance {
     /// `quadtune VERSION`.
     pub tool: String,
@@ -86,13 +87,14 @@ pub struct Provenance {
     pub settings: TuningSettings,
     /// Parameters held fixed, by name.
     #[serde(with = "fixed_map")]
+    #[schemars(with = "BTreeMap<String, f64>")]
     pub fixed: Vec<(Param, f64)>,
     /// Each tuned axis's search.
     pub searches: BTreeMap<Axis, SearchRecord>,
 }
 
 /// One axis's search.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SearchRecord {
     /// Rollouts it flew.
     pub rollouts: usize,
@@ -108,7 +110,7 @@ pub struct SearchRecord {
 }
 
 /// The gains scored beside the paper's.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ScoreRecord {
     /// Tuning draws per case.
     pub draws: usize,
@@ -125,7 +127,7 @@ pub struct ScoreRecord {
 }
 
 /// One axis's score, the paper gains' beside it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct AxisScoreRecord {
     /// Whether the file tuned this axis.
     pub tuned: bool,
@@ -135,6 +137,7 @@ pub struct AxisScoreRecord {
     pub paper_cost: f64,
     /// cost / paper_cost.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub ratio: f64,
     /// J_step.
     pub step_cost: f64,
@@ -150,9 +153,11 @@ pub struct AxisScoreRecord {
     pub paper_penalty: f64,
     /// Ms, the worst over the tuning draws.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub ms: f64,
     /// The paper gains' Ms.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub paper_ms: f64,
     /// Phase margin [deg], the worst over the tuning draws.
     pub phase_margin_deg: Option<f64>,
@@ -176,7 +181,7 @@ pub struct AxisScoreRecord {
 
 /// One response of one axis: the nominal rollout's cost and metrics, and the
 /// spread of the cost over the suite's own draws (null without them).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ResponseRecord {
     /// The nominal vehicle's cost.
     pub nominal: f64,
@@ -190,7 +195,7 @@ pub struct ResponseRecord {
 }
 
 /// Stability and margins at hover.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct AssessmentRecord {
     /// Stable in continuous and in sampled time.
     pub stable: bool,

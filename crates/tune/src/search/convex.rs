@@ -18,7 +18,9 @@ use nalgebra::Complex;
 use quadtune_sim::PidGains;
 
 /// The limits a design must meet.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 pub struct ConvexLimits {
     /// max |S| ([`Self::DEFAULT_MS`] unless asked).
     pub ms: f64,
@@ -72,7 +74,7 @@ pub struct ConvexDesign {
 
 /// What a gain file records of a convex design (no wall time: files are
 /// reproducible byte for byte).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct ConvexReport {
     /// The limits designed for.
     pub limits: ConvexLimits,

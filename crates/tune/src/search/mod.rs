@@ -232,7 +232,7 @@ pub struct AxisTuning {
 /// against the rollouts flown (counted from the start of the whole search).
 /// Within a stage the best never rises; the next stage scores another
 /// objective (more draws, another aggregate) and starts a new line.
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Phase {
     /// What the stage minimised, e.g. "pso on the nominal draw".
     pub stage: String,
