@@ -1,0 +1,422 @@
+//! quadtune-px4: PX4's multicopter cascade as parameters. [`PARAMS`] lists
+//! the parameters quadtune's cascade models, each with its unit, default
+//! and range as PX4 defines them (the YAML files of `mc_att_control`,
+//! `mc_rate_control`, the gyro filters and `mc_pos_control`, cited per
+//! entry); [`ParamFile`] reads and writes the QGroundControl parameter file
+//! (`.params`: a `#` header, then one TAB-separated row per parameter:
+//! vehicle id, component id, name, value, MAVLink type). Errors name the
+//! file, the line and the parameter. The forms the parameters enter are in
+//! `docs/cascade.md`.
+
+#![deny(missing_docs)]
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+pub use quadtune_params::{Error, ParamDef};
+
+use ParamDef as D;
+
+const ATT: &str = "src/modules/mc_att_control/mc_att_control_params.yaml";
+const RATE: &str = "src/modules/mc_rate_control/mc_rate_control_params.yaml";
+const GYRO: &str = "src/modules/sensors/vehicle_angular_velocity/imu_gyro_parameters.yaml";
+const GAIN: &str = "src/modules/mc_pos_control/multicopter_position_control_gain_params.yaml";
+const POS: &str = "src/modules/mc_pos_control/multicopter_position_control_params.yaml";
+
+/// The parameters of PX4's cascade that quadtune models: the attitude P
+/// loops, the rate PIDs (P, I, D, the gain K that scales P, I and D, the
+/// feed-forward FF, the integrator limits, the rate limits), the rate
+/// derivative's low-pass, and the altitude position-velocity cascade.
+pub const PARAMS: [ParamDef; 27] = [
+    D::new("MC_ROLL_P", "(rad/s)/rad", 4.0, 0.0, Some(12.0), ATT),
+    D::new("MC_PITCH_P", "(rad/s)/rad", 4.0, 0.0, Some(12.0), ATT),
+    D::new("MC_YAW_P", "(rad/s)/rad", 2.8, 0.0, Some(5.0), ATT),
+    D::new("MC_ROLLRATE_P", "1/(rad/s)", 0.15, 0.01, Some(0.5), RATE),
+    D::new("MC_ROLLRATE_I", "1/rad", 0.2, 0.0, None, RATE),
+    D::new("MC_ROLLRATE_D", "1/(rad/s^2)", 0.003, 0.0, Some(0.01), RATE),
+    D::new("MC_ROLLRATE_K", "", 1.0, 0.01, Some(5.0), RATE),
+    D::new("MC_ROLLRATE_FF", "1/(rad/s)", 0.0, 0.0, None, RATE),
+    D::new("MC_RR_INT_LIM", "normalised torque", 0.3, 0.0, None, RATE),
+    D::new("MC_PITCHRATE_P", "1/(rad/s)", 0.15, 0.01, Some(0.6), RATE),
+    D::new("MC_PITCHRATE_I", "1/rad", 0.2, 0.0, None, RATE),
+    D::new("MC_PITCHRATE_D", "1/(rad/s^2)", 0.003, 0.0, None, RATE),
+    D::new("MC_PITCHRATE_K", "", 1.0, 0.01, Some(5.0), RATE),
+    D::new("MC_PITCHRATE_FF", "1/(rad/s)", 0.0, 0.0, None, RATE),
+    D::new("MC_PR_INT_LIM", "normalised torque", 0.3, 0.0, None, RATE),
+    D::new("MC_YAWRATE_P", "1/(rad/s)", 0.2, 0.0, Some(0.6), RATE),
+    D::new("MC_YAWRATE_I", "1/rad", 0.1, 0.0, None, RATE),
+    D::new("MC_YAWRATE_D", "1/(rad/s^2)", 0.0, 0.0, None, RATE),
+    D::new("MC_YAWRATE_K", "", 1.0, 0.01, Some(5.0), RATE),
+    D::new("MC_YAWRATE_FF", "1/(rad/s)", 0.0, 0.0, None, RATE),
+    D::new("MC_YR_INT_LIM", "normalised torque", 0.3, 0.0, None, RATE),
+    D::new("IMU_DGYRO_CUTOFF", "Hz", 20.0, 0.0, Some(1000.0), GYRO),
+    D::new("MPC_Z_P", "(m/s)/m", 1.0, 0.1, Some(1.5), GAIN),
+    D::new(
+        "MPC_Z_VEL_P_ACC",
+        "(m/s^2)/(m/s)",
+        4.0,
+        2.0,
+        Some(15.0),
+        GAIN,
+    ),
+    D::new("MPC_Z_VEL_I_ACC", "(m/s^2)/m", 2.0, 0.2, Some(3.0), GAIN),
+    D::new(
+        "MPC_Z_VEL_D_ACC",
+        "(m/s^2)/(m/s^2)",
+        0.0,
+        0.0,
+        Some(2.0),
+        GAIN,
+    ),
+    D::new(
+        "MPC_THR_HOVER",
+        "normalised thrust",
+        0.5,
+        0.1,
+        Some(0.8),
+        POS,
+    ),
+];
+
+/// The definition of `name`, if quadtune models it.
+pub fn param(name: &str) -> Option<&'static ParamDef> {
+    quadtune_params::find(&PARAMS, name)
+}
+
+/// MAVLink's `MAV_PARAM_TYPE` of a value: PX4's gains are REAL32 (9),
+/// its integer parameters INT32 (6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamType {
+    /// `MAV_PARAM_TYPE_REAL32` = 9.
+    Real32,
+    /// `MAV_PARAM_TYPE_INT32` = 6.
+    Int32,
+}
+
+impl ParamType {
+    /// The MAVLink code.
+    pub fn code(self) -> u8 {
+        match self {
+            ParamType::Real32 => 9,
+            ParamType::Int32 => 6,
+        }
+    }
+
+    fn of_code(code: &str) -> Option<Self> {
+        match code {
+            "9" => Some(ParamType::Real32),
+            "6" => Some(ParamType::Int32),
+            _ => None,
+        }
+    }
+}
+
+/// One row of a parameter file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Param {
+    /// The MAVLink component id (1 for the autopilot).
+    pub component: u8,
+    /// The name.
+    pub name: String,
+    /// The value.
+    pub value: f64,
+    /// Its MAVLink type.
+    pub kind: ParamType,
+}
+
+/// A QGroundControl parameter file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamFile {
+    /// The vehicle (MAVLink system) id every row names.
+    pub vehicle: u8,
+    /// The rows, in file order.
+    pub params: Vec<Param>,
+}
+
+impl ParamFile {
+    /// A file of `params` (each REAL32) for vehicle 1, autopilot component 1.
+    pub fn of(params: &[(&str, f64)]) -> Self {
+        ParamFile {
+            vehicle: 1,
+            params: params
+                .iter()
+                .map(|&(name, value)| Param {
+                    component: 1,
+                    name: name.to_string(),
+                    value,
+                    kind: ParamType::Real32,
+                })
+                .collect(),
+        }
+    }
+
+    /// The file QGroundControl loads: its header, then one TAB-separated
+    /// row per parameter, floats with 18 decimals as QGC writes them.
+    pub fn to_text(&self, comment: &str) -> String {
+        let mut s = format!(
+            "# Onboard parameters for Vehicle {}\n#\n# {comment}\n#\n# Vehicle-Id Component-Id Name Value Type\n",
+            self.vehicle
+        );
+        for p in &self.params {
+            let value = match p.kind {
+                ParamType::Real32 => format!("{:.18}", p.value),
+                ParamType::Int32 => format!("{}", p.value as i64),
+            };
+            let _ = writeln!(
+                s,
+                "{}\t{}\t{}\t{value}\t{}",
+                self.vehicle,
+                p.component,
+                p.name,
+                p.kind.code()
+            );
+        }
+        s
+    }
+
+    /// Reads a parameter file as QGroundControl does: `#` lines skipped,
+    /// every other line five TAB-separated fields, one vehicle id
+    /// throughout. `origin` names the file in errors.
+    pub fn parse(text: &str, origin: &Path) -> Result<ParamFile, Error> {
+        let err = |line: usize, reason: String| Error::Line {
+            path: origin.to_path_buf(),
+            line,
+            reason,
+        };
+        let mut vehicle = None;
+        let mut params = Vec::new();
+        for (i, raw) in text.lines().enumerate() {
+            let line = i + 1;
+            let row = raw.trim_end_matches('\r');
+            if row.trim().is_empty() || row.starts_with('#') {
+                continue;
+            }
+            let fields: Vec<&str> = row.split('\t').collect();
+            if fields.len() != 5 {
+                let looks_ardupilot = fields.len() == 1
+                    && row.split([',', ' ']).filter(|f| !f.is_empty()).count() == 2;
+                return Err(err(
+                    line,
+                    if looks_ardupilot {
+                        format!(
+                            "{row:?} is a NAME,VALUE line of an ArduPilot .parm file, not a PX4 parameter file; use --format ardupilot"
+                        )
+                    } else {
+                        format!(
+                            "expected 5 TAB-separated fields (vehicle id, component id, name, value, type), got {}",
+                            fields.len()
+                        )
+                    },
+                ));
+            }
+            let name = fields[2].trim();
+            let id = |f: &str, what: &str| {
+                f.trim()
+                    .parse::<u8>()
+                    .map_err(|_| err(line, format!("{name}: {what} {f:?} is not a number 0..255")))
+            };
+            let (v, component) = (id(fields[0], "vehicle id")?, id(fields[1], "component id")?);
+            if *vehicle.get_or_insert(v) != v {
+                return Err(err(
+                    line,
+                    format!(
+                        "{name}: vehicle id {v}, where the file's first row says {}",
+                        vehicle.unwrap_or(v)
+                    ),
+                ));
+            }
+            let value: f64 = fields[3]
+                .trim()
+                .parse()
+                .ok()
+                .filter(|x: &f64| x.is_finite())
+                .ok_or_else(|| {
+                    err(
+                        line,
+                        format!("{name}: value {:?} is not a number", fields[3]),
+                    )
+                })?;
+            let kind = ParamType::of_code(fields[4].trim()).ok_or_else(|| {
+                err(
+                    line,
+                    format!(
+                        "{name}: type {:?} is not 9 (REAL32) or 6 (INT32)",
+                        fields[4]
+                    ),
+                )
+            })?;
+            params.push(Param {
+                component,
+                name: name.to_string(),
+                value,
+                kind,
+            });
+        }
+        Ok(ParamFile {
+            vehicle: vehicle.unwrap_or(1),
+            params,
+        })
+    }
+
+    /// The value of `name`, if the file sets it.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.params.iter().find(|p| p.name == name).map(|p| p.value)
+    }
+
+    /// The value of `name`, or an error naming the file and the parameter.
+    pub fn require(&self, name: &'static str, origin: &Path) -> Result<f64, Error> {
+        self.get(name).ok_or_else(|| Error::Missing {
+            path: origin.to_path_buf(),
+            name,
+            stack: "a PX4",
+        })
+    }
+
+    /// The rows quadtune does not model (a whole vehicle dump has hundreds).
+    pub fn unmodelled(&self) -> usize {
+        self.params
+            .iter()
+            .filter(|p| param(&p.name).is_none())
+            .count()
+    }
+}
+
+/// Warnings for values outside PX4's documented ranges, each naming the
+/// parameter, its value and the range.
+pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
+    quadtune_params::range_warnings(&PARAMS, "PX4", params)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The names, exactly as PX4 spells them; each from the YAML file given
+    /// beside its definition (PX4-Autopilot main, 2026-08).
+    #[test]
+    fn the_parameter_names_are_px4s_own() {
+        let names: Vec<&str> = PARAMS.iter().map(|p| p.name).collect();
+        assert_eq!(
+            names,
+            [
+                // mc_att_control_params.yaml
+                "MC_ROLL_P",
+                "MC_PITCH_P",
+                "MC_YAW_P",
+                // mc_rate_control_params.yaml
+                "MC_ROLLRATE_P",
+                "MC_ROLLRATE_I",
+                "MC_ROLLRATE_D",
+                "MC_ROLLRATE_K",
+                "MC_ROLLRATE_FF",
+                "MC_RR_INT_LIM",
+                "MC_PITCHRATE_P",
+                "MC_PITCHRATE_I",
+                "MC_PITCHRATE_D",
+                "MC_PITCHRATE_K",
+                "MC_PITCHRATE_FF",
+                "MC_PR_INT_LIM",
+                "MC_YAWRATE_P",
+                "MC_YAWRATE_I",
+                "MC_YAWRATE_D",
+                "MC_YAWRATE_K",
+                "MC_YAWRATE_FF",
+                "MC_YR_INT_LIM",
+                // imu_gyro_parameters.yaml
+                "IMU_DGYRO_CUTOFF",
+                // multicopter_position_control_gain_params.yaml
+                "MPC_Z_P",
+                "MPC_Z_VEL_P_ACC",
+                "MPC_Z_VEL_I_ACC",
+                "MPC_Z_VEL_D_ACC",
+                // multicopter_position_control_params.yaml
+                "MPC_THR_HOVER",
+            ]
+        );
+        // PX4's names are at most 16 characters (MAVLink's param_id).
+        assert!(PARAMS.iter().all(|p| p.name.len() <= 16));
+        // The defaults lie inside their own ranges.
+        let defaults: Vec<(&str, f64)> = PARAMS.iter().map(|p| (p.name, p.default)).collect();
+        assert!(range_warnings(&defaults).is_empty());
+    }
+
+    #[test]
+    fn a_written_file_reads_back_as_the_same_values() {
+        let values = [
+            ("MC_ROLL_P", 6.5),
+            ("MC_ROLLRATE_P", 0.123456789),
+            ("MPC_THR_HOVER", 0.42),
+        ];
+        let text = ParamFile::of(&values).to_text("quadtune test");
+        assert!(text.starts_with("# Onboard parameters for Vehicle 1\n"));
+        assert!(
+            text.contains("1\t1\tMC_ROLL_P\t6.500000000000000000\t9\n"),
+            "{text}"
+        );
+        let back = ParamFile::parse(&text, Path::new("v.params")).unwrap();
+        for (name, v) in values {
+            assert_eq!(back.get(name), Some(v), "{name}");
+        }
+        assert_eq!(back.unmodelled(), 0);
+    }
+
+    #[test]
+    fn bad_lines_are_named_with_their_line_and_parameter() {
+        let at = |text: &str| {
+            ParamFile::parse(text, Path::new("v.params"))
+                .unwrap_err()
+                .to_string()
+        };
+        let head = "# Onboard parameters for Vehicle 1\n";
+        assert_eq!(
+            at(&format!("{head}1\t1\tMC_ROLL_P\tfast\t9\n")),
+            "v.params:2: MC_ROLL_P: value \"fast\" is not a number"
+        );
+        assert!(at(&format!("{head}1\t1\tMC_ROLL_P\t6.5\n")).starts_with("v.params:2: expected 5"));
+        assert!(at(&format!("{head}1\t1\tMC_ROLL_P\t6.5\t4\n")).contains("MC_ROLL_P: type \"4\""));
+        assert!(
+            at(&format!(
+                "{head}1\t1\tMC_ROLL_P\t6.5\t9\n2\t1\tMC_PITCH_P\t6.5\t9\n"
+            ))
+            .starts_with("v.params:3: MC_PITCH_P: vehicle id 2")
+        );
+        assert!(at("ATC_ANG_RLL_P,4.5\n").contains("ArduPilot .parm file"));
+        let file = ParamFile::parse(head, Path::new("v.params")).unwrap();
+        assert_eq!(
+            file.require("MC_ROLL_P", Path::new("v.params"))
+                .unwrap_err()
+                .to_string(),
+            "v.params: MC_ROLL_P: missing; a PX4 parameter file for quadtune sets it"
+        );
+    }
+
+    #[test]
+    fn a_value_outside_px4s_range_is_a_warning_naming_it() {
+        let w = range_warnings(&[
+            ("MC_ROLLRATE_P", 0.9),
+            ("MC_ROLL_P", 6.0),
+            ("NOT_OURS", 1e9),
+        ]);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].starts_with("MC_ROLLRATE_P = 0.9 is outside PX4's range [0.01, 0.5]"));
+    }
+
+    /// A whole dump as QGroundControl saves it: integer parameters, other
+    /// components, hundreds of rows quadtune does not model.
+    #[test]
+    fn a_whole_vehicle_dump_reads_and_counts_what_is_not_modelled() {
+        let mut text = String::from(
+            "# Onboard parameters for Vehicle 1\n#\n# Stack: PX4 Pro\n#\n# Vehicle-Id Component-Id Name Value Type\n",
+        );
+        for p in PARAMS {
+            text += &format!("1\t1\t{}\t{:.18}\t9\n", p.name, p.default);
+        }
+        for k in 0..300 {
+            text += &format!("1\t1\tCAL_ACC{k}_ID\t{k}\t6\n");
+        }
+        text += "1\t100\tCAM_CAP_FBACK\t0\t6\n";
+        let file = ParamFile::parse(&text, Path::new("dump.params")).unwrap();
+        assert_eq!(file.unmodelled(), 301);
+        assert_eq!(file.get("MC_YAW_P"), Some(2.8));
+    }
+}
