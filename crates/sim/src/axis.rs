@@ -64,6 +64,17 @@ impl Axis {
         }
     }
 
+    /// Index of this axis's rate in the plant state: the Euler angle rate,
+    /// or the climb rate.
+    pub const fn rate_state_index(self) -> usize {
+        match self {
+            Axis::Roll => idx::PHI_RATE,
+            Axis::Pitch => idx::THETA_RATE,
+            Axis::Yaw => idx::PSI_RATE,
+            Axis::Altitude => idx::VZ,
+        }
+    }
+
     /// The paper suite's step of this axis (spec section 6): 0.2 rad roll
     /// and pitch, 0.5 rad yaw, 1 m altitude; the default scale of a
     /// regulation case (spec 4c).

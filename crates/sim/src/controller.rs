@@ -120,12 +120,17 @@ impl FlightController {
         FlightController::lanes(vehicle, &[*gains], settings, ts)
     }
 
-    /// One sample: references and measurements indexed by [`Axis::index`]
-    /// (roll, pitch, yaw [rad], altitude [m]).
+    /// One sample: references, measurements and measured rates indexed by
+    /// [`Axis::index`] (roll, pitch, yaw [rad], altitude [m]; their rates).
     #[inline]
-    pub fn update(&mut self, reference: &[f64; 4], measured: &[f64; 4]) -> ControlOutput {
+    pub fn update(
+        &mut self,
+        reference: &[f64; 4],
+        measured: &[f64; 4],
+        rates: &[f64; 4],
+    ) -> ControlOutput {
         let one = |v: &[f64; 4]| v.map(|x| Lanes([x]));
-        let out = self.update_lanes(&one(reference), &one(measured));
+        let out = self.update_lanes(&one(reference), &one(measured), &one(rates));
         let scalar = |v: [Lanes<1>; 4]| v.map(|x| x.0[0]);
         ControlOutput {
             loop_output: scalar(out.loop_output),
@@ -162,11 +167,12 @@ impl<const L: usize> FlightController<L> {
         &mut self,
         reference: &[Lanes<L>; 4],
         measured: &[Lanes<L>; 4],
+        rates: &[Lanes<L>; 4],
     ) -> ControlOutput<Lanes<L>, Mask<L>> {
         let mut loop_output = [Lanes::splat(0.0); 4];
         let mut errors = [Lanes::splat(0.0); 4];
         for i in 0..4 {
-            let out = self.loops[i].output_lanes(reference[i], measured[i]);
+            let out = self.loops[i].output_lanes(reference[i], measured[i], rates[i]);
             loop_output[i] = out.u;
             errors[i] = out.error;
         }

@@ -48,7 +48,7 @@ pub use linearise::{
 };
 pub use mixer::{Mixer, MixerOutput};
 pub use motors::{Rotors, motor_rate};
-pub use pid::{Pid, PidGains, PidOutput};
+pub use pid::{Derivative, Pid, PidGains, PidOutput};
 pub use rollout::{
     DIVERGED_DISTANCE_M, Divergence, Fast, Observer, RolloutReport, RolloutSpec, RolloutStatus,
     Sample, Stepper, Straightforward, Trajectory, TrajectoryRow, run, run_batch, run_batch_with,

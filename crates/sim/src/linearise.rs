@@ -11,6 +11,7 @@ use crate::Axis;
 use crate::controller::Gains;
 use crate::dynamics::{External, Plant, STATE_LEN, State, idx};
 use crate::mixer::Mixer;
+use crate::pid::Derivative;
 use crate::vehicle::Vehicle;
 
 /// The plant at hover: x' = A x + B u, y = C x, with u the four loop outputs
@@ -181,9 +182,15 @@ impl HoverModel {
             let (xi, f) = (integral_index(axis), filter_index(axis));
             // u as a row over the closed-loop state.
             let mut u = DVector::zeros(n);
-            u[out] = -g.kp - g.kd * g.n;
             u[xi] = g.ki;
-            u[f] = -g.kd * g.n;
+            if g.derivative == Derivative::MeasuredRate {
+                // u = -Kp y + Ki integral - Kd y'; the filter state is idle.
+                u[out] = -g.kp;
+                u[axis.rate_state_index()] = -g.kd;
+            } else {
+                u[out] = -g.kp - g.kd * g.n;
+                u[f] = -g.kd * g.n;
+            }
             for i in 0..STATE_LEN {
                 let bij = self.b[(i, j)];
                 if bij != 0.0 {
@@ -214,9 +221,14 @@ impl HoverModel {
             let (j, out) = (axis.index(), axis.state_index());
             let (xi, f) = (integral_index(axis), filter_index(axis));
             let d = g.n / (1.0 + g.n * ts); // D_k = d (-y_k - f_{k-1})
-            u[(j, out)] = -g.kp - g.kd * d;
             u[(j, xi)] = g.ki;
-            u[(j, f)] = -g.kd * d;
+            if g.derivative == Derivative::MeasuredRate {
+                u[(j, out)] = -g.kp;
+                u[(j, axis.rate_state_index())] = -g.kd;
+            } else {
+                u[(j, out)] = -g.kp - g.kd * d;
+                u[(j, f)] = -g.kd * d;
+            }
             f_next[(j, out)] = -ts * d;
             f_next[(j, f)] = 1.0 - ts * d;
         }
@@ -270,6 +282,25 @@ impl AxisPlant {
         let n = self.a.nrows();
         let mut m = DMatrix::zeros(n + 2, n + 2);
         m.view_mut((0, 0), (n, n)).copy_from(&self.a);
+        if g.derivative == Derivative::MeasuredRate {
+            // y' = c A x + c b u, so u = -Kp y + Ki xi - Kd y' solves to
+            // u = (-(Kp c + Kd c A) x + Ki xi) / (1 + Kd c b); the filter
+            // state is idle (a stable mode at -N that feeds nothing, as in
+            // the full model).
+            let ca = self.c.transpose() * &self.a;
+            let scale = 1.0 / (1.0 + g.kd * self.c.dot(&self.b));
+            for i in 0..n {
+                for k in 0..n {
+                    m[(i, k)] -= self.b[i] * scale * (g.kp * self.c[k] + g.kd * ca[k]);
+                }
+                m[(i, n)] = self.b[i] * scale * g.ki;
+            }
+            for k in 0..n {
+                m[(n, k)] = -self.c[k];
+            }
+            m[(n + 1, n + 1)] = -g.n;
+            return m;
+        }
         // y = c x; u = -(Kp + Kd N) y + Ki xi - Kd N f.
         for i in 0..n {
             for k in 0..n {
@@ -448,6 +479,61 @@ mod tests {
             .count();
         assert_eq!(motors, 3, "{l:?}");
         assert!(l.iter().any(|l| (l.re + 100.24532998242).abs() < 1e-8));
+    }
+
+    /// A measured-rate derivative is the N -> infinity limit of the filtered
+    /// one (with c = 0): the closed loops' slowest and fastest plant modes
+    /// converge as N grows, in the full model and in each axis's own.
+    #[test]
+    fn a_measured_rate_derivative_is_the_limit_of_a_fast_filter() {
+        let v = Vehicle::PAPER;
+        let model = HoverModel::at_hover(&v, &v);
+        let mut rate = Gains::PAPER;
+        for axis in Axis::ALL {
+            let g = rate.axis_mut(axis);
+            g.c = 0.0;
+            g.derivative = Derivative::MeasuredRate;
+        }
+        let fast = |n: f64| {
+            let mut f = rate;
+            for axis in Axis::ALL {
+                let g = f.axis_mut(axis);
+                g.derivative = Derivative::Filtered;
+                g.n = n;
+            }
+            f
+        };
+        // The plant's modes (|lambda| < 50; the filter's own sit near -N).
+        let slow_modes = |m: &DMatrix<f64>| {
+            let mut l: Vec<Complex<f64>> = eigenvalues(m)
+                .unwrap()
+                .into_iter()
+                .filter(|l| l.norm() < 50.0 && l.norm() > 1e-9)
+                .collect();
+            l.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+            l
+        };
+        let on_rate = slow_modes(&model.closed_loop(&rate));
+        let gap = |n: f64| {
+            let filtered = slow_modes(&model.closed_loop(&fast(n)));
+            assert_eq!(filtered.len(), on_rate.len(), "N {n}");
+            filtered
+                .iter()
+                .zip(&on_rate)
+                .map(|(a, b)| (a - b).norm())
+                .fold(0.0, f64::max)
+        };
+        let (g3, g5) = (gap(1e3), gap(1e5));
+        assert!(g5 < 1e-2 && g5 < 0.05 * g3, "N 1e3: {g3}, N 1e5: {g5}");
+        for axis in Axis::ALL {
+            let plant = model.axis_plant(axis);
+            let own = slow_modes(&plant.closed_loop(rate.axis(axis)));
+            let wide = slow_modes(&plant.closed_loop(fast(1e6).axis(axis)));
+            assert_eq!(own.len(), wide.len(), "{axis}");
+            for (a, b) in own.iter().zip(&wide) {
+                assert!((a - b).norm() < 1e-3, "{axis}: {a} vs {b}");
+            }
+        }
     }
 
     #[test]

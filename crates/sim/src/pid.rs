@@ -27,6 +27,31 @@ pub struct PidGains {
     /// Setpoint weight of the derivative term (default 1; 0 is derivative on measurement).
     #[serde(default = "one")]
     pub c: f64,
+    /// What the derivative term differentiates (default: the filtered
+    /// `c r - y`).
+    #[serde(default, skip_serializing_if = "Derivative::is_filtered")]
+    pub derivative: Derivative,
+}
+
+/// What a PID's derivative term acts on.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Derivative {
+    /// `N s/(s + N)` applied to `c r - y` (the paper's, Simulink's).
+    #[default]
+    Filtered,
+    /// The measured rate of y, `-Kd y'`: the `N -> infinity` limit with
+    /// c = 0, as the flight stacks' rate loops take their derivative (on the
+    /// measured rate, not on the error). N and c are unused; c must be 0.
+    MeasuredRate,
+}
+
+impl Derivative {
+    fn is_filtered(&self) -> bool {
+        *self == Derivative::Filtered
+    }
 }
 
 fn default_n() -> f64 {
@@ -47,6 +72,7 @@ impl PidGains {
             n: 100.0,
             b: 1.0,
             c: 1.0,
+            derivative: Derivative::Filtered,
         }
     }
 
@@ -58,6 +84,15 @@ impl PidGains {
         problems.positive(&format!("{path}.n"), self.n);
         problems.within(&format!("{path}.b"), self.b, 0.0, 1.0);
         problems.within(&format!("{path}.c"), self.c, 0.0, 1.0);
+        if self.derivative == Derivative::MeasuredRate && self.c != 0.0 {
+            problems.push(
+                format!("{path}.c"),
+                format!(
+                    "must be 0 with a measured-rate derivative (which has no reference term), got {}",
+                    self.c
+                ),
+            );
+        }
     }
 }
 
@@ -71,6 +106,8 @@ pub struct Pid<const L: usize = 1> {
     b: Lanes<L>,
     c: Lanes<L>,
     d_scale: Lanes<L>,
+    /// Lanes whose derivative is the measured rate.
+    on_rate: crate::lanes::Mask<L>,
     ts: f64,
     anti_windup: bool,
     /// `Ts sum_{j<k} e_j`.
@@ -99,12 +136,13 @@ impl Pid {
         (self.integral.0[0], self.filter.0[0])
     }
 
-    /// Computes u_k for reference `r` and measurement `y`, advancing the
+    /// Computes u_k for reference `r`, measurement `y` and its measured rate
+    /// `rate` (used by a measured-rate derivative only), advancing the
     /// derivative filter; the integral advances in [`Pid::advance_integral`]
     /// once the mixer has said whether the output saturated.
     #[inline]
-    pub fn output(&mut self, r: f64, y: f64) -> PidOutput {
-        let out = self.output_lanes(Lanes([r]), Lanes([y]));
+    pub fn output(&mut self, r: f64, y: f64, rate: f64) -> PidOutput {
+        let out = self.output_lanes(Lanes([r]), Lanes([y]), Lanes([rate]));
         PidOutput {
             u: out.u.0[0],
             error: out.error.0[0],
@@ -131,6 +169,7 @@ impl<const L: usize> Pid<L> {
             b: lane(|g| g.b),
             c: lane(|g| g.c),
             d_scale: Lanes::from_fn(|i| gains[i].n / (1.0 + gains[i].n * ts)),
+            on_rate: std::array::from_fn(|i| gains[i].derivative == Derivative::MeasuredRate),
             ts,
             anti_windup,
             integral: Lanes::splat(0.0),
@@ -140,9 +179,15 @@ impl<const L: usize> Pid<L> {
 
     /// [`Pid::output`] of every lane.
     #[inline(always)]
-    pub fn output_lanes(&mut self, r: Lanes<L>, y: Lanes<L>) -> PidOutput<Lanes<L>> {
-        let d = self.d_scale * (self.c * r - y - self.filter);
-        self.filter += self.ts * d;
+    pub fn output_lanes(
+        &mut self,
+        r: Lanes<L>,
+        y: Lanes<L>,
+        rate: Lanes<L>,
+    ) -> PidOutput<Lanes<L>> {
+        let filtered = self.d_scale * (self.c * r - y - self.filter);
+        self.filter += self.ts * filtered;
+        let d = Lanes::select(self.on_rate, -rate, filtered);
         let error = r - y;
         let u = self.kp * (self.b * r - y) + self.ki * self.integral + self.kd * d;
         PidOutput { u, error }
@@ -178,10 +223,26 @@ mod tests {
         let (n, ts) = (100.0, 1e-3);
         let mut pid = Pid::new(PidGains::new(0.0, 0.0, 1.0), ts, true);
         for k in 0..5 {
-            let u = pid.output(0.0, -1.0).u;
+            let u = pid.output(0.0, -1.0, 0.0).u;
             let expected = n / (1.0f64 + n * ts).powi(k + 1);
             assert!((u - expected).abs() < 1e-9, "k {k}: {u} vs {expected}");
         }
+    }
+
+    #[test]
+    fn a_measured_rate_derivative_is_minus_kd_times_the_rate() {
+        let mut g = PidGains::new(2.0, 0.0, 0.5);
+        g.c = 0.0;
+        g.derivative = Derivative::MeasuredRate;
+        let mut pid = Pid::new(g, 1e-3, true);
+        // u = Kp (r - y) - Kd y' whatever came before: no filter state.
+        for (r, y, rate) in [(1.0, 0.0, 0.0), (1.0, 0.2, 3.0), (0.0, 0.5, -1.0)] {
+            let u = pid.output(r, y, rate).u;
+            assert!((u - (2.0 * (r - y) - 0.5 * rate)).abs() < 1e-15, "{u}");
+        }
+        let mut p = Problems::default();
+        PidGains { c: 1.0, ..g }.validate("roll", &mut p);
+        assert_eq!(p.0[0].path, "roll.c");
     }
 
     #[test]
@@ -189,7 +250,7 @@ mod tests {
         let mut pid = Pid::new(PidGains::new(0.0, 2.0, 0.0), 0.01, true);
         let mut outputs = Vec::new();
         for _ in 0..3 {
-            let out = pid.output(1.0, 0.0);
+            let out = pid.output(1.0, 0.0, 0.0);
             outputs.push(out.u);
             pid.advance_integral(out.error, 0.0);
         }

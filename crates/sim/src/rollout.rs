@@ -367,7 +367,13 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
             }
         }
         let reference_lanes = [0, 1, 2, 3].map(|i| Lanes::splat(reference[i]));
-        let control = controller.update_lanes(&reference_lanes, &measured);
+        // Rates are read without noise: the gyro and climb-rate channels are
+        // not modelled (only a measured-rate derivative reads them).
+        let mut rates = [Lanes::splat(0.0); 4];
+        for a in Axis::ALL {
+            rates[a.index()] = x[a.rate_state_index()];
+        }
+        let control = controller.update_lanes(&reference_lanes, &measured, &rates);
         for (l, observer) in observers.iter_mut().enumerate() {
             if ended[l].is_some() {
                 continue;

@@ -152,7 +152,7 @@ proptest! {
     fn any_finite_gains_cost_what_their_outcome_says(
         kp in -12.0..6.0f64, ki in -12.0..6.0f64, kd in -12.0..6.0f64, n in 0.0..6.0f64, b in 0.0..1.0f64, c in 0.0..1.0f64,
     ) {
-        let g = PidGains { kp: 10f64.powf(kp), ki: 10f64.powf(ki), kd: 10f64.powf(kd), n: 10f64.powf(n), b, c };
+        let g = PidGains { kp: 10f64.powf(kp), ki: 10f64.powf(ki), kd: 10f64.powf(kd), n: 10f64.powf(n), b, c, ..PidGains::new(0.0, 0.0, 0.0) };
         prop_assert!(check_cost_regime(g).is_ok(), "{}", check_cost_regime(g).unwrap_err());
     }
 }

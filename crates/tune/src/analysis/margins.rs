@@ -6,7 +6,7 @@
 //! with every crossing and peak refined on the exact L.
 
 use nalgebra::Complex;
-use quadtune_sim::PidGains;
+use quadtune_sim::{Derivative, PidGains};
 
 /// A log-spaced frequency grid [rad/s].
 #[derive(Debug, Clone, PartialEq)]
@@ -76,7 +76,12 @@ pub struct Margins {
 /// (the setpoint weights do not enter the loop).
 pub fn pid_response(g: &PidGains, w: f64) -> Complex<f64> {
     let s = Complex::new(0.0, w);
-    Complex::new(g.kp, 0.0) + g.ki / s + g.kd * g.n * s / (s + g.n)
+    let derivative = match g.derivative {
+        Derivative::Filtered => g.kd * g.n * s / (s + g.n),
+        // The loop broken at the plant input sees -Kd y' as Kd s on y.
+        Derivative::MeasuredRate => g.kd * s,
+    };
+    Complex::new(g.kp, 0.0) + g.ki / s + derivative
 }
 
 /// Phase of `z` plus 180 deg, wrapped to (-180, 180]: the angle from -1 to z.
