@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::Axis;
+use crate::cascade::{CascadeGains, CascadeLoop, CascadeLoopGains, authority};
 use crate::lanes::{Lanes, Mask, and};
 use crate::mixer::Mixer;
 use crate::pid::{Pid, PidGains};
@@ -103,12 +104,19 @@ pub struct ControlOutput<T = f64, M = bool> {
     pub saturated: M,
 }
 
-/// Four PID loops and a mixer, built on the controller's (nominal) vehicle,
+/// The four loops: the paper's PIDs, or the flight stacks' cascade.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Loops<const L: usize> {
+    Pid([Pid<L>; 4]),
+    Cascade([CascadeLoop<L>; 4]),
+}
+
+/// Four PID loops (or cascaded loops) and a mixer, built on the controller's (nominal) vehicle,
 /// for each of `L` rollouts flown together (one, by default) that share the
 /// nominal vehicle and settings but not the gains.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FlightController<const L: usize = 1> {
-    loops: [Pid<L>; 4],
+    loops: Loops<L>,
     mixer: Mixer,
     hover_thrust_n: f64,
     tilt_compensation: bool,
@@ -154,7 +162,28 @@ impl<const L: usize> FlightController<L> {
             Pid::lanes(&g, ts, settings.anti_windup)
         };
         Self {
-            loops: Axis::ALL.map(pid),
+            loops: Loops::Pid(Axis::ALL.map(pid)),
+            mixer: Mixer::new(vehicle),
+            hover_thrust_n: vehicle.mass_kg * vehicle.gravity_m_s2,
+            tilt_compensation: settings.tilt_compensation,
+        }
+    }
+
+    /// One cascade per lane, lane i with `gains[i]` (`docs/cascade.md`), its
+    /// normalised outputs scaled by the vehicle's [`authority`].
+    pub fn cascade_lanes(
+        vehicle: &Vehicle,
+        gains: &[CascadeGains; L],
+        settings: &ControllerSettings,
+        ts: f64,
+    ) -> Self {
+        let scale = authority(vehicle);
+        let cascade = |axis: Axis| {
+            let g: [CascadeLoopGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
+            CascadeLoop::lanes(&g, scale[axis.index()], ts, settings.anti_windup)
+        };
+        Self {
+            loops: Loops::Cascade(Axis::ALL.map(cascade)),
             mixer: Mixer::new(vehicle),
             hover_thrust_n: vehicle.mass_kg * vehicle.gravity_m_s2,
             tilt_compensation: settings.tilt_compensation,
@@ -172,9 +201,16 @@ impl<const L: usize> FlightController<L> {
         let mut loop_output = [Lanes::splat(0.0); 4];
         let mut errors = [Lanes::splat(0.0); 4];
         for i in 0..4 {
-            let out = self.loops[i].output_lanes(reference[i], measured[i], rates[i]);
-            loop_output[i] = out.u;
-            errors[i] = out.error;
+            (loop_output[i], errors[i]) = match &mut self.loops {
+                Loops::Pid(pids) => {
+                    let out = pids[i].output_lanes(reference[i], measured[i], rates[i]);
+                    (out.u, out.error)
+                }
+                Loops::Cascade(loops) => {
+                    let out = loops[i].output_lanes(reference[i], measured[i], rates[i]);
+                    (out.u, out.rate_error)
+                }
+            };
         }
         let mut thrust = self.hover_thrust_n + loop_output[Axis::Altitude.index()];
         if self.tilt_compensation {
@@ -197,7 +233,10 @@ impl<const L: usize> FlightController<L> {
                 .test(1e-9 * (1.0 + commanded[g].abs()), |a, b| a > b);
             let shortfall = Lanes::select(and(mixed.clamped, real), s, Lanes::splat(0.0));
             let i = axis.index();
-            self.loops[i].advance_integral_lanes(errors[i], shortfall);
+            match &mut self.loops {
+                Loops::Pid(pids) => pids[i].advance_integral_lanes(errors[i], shortfall),
+                Loops::Cascade(loops) => loops[i].advance_integral_lanes(errors[i], shortfall),
+            }
         }
         ControlOutput {
             loop_output,

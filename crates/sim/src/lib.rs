@@ -21,6 +21,7 @@
 #![deny(missing_docs)]
 
 mod axis;
+mod cascade;
 mod controller;
 mod dynamics;
 mod error;
@@ -37,6 +38,7 @@ mod validate;
 mod vehicle;
 
 pub use axis::Axis;
+pub use cascade::{CascadeGains, CascadeLoop, CascadeLoopGains, CascadeOutput, authority};
 pub use controller::{ControlOutput, ControllerSettings, FlightController, Gains};
 pub use dynamics::{
     External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx, rotation_matrix,

@@ -10,6 +10,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::Axis;
+use crate::cascade::CascadeGains;
 use crate::controller::{ControlOutput, ControllerSettings, FlightController, Gains};
 use crate::dynamics::{External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx};
 use crate::integrator::rk4_step;
@@ -37,6 +38,9 @@ pub struct RolloutSpec<'a> {
     pub case: &'a Case,
     /// Seed of this rollout's sensor noise.
     pub noise_seed: u64,
+    /// Fly the flight stacks' cascade with these gains instead of `gains`'
+    /// PIDs (`docs/cascade.md`).
+    pub cascade: Option<CascadeGains>,
 }
 
 impl<'a> RolloutSpec<'a> {
@@ -57,6 +61,15 @@ impl<'a> RolloutSpec<'a> {
             sim: scenario.simulation,
             case: &scenario.cases[case_index],
             noise_seed: scenario.noise_seed(case_index, draw, seed),
+            cascade: None,
+        }
+    }
+
+    /// This rollout flown by the cascade with `gains`.
+    pub fn with_cascade(self, gains: CascadeGains) -> Self {
+        Self {
+            cascade: Some(gains),
+            ..self
         }
     }
 }
@@ -294,8 +307,9 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
         specs.iter().all(|s| s.case == first.case
             && s.sim == first.sim
             && s.controller == first.controller
-            && s.nominal == first.nominal),
-        "the rollouts of a batch share their case, settings and nominal vehicle"
+            && s.nominal == first.nominal
+            && s.cascade.is_some() == first.cascade.is_some()),
+        "the rollouts of a batch share their case, settings, nominal vehicle and loop structure"
     );
     let sim = &first.sim;
     let case = first.case;
@@ -305,7 +319,13 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
     let each: [Plant; L] = std::array::from_fn(|l| Plant::new(&specs[l].plant));
     let plants = PlantLanes::of(&specs.each_ref().map(|s| &s.plant));
     let gains: [Gains; L] = std::array::from_fn(|l| specs[l].gains);
-    let mut controller = FlightController::lanes(&first.nominal, &gains, &first.controller, ts);
+    let mut controller = match first.cascade {
+        None => FlightController::lanes(&first.nominal, &gains, &first.controller, ts),
+        Some(_) => {
+            let cascade = std::array::from_fn(|l| specs[l].cascade.expect("checked above"));
+            FlightController::cascade_lanes(&first.nominal, &cascade, &first.controller, ts)
+        }
+    };
 
     // Reference schedule: (first sample, value) per axis; references start at 0.
     let mut schedule = [(usize::MAX, 0.0); 4];

@@ -1,0 +1,321 @@
+//! The flight stacks' cascade, in PX4's form (`docs/cascade.md` gives each
+//! line's source). Per axis, an outer P loop turns the error into a rate
+//! setpoint, limited; an inner PID acts on the rate error, with K scaling
+//! P, I and D, its derivative on the measured rate's backward difference
+//! through a first-order low-pass, a feed-forward on the setpoint, an
+//! integrator limit and clamping anti-windup. Its output is normalised: a
+//! torque in [-1, 1] of the axis's authority ([`authority`]) for roll,
+//! pitch and yaw, and for altitude an acceleration [m/s^2], times the mass.
+//! Discretised at the control rate as the stacks run it.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Axis;
+use crate::lanes::{self, Lanes, and};
+use crate::validate::Problems;
+use crate::vehicle::Vehicle;
+
+/// The gains of one cascaded loop: `w_sp = clamp(P_out e, ±rate_max)`,
+/// `u = K (P e_w + I int(e_w) - D w_dot_f) + FF w_sp`, `e_w = w_sp - w`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CascadeLoopGains {
+    /// Outer P: rate setpoint per unit error [1/s] (MC_ROLL_P, MPC_Z_P).
+    pub outer_p: f64,
+    /// Rate setpoint limit [rad/s or m/s] (MC_ROLLRATE_MAX in rad/s).
+    pub rate_max: f64,
+    /// Rate P [normalised per rad/s] (MC_ROLLRATE_P, MPC_Z_VEL_P_ACC).
+    pub p: f64,
+    /// Rate I [normalised per rad] (MC_ROLLRATE_I, MPC_Z_VEL_I_ACC).
+    pub i: f64,
+    /// Rate D on the measured rate's derivative [normalised per rad/s^2].
+    pub d: f64,
+    /// K, scaling P, I and D (MC_ROLLRATE_K; 1 for altitude).
+    pub k: f64,
+    /// Feed-forward on the rate setpoint (MC_ROLLRATE_FF; 0 for altitude).
+    pub ff: f64,
+    /// Integrator limit, in output units (MC_RR_INT_LIM; g for altitude).
+    pub int_lim: f64,
+    /// Cutoff of the rate derivative's first-order low-pass [Hz]
+    /// (IMU_DGYRO_CUTOFF); 0 switches it off.
+    pub d_cutoff_hz: f64,
+}
+
+impl CascadeLoopGains {
+    /// Adds every problem of these gains to `problems`, below `path`.
+    pub fn validate(&self, path: &str, problems: &mut Problems) {
+        for (name, v) in [
+            ("outer_p", self.outer_p),
+            ("p", self.p),
+            ("i", self.i),
+            ("d", self.d),
+            ("ff", self.ff),
+            ("int_lim", self.int_lim),
+            ("d_cutoff_hz", self.d_cutoff_hz),
+        ] {
+            problems.non_negative(&format!("{path}.{name}"), v);
+        }
+        problems.positive(&format!("{path}.rate_max"), self.rate_max);
+        problems.positive(&format!("{path}.k"), self.k);
+    }
+}
+
+/// The four cascaded loops' gains.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CascadeGains {
+    /// Roll: angle -> body rate -> normalised roll torque.
+    pub roll: CascadeLoopGains,
+    /// Pitch.
+    pub pitch: CascadeLoopGains,
+    /// Yaw.
+    pub yaw: CascadeLoopGains,
+    /// Altitude: height -> climb rate -> acceleration.
+    pub altitude: CascadeLoopGains,
+}
+
+impl CascadeGains {
+    /// The gains of one axis.
+    pub fn axis(&self, axis: Axis) -> &CascadeLoopGains {
+        match axis {
+            Axis::Roll => &self.roll,
+            Axis::Pitch => &self.pitch,
+            Axis::Yaw => &self.yaw,
+            Axis::Altitude => &self.altitude,
+        }
+    }
+
+    /// Adds every problem of the four loops' gains to `problems`, below `path`.
+    pub fn validate(&self, path: &str, problems: &mut Problems) {
+        for axis in Axis::ALL {
+            self.axis(axis)
+                .validate(&format!("{path}.{}", axis.name()), problems);
+        }
+    }
+}
+
+/// What one unit of each loop's normalised output is, indexed by
+/// [`Axis::index`]: for roll, pitch and yaw the torque authority [N m], the
+/// largest torque the mixer makes about hover without changing the thrust
+/// (two rotors' squared speeds up by delta, two down:
+/// `U2 = 4 b l delta`, `U4 = 4 d delta`,
+/// `delta = min(Omega_max^2 - W0, W0 - Omega_min^2)`, `W0 = m g / (4 b)`,
+/// paper eqs. 23-26); for altitude the mass [kg], the output being an
+/// acceleration.
+pub fn authority(v: &Vehicle) -> [f64; 4] {
+    let w0 = v.mass_kg * v.gravity_m_s2 / (4.0 * v.thrust_coeff);
+    let delta = (v.omega_max_rad_s.powi(2) - w0).min(w0 - v.omega_min_rad_s.powi(2));
+    let roll = 4.0 * v.thrust_coeff * v.arm_length_m * delta;
+    [roll, roll, 4.0 * v.drag_coeff * delta, v.mass_kg]
+}
+
+/// One cascaded loop's discrete-time state, for each of `L` rollouts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CascadeLoop<const L: usize = 1> {
+    outer_p: Lanes<L>,
+    rate_max: Lanes<L>,
+    kp: Lanes<L>,
+    ki: Lanes<L>,
+    kd: Lanes<L>,
+    ff: Lanes<L>,
+    int_lim: Lanes<L>,
+    alpha: Lanes<L>,
+    scale: f64,
+    ts: f64,
+    anti_windup: bool,
+    /// The integrator I, in output units.
+    integral: Lanes<L>,
+    /// The filtered rate derivative.
+    rate_dot: Lanes<L>,
+    /// The rate of the previous sample (None before the first).
+    last_rate: Option<Lanes<L>>,
+}
+
+/// A cascaded loop's output at one sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CascadeOutput<const L: usize> {
+    /// The force or torque it commands [N, N m].
+    pub u: Lanes<L>,
+    /// The rate error e_w the integrator takes.
+    pub rate_error: Lanes<L>,
+}
+
+impl<const L: usize> CascadeLoop<L> {
+    /// Lane i with `gains[i]`, its output unit `scale`, sampled every `ts` s.
+    pub fn lanes(gains: &[CascadeLoopGains; L], scale: f64, ts: f64, anti_windup: bool) -> Self {
+        let lane = |f: fn(&CascadeLoopGains) -> f64| Lanes::from_fn(|i| f(&gains[i]));
+        Self {
+            outer_p: lane(|g| g.outer_p),
+            rate_max: lane(|g| g.rate_max),
+            kp: lane(|g| g.k * g.p),
+            ki: lane(|g| g.k * g.i),
+            kd: lane(|g| g.k * g.d),
+            ff: lane(|g| g.ff),
+            int_lim: lane(|g| g.int_lim),
+            alpha: Lanes::from_fn(|i| {
+                let fc = gains[i].d_cutoff_hz;
+                if fc > 0.0 && fc < 0.5 / ts {
+                    ts / (ts + 1.0 / (2.0 * std::f64::consts::PI * fc))
+                } else {
+                    1.0
+                }
+            }),
+            scale,
+            ts,
+            anti_windup,
+            integral: Lanes::splat(0.0),
+            rate_dot: Lanes::splat(0.0),
+            last_rate: None,
+        }
+    }
+
+    /// The output for reference `r`, measurement `y` and its rate `w`,
+    /// with the integrator of the previous sample; advances the derivative.
+    #[inline(always)]
+    pub fn output_lanes(&mut self, r: Lanes<L>, y: Lanes<L>, w: Lanes<L>) -> CascadeOutput<L> {
+        let w_sp = (self.outer_p * (r - y))
+            .min(self.rate_max)
+            .max(-self.rate_max);
+        let e_w = w_sp - w;
+        let raw = match self.last_rate {
+            Some(last) => (w - last) * (1.0 / self.ts),
+            None => Lanes::splat(0.0),
+        };
+        self.last_rate = Some(w);
+        self.rate_dot += self.alpha * (raw - self.rate_dot);
+        let u = self.kp * e_w + self.integral - self.kd * self.rate_dot + self.ff * w_sp;
+        CascadeOutput {
+            u: self.scale * u,
+            rate_error: e_w,
+        }
+    }
+
+    /// Advances the integrator by `K I e_w Ts`, clamped to its limit, unless
+    /// anti-windup is on and the actuator falls short by `shortfall`
+    /// [N, N m] in the direction the error pushes.
+    #[inline(always)]
+    pub fn advance_integral_lanes(&mut self, rate_error: Lanes<L>, shortfall: Lanes<L>) {
+        let push = self.ki * rate_error;
+        let zero = Lanes::splat(0.0);
+        let pushes_further = lanes::or(
+            and(
+                push.test(zero, |p, z| p > z),
+                shortfall.test(zero, |s, z| s > z),
+            ),
+            and(
+                push.test(zero, |p, z| p < z),
+                shortfall.test(zero, |s, z| s < z),
+            ),
+        );
+        let held = and(pushes_further, [self.anti_windup; L]);
+        let next = (self.integral + self.ts * push)
+            .min(self.int_lim)
+            .max(-self.int_lim);
+        self.integral = Lanes::select(held, self.integral, next);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_vehicle_has_the_authority_docs_cascade_derives() {
+        // docs/cascade.md section 3: m g l and 4 d W0 (the falling rotors
+        // reach zero first), and the mass.
+        let a = authority(&Vehicle::PAPER);
+        assert!((a[0] - 1.34 * 9.81 * 0.275).abs() < 1e-12, "{}", a[0]);
+        assert_eq!(a[0], a[1]);
+        assert!((a[2] - 4.0 * 7.5e-6 * 1.34 * 9.81 / (4.0 * 3.1e-6)).abs() < 1e-9);
+        assert_eq!(a[3], 1.34);
+    }
+
+    fn gains() -> CascadeLoopGains {
+        CascadeLoopGains {
+            outer_p: 4.0,
+            rate_max: 2.0,
+            p: 0.2,
+            i: 0.5,
+            d: 0.01,
+            k: 1.5,
+            ff: 0.1,
+            int_lim: 0.3,
+            d_cutoff_hz: 0.0,
+        }
+    }
+
+    #[test]
+    fn one_sample_by_hand() {
+        let ts = 0.01;
+        let mut c = CascadeLoop::lanes(&[gains()], 2.0, ts, true);
+        let one = |x| Lanes([x]);
+        // w_sp = clamp(4 * 0.25, 2) = 1; e_w = 1 - 0.5; no derivative yet.
+        let out = c.output_lanes(one(0.25), one(0.0), one(0.5));
+        let u = 1.5 * 0.2 * 0.5 + 0.1 * 1.0;
+        assert!((out.u.0[0] - 2.0 * u).abs() < 1e-15);
+        c.advance_integral_lanes(out.rate_error, one(0.0));
+        // Second sample: w' = (0.7 - 0.5)/ts = 20; the setpoint saturates at 2.
+        let out = c.output_lanes(one(1.0), one(0.0), one(0.7));
+        let integral = 1.5 * 0.5 * 0.5 * ts;
+        let u = 1.5 * 0.2 * (2.0 - 0.7) + integral - 1.5 * 0.01 * 20.0 + 0.1 * 2.0;
+        assert!(
+            (out.u.0[0] - 2.0 * u).abs() < 1e-12,
+            "{} vs {}",
+            out.u.0[0],
+            2.0 * u
+        );
+        // The integrator stops at its limit, and holds against saturation.
+        for _ in 0..1000 {
+            c.advance_integral_lanes(one(1.0), one(0.0));
+        }
+        assert_eq!(c.integral.0[0], 0.3);
+        c.advance_integral_lanes(one(-1.0), one(-1.0));
+        assert_eq!(
+            c.integral.0[0], 0.3,
+            "held: the error pushes into the shortfall"
+        );
+    }
+
+    #[test]
+    fn bad_gains_are_named_by_their_paths() {
+        let mut c = CascadeGains {
+            roll: gains(),
+            pitch: gains(),
+            yaw: gains(),
+            altitude: gains(),
+        };
+        c.pitch.p = -0.1;
+        c.yaw.k = 0.0;
+        c.altitude.rate_max = f64::NAN;
+        let mut p = Problems::default();
+        c.validate("cascade", &mut p);
+        let paths: Vec<&str> = p.0.iter().map(|p| p.path.as_str()).collect();
+        assert_eq!(
+            paths,
+            [
+                "cascade.pitch.p",
+                "cascade.yaw.k",
+                "cascade.altitude.rate_max"
+            ]
+        );
+    }
+
+    #[test]
+    fn the_derivative_filter_is_first_order_with_its_cutoff() {
+        // A rate ramp of 1 rad/s^2 from the second sample: the filtered
+        // derivative approaches 1 as 1 - (1 - alpha)^k.
+        let ts = 1e-3;
+        let g = CascadeLoopGains {
+            d_cutoff_hz: 20.0,
+            ..gains()
+        };
+        let mut c = CascadeLoop::lanes(&[g], 1.0, ts, true);
+        let alpha = ts / (ts + 1.0 / (2.0 * std::f64::consts::PI * 20.0));
+        c.output_lanes(Lanes([0.0]), Lanes([0.0]), Lanes([0.0]));
+        for k in 1..=50 {
+            c.output_lanes(Lanes([0.0]), Lanes([0.0]), Lanes([k as f64 * ts]));
+            let want = 1.0 - (1.0 - alpha).powi(k);
+            assert!((c.rate_dot.0[0] - want).abs() < 1e-9, "k {k}");
+        }
+    }
+}
