@@ -4,8 +4,10 @@
 //! `mc_rate_control`, the gyro filters and `mc_pos_control`, cited per
 //! entry); [`ParamFile`] reads and writes the QGroundControl parameter file
 //! (`.params`: a `#` header, then one TAB-separated row per parameter:
-//! vehicle id, component id, name, value, MAVLink type). Errors name the
-//! file, the line and the parameter. The forms the parameters enter are in
+//! vehicle id, component id, name, value, MAVLink type); [`export`] and
+//! [`import`] map quadtune's cascade gains to PX4's parameters and back,
+//! one to one, since the cascade is PX4's form. Errors name the file, the
+//! line and the parameter. The forms the parameters enter are in
 //! `docs/cascade.md`.
 
 #![deny(missing_docs)]
@@ -22,12 +24,13 @@ const RATE: &str = "src/modules/mc_rate_control/mc_rate_control_params.yaml";
 const GYRO: &str = "src/modules/sensors/vehicle_angular_velocity/imu_gyro_parameters.yaml";
 const GAIN: &str = "src/modules/mc_pos_control/multicopter_position_control_gain_params.yaml";
 const POS: &str = "src/modules/mc_pos_control/multicopter_position_control_params.yaml";
+const LIMITS: &str = "src/modules/mc_pos_control/multicopter_position_control_limits_params.yaml";
 
 /// The parameters of PX4's cascade that quadtune models: the attitude P
 /// loops, the rate PIDs (P, I, D, the gain K that scales P, I and D, the
 /// feed-forward FF, the integrator limits, the rate limits), the rate
 /// derivative's low-pass, and the altitude position-velocity cascade.
-pub const PARAMS: [ParamDef; 27] = [
+pub const PARAMS: [ParamDef; 32] = [
     D::new("MC_ROLL_P", "(rad/s)/rad", 4.0, 0.0, Some(12.0), ATT),
     D::new("MC_PITCH_P", "(rad/s)/rad", 4.0, 0.0, Some(12.0), ATT),
     D::new("MC_YAW_P", "(rad/s)/rad", 2.8, 0.0, Some(5.0), ATT),
@@ -49,6 +52,9 @@ pub const PARAMS: [ParamDef; 27] = [
     D::new("MC_YAWRATE_K", "", 1.0, 0.01, Some(5.0), RATE),
     D::new("MC_YAWRATE_FF", "1/(rad/s)", 0.0, 0.0, None, RATE),
     D::new("MC_YR_INT_LIM", "normalised torque", 0.3, 0.0, None, RATE),
+    D::new("MC_ROLLRATE_MAX", "deg/s", 220.0, 0.0, Some(1800.0), ATT),
+    D::new("MC_PITCHRATE_MAX", "deg/s", 220.0, 0.0, Some(1800.0), ATT),
+    D::new("MC_YAWRATE_MAX", "deg/s", 200.0, 0.0, Some(1800.0), ATT),
     D::new("IMU_DGYRO_CUTOFF", "Hz", 20.0, 0.0, Some(1000.0), GYRO),
     D::new("MPC_Z_P", "(m/s)/m", 1.0, 0.1, Some(1.5), GAIN),
     D::new(
@@ -68,6 +74,8 @@ pub const PARAMS: [ParamDef; 27] = [
         Some(2.0),
         GAIN,
     ),
+    D::new("MPC_Z_VEL_MAX_UP", "m/s", 3.0, 0.5, Some(8.0), LIMITS),
+    D::new("MPC_Z_VEL_MAX_DN", "m/s", 1.5, 0.5, Some(4.0), LIMITS),
     D::new(
         "MPC_THR_HOVER",
         "normalised thrust",
@@ -287,6 +295,159 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
     quadtune_params::range_warnings(&PARAMS, "PX4", params)
 }
 
+/// The PX4 parameters of cascade gains flown by `vehicle`, and warnings for
+/// values outside PX4's ranges. The cascade is PX4's form
+/// (`docs/cascade.md`), so the map is one to one: the attitude gains as
+/// they are, rate limits in deg/s, one derivative cutoff for all three axes
+/// (IMU_DGYRO_CUTOFF), the altitude loop's gains in PX4's acceleration units
+/// (its output is an acceleration), and MPC_THR_HOVER = m g / (4 b
+/// Omega_max^2), the hover thrust of a thrust linear in the command.
+/// Refused (naming the field): cascades PX4 cannot fly, with different
+/// derivative cutoffs per axis, or an altitude K other than 1, FF other
+/// than 0 or integrator limit other than g.
+pub fn export(
+    gains: &quadtune_sim::CascadeGains,
+    vehicle: &quadtune_sim::Vehicle,
+) -> Result<(Vec<(&'static str, f64)>, Vec<String>), String> {
+    let (r, p, y, z) = (&gains.roll, &gains.pitch, &gains.yaw, &gains.altitude);
+    if r.d_cutoff_hz != p.d_cutoff_hz || r.d_cutoff_hz != y.d_cutoff_hz {
+        return Err(format!(
+            "cascade.roll/pitch/yaw.d_cutoff_hz: PX4 has one IMU_DGYRO_CUTOFF, got {}, {} and {}",
+            r.d_cutoff_hz, p.d_cutoff_hz, y.d_cutoff_hz
+        ));
+    }
+    let g = vehicle.gravity_m_s2;
+    if z.k != 1.0 || z.ff != 0.0 || (z.int_lim - g).abs() > 1e-12 * g {
+        return Err(format!(
+            "cascade.altitude: PX4's velocity loop has K = 1, no feed-forward and its integrator limited to g = {g}; got k {}, ff {}, int_lim {}",
+            z.k, z.ff, z.int_lim
+        ));
+    }
+    let deg = f64::to_degrees;
+    let params = vec![
+        ("MC_ROLL_P", r.outer_p),
+        ("MC_PITCH_P", p.outer_p),
+        ("MC_YAW_P", y.outer_p),
+        ("MC_ROLLRATE_P", r.p),
+        ("MC_ROLLRATE_I", r.i),
+        ("MC_ROLLRATE_D", r.d),
+        ("MC_ROLLRATE_K", r.k),
+        ("MC_ROLLRATE_FF", r.ff),
+        ("MC_RR_INT_LIM", r.int_lim),
+        ("MC_PITCHRATE_P", p.p),
+        ("MC_PITCHRATE_I", p.i),
+        ("MC_PITCHRATE_D", p.d),
+        ("MC_PITCHRATE_K", p.k),
+        ("MC_PITCHRATE_FF", p.ff),
+        ("MC_PR_INT_LIM", p.int_lim),
+        ("MC_YAWRATE_P", y.p),
+        ("MC_YAWRATE_I", y.i),
+        ("MC_YAWRATE_D", y.d),
+        ("MC_YAWRATE_K", y.k),
+        ("MC_YAWRATE_FF", y.ff),
+        ("MC_YR_INT_LIM", y.int_lim),
+        ("MC_ROLLRATE_MAX", deg(r.rate_max)),
+        ("MC_PITCHRATE_MAX", deg(p.rate_max)),
+        ("MC_YAWRATE_MAX", deg(y.rate_max)),
+        ("IMU_DGYRO_CUTOFF", r.d_cutoff_hz),
+        ("MPC_Z_P", z.outer_p),
+        ("MPC_Z_VEL_P_ACC", z.p),
+        ("MPC_Z_VEL_I_ACC", z.i),
+        ("MPC_Z_VEL_D_ACC", z.d),
+        ("MPC_Z_VEL_MAX_UP", z.rate_max),
+        ("MPC_Z_VEL_MAX_DN", z.rate_max),
+        ("MPC_THR_HOVER", hover_thrust(vehicle)),
+    ];
+    let warnings = range_warnings(&params);
+    Ok((params, warnings))
+}
+
+/// The normalised hover thrust of `vehicle`: m g / (4 b Omega_max^2).
+pub fn hover_thrust(vehicle: &quadtune_sim::Vehicle) -> f64 {
+    vehicle.mass_kg * vehicle.gravity_m_s2
+        / (4.0 * vehicle.thrust_coeff * vehicle.omega_max_rad_s.powi(2))
+}
+
+/// The cascade gains a PX4 parameter file sets, for a vehicle with gravity
+/// `g` (the altitude integrator's limit). Every parameter [`export`] writes
+/// is required, but MPC_THR_HOVER (the vehicle's, not a gain) and
+/// MPC_Z_VEL_MAX_DN (the model takes one climb-rate limit, MPC_Z_VEL_MAX_UP).
+pub fn import(
+    file: &ParamFile,
+    origin: &Path,
+    g: f64,
+) -> Result<quadtune_sim::CascadeGains, Error> {
+    let v = |name: &'static str| file.require(name, origin);
+    let rad = f64::to_radians;
+    let cutoff = v("IMU_DGYRO_CUTOFF")?;
+    let attitude = |outer: &'static str,
+                    rate: [&'static str; 5],
+                    int_lim: &'static str,
+                    max: &'static str|
+     -> Result<quadtune_sim::CascadeLoopGains, Error> {
+        Ok(quadtune_sim::CascadeLoopGains {
+            outer_p: v(outer)?,
+            rate_max: rad(v(max)?),
+            p: v(rate[0])?,
+            i: v(rate[1])?,
+            d: v(rate[2])?,
+            k: v(rate[3])?,
+            ff: v(rate[4])?,
+            int_lim: v(int_lim)?,
+            d_cutoff_hz: cutoff,
+        })
+    };
+    Ok(quadtune_sim::CascadeGains {
+        roll: attitude(
+            "MC_ROLL_P",
+            [
+                "MC_ROLLRATE_P",
+                "MC_ROLLRATE_I",
+                "MC_ROLLRATE_D",
+                "MC_ROLLRATE_K",
+                "MC_ROLLRATE_FF",
+            ],
+            "MC_RR_INT_LIM",
+            "MC_ROLLRATE_MAX",
+        )?,
+        pitch: attitude(
+            "MC_PITCH_P",
+            [
+                "MC_PITCHRATE_P",
+                "MC_PITCHRATE_I",
+                "MC_PITCHRATE_D",
+                "MC_PITCHRATE_K",
+                "MC_PITCHRATE_FF",
+            ],
+            "MC_PR_INT_LIM",
+            "MC_PITCHRATE_MAX",
+        )?,
+        yaw: attitude(
+            "MC_YAW_P",
+            [
+                "MC_YAWRATE_P",
+                "MC_YAWRATE_I",
+                "MC_YAWRATE_D",
+                "MC_YAWRATE_K",
+                "MC_YAWRATE_FF",
+            ],
+            "MC_YR_INT_LIM",
+            "MC_YAWRATE_MAX",
+        )?,
+        altitude: quadtune_sim::CascadeLoopGains {
+            outer_p: v("MPC_Z_P")?,
+            rate_max: v("MPC_Z_VEL_MAX_UP")?,
+            p: v("MPC_Z_VEL_P_ACC")?,
+            i: v("MPC_Z_VEL_I_ACC")?,
+            d: v("MPC_Z_VEL_D_ACC")?,
+            k: 1.0,
+            ff: 0.0,
+            int_lim: g,
+            d_cutoff_hz: cutoff,
+        },
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -322,6 +483,10 @@ mod tests {
                 "MC_YAWRATE_K",
                 "MC_YAWRATE_FF",
                 "MC_YR_INT_LIM",
+                // mc_att_control_params.yaml
+                "MC_ROLLRATE_MAX",
+                "MC_PITCHRATE_MAX",
+                "MC_YAWRATE_MAX",
                 // imu_gyro_parameters.yaml
                 "IMU_DGYRO_CUTOFF",
                 // multicopter_position_control_gain_params.yaml
@@ -329,6 +494,9 @@ mod tests {
                 "MPC_Z_VEL_P_ACC",
                 "MPC_Z_VEL_I_ACC",
                 "MPC_Z_VEL_D_ACC",
+                // multicopter_position_control_limits_params.yaml
+                "MPC_Z_VEL_MAX_UP",
+                "MPC_Z_VEL_MAX_DN",
                 // multicopter_position_control_params.yaml
                 "MPC_THR_HOVER",
             ]
@@ -338,6 +506,87 @@ mod tests {
         // The defaults lie inside their own ranges.
         let defaults: Vec<(&str, f64)> = PARAMS.iter().map(|p| (p.name, p.default)).collect();
         assert!(range_warnings(&defaults).is_empty());
+    }
+
+    fn a_cascade() -> quadtune_sim::CascadeGains {
+        let l = |outer_p, p, i, d| quadtune_sim::CascadeLoopGains {
+            outer_p,
+            rate_max: 3.5,
+            p,
+            i,
+            d,
+            k: 1.2,
+            ff: 0.01,
+            int_lim: 0.3,
+            d_cutoff_hz: 25.0,
+        };
+        quadtune_sim::CascadeGains {
+            roll: l(6.5, 0.14, 0.21, 0.0031),
+            pitch: l(6.0, 0.15, 0.2, 0.003),
+            yaw: l(2.8, 0.2, 0.1, 0.0),
+            altitude: quadtune_sim::CascadeLoopGains {
+                outer_p: 1.0,
+                rate_max: 3.0,
+                p: 4.0,
+                i: 2.0,
+                d: 0.0,
+                k: 1.0,
+                ff: 0.0,
+                int_lim: 9.81,
+                d_cutoff_hz: 25.0,
+            },
+        }
+    }
+
+    /// export, write, read, import: the same gains to the last bit but the
+    /// degrees round trip of the rate limits (1e-15).
+    #[test]
+    fn export_then_import_gives_back_the_same_gains() {
+        let v = quadtune_sim::Vehicle::PAPER;
+        let gains = a_cascade();
+        let (params, warnings) = export(&gains, &v).unwrap();
+        assert!(warnings.is_empty(), "{warnings:?}");
+        let text = ParamFile::of(&params).to_text("quadtune export");
+        let file = ParamFile::parse(&text, Path::new("v.params")).unwrap();
+        let back = import(&file, Path::new("v.params"), v.gravity_m_s2).unwrap();
+        for axis in quadtune_sim::Axis::ALL {
+            let (a, b) = (gains.axis(axis), back.axis(axis));
+            assert!(
+                (a.rate_max - b.rate_max).abs() < 1e-15 * a.rate_max,
+                "{axis}"
+            );
+            let same = quadtune_sim::CascadeLoopGains {
+                rate_max: a.rate_max,
+                ..*b
+            };
+            assert_eq!(*a, same, "{axis}");
+        }
+        // Every name written is PX4's.
+        assert!(params.iter().all(|(n, _)| param(n).is_some()));
+        // Table 1's hover thrust: 0.162 (docs/cascade.md section 3).
+        assert!((hover_thrust(&v) - 0.16214).abs() < 1e-5);
+    }
+
+    #[test]
+    fn cascades_px4_cannot_fly_are_refused_naming_the_field() {
+        let v = quadtune_sim::Vehicle::PAPER;
+        let mut g = a_cascade();
+        g.yaw.d_cutoff_hz = 30.0;
+        assert!(
+            export(&g, &v)
+                .unwrap_err()
+                .starts_with("cascade.roll/pitch/yaw.d_cutoff_hz")
+        );
+        let mut g = a_cascade();
+        g.altitude.ff = 0.1;
+        assert!(export(&g, &v).unwrap_err().starts_with("cascade.altitude:"));
+        let mut g = a_cascade();
+        g.roll.p = 0.9;
+        let (_, warnings) = export(&g, &v).unwrap();
+        assert!(
+            warnings[0].starts_with("MC_ROLLRATE_P = 0.9"),
+            "{warnings:?}"
+        );
     }
 
     #[test]
