@@ -295,7 +295,7 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
     quadtune_params::range_warnings(&PARAMS, "PX4", params)
 }
 
-/// The PX4 parameters of cascade gains flown by `vehicle`, and warnings for
+/// The PX4 parameters of cascade gains flown by `vehicle`, with warnings for
 /// values outside PX4's ranges. The cascade is PX4's form
 /// (`docs/cascade.md`), so the map is one to one: the attitude gains as
 /// they are, rate limits in deg/s, one derivative cutoff for all three axes
@@ -308,7 +308,7 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
 pub fn export(
     gains: &quadtune_sim::CascadeGains,
     vehicle: &quadtune_sim::Vehicle,
-) -> Result<(Vec<(&'static str, f64)>, Vec<String>), String> {
+) -> Result<Export, String> {
     let (r, p, y, z) = (&gains.roll, &gains.pitch, &gains.yaw, &gains.altitude);
     if r.d_cutoff_hz != p.d_cutoff_hz || r.d_cutoff_hz != y.d_cutoff_hz {
         return Err(format!(
@@ -359,7 +359,16 @@ pub fn export(
         ("MPC_THR_HOVER", hover_thrust(vehicle)),
     ];
     let warnings = range_warnings(&params);
-    Ok((params, warnings))
+    Ok(Export { params, warnings })
+}
+
+/// What [`export`] gives: the parameters, and the values outside PX4's ranges.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Export {
+    /// (name, value), in PX4's groups: attitude, rate, limits, altitude.
+    pub params: Vec<(&'static str, f64)>,
+    /// One line per value outside PX4's documented range.
+    pub warnings: Vec<String>,
 }
 
 /// The normalised hover thrust of `vehicle`: m g / (4 b Omega_max^2).
@@ -544,7 +553,7 @@ mod tests {
     fn export_then_import_gives_back_the_same_gains() {
         let v = quadtune_sim::Vehicle::PAPER;
         let gains = a_cascade();
-        let (params, warnings) = export(&gains, &v).unwrap();
+        let Export { params, warnings } = export(&gains, &v).unwrap();
         assert!(warnings.is_empty(), "{warnings:?}");
         let text = ParamFile::of(&params).to_text("quadtune export");
         let file = ParamFile::parse(&text, Path::new("v.params")).unwrap();
@@ -582,7 +591,7 @@ mod tests {
         assert!(export(&g, &v).unwrap_err().starts_with("cascade.altitude:"));
         let mut g = a_cascade();
         g.roll.p = 0.9;
-        let (_, warnings) = export(&g, &v).unwrap();
+        let warnings = export(&g, &v).unwrap().warnings;
         assert!(
             warnings[0].starts_with("MC_ROLLRATE_P = 0.9"),
             "{warnings:?}"
