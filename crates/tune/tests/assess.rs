@@ -271,3 +271,78 @@ fn the_searchs_ms_is_the_assessments() {
         }
     }
 }
+
+/// The cascade's loop, broken at the plant input: a PD mapped over
+/// (`docs/cascade.md` section 4) has the one-loop measured-rate PD's margins;
+/// integral action, a filtered D and feed-forward enter as the closed form
+/// says, checked at one frequency by hand.
+#[test]
+fn the_cascade_loop_is_the_mapped_pid_loop_and_its_closed_form() {
+    use quadtune_sim::{CascadeGains, CascadeLoopGains, Derivative, authority};
+    use quadtune_tune::analysis::margins::cascade_response;
+    let scenario = quadtune_sim::paper_scenario();
+    let model = LoopModel::new(&scenario);
+    let a = authority(&scenario.vehicle);
+    let mut pd = Gains::PAPER;
+    for axis in Axis::ALL {
+        let g = pd.axis_mut(axis);
+        g.ki = 0.0;
+        g.c = 0.0;
+        g.derivative = Derivative::MeasuredRate;
+    }
+    let map = |axis: Axis| {
+        let g = pd.axis(axis);
+        CascadeLoopGains {
+            outer_p: g.kp / g.kd,
+            rate_max: 10.0,
+            p: g.kd / a[axis.index()],
+            i: 0.0,
+            d: 0.0,
+            k: 1.0,
+            ff: 0.0,
+            int_lim: 1.0,
+            d_cutoff_hz: 0.0,
+        }
+    };
+    let cascade = CascadeGains {
+        roll: map(Axis::Roll),
+        pitch: map(Axis::Pitch),
+        yaw: map(Axis::Yaw),
+        altitude: map(Axis::Altitude),
+    };
+    for axis in Axis::ALL {
+        let (m, c) = (
+            model.margins(&pd, axis),
+            model.cascade_margins(&cascade, axis),
+        );
+        assert!(
+            (m.ms - c.ms).abs() < 1e-9 * m.ms,
+            "{axis}: {} vs {}",
+            m.ms,
+            c.ms
+        );
+        let (pm, cm) = (m.phase_margin_deg.unwrap(), c.phase_margin_deg.unwrap());
+        assert!((pm - cm).abs() < 1e-6, "{axis}: {pm} vs {cm}");
+    }
+    // By hand at w = 2 rad/s, s = 2j: P_out = 4, K = 1.5, P = 0.2, I = 0.5,
+    // D = 0.01, FF = 0.1, cutoff 20 Hz (wc = 40 pi), A = 3:
+    // 3 [(0.3 + 0.75/s)(4 + s) + 0.015 s^2 wc/(s + wc) + 0.4].
+    let g = CascadeLoopGains {
+        outer_p: 4.0,
+        rate_max: 10.0,
+        p: 0.2,
+        i: 0.5,
+        d: 0.01,
+        k: 1.5,
+        ff: 0.1,
+        int_lim: 1.0,
+        d_cutoff_hz: 20.0,
+    };
+    let s = Complex::new(0.0, 2.0);
+    let wc = 40.0 * std::f64::consts::PI;
+    let want = 3.0
+        * ((Complex::new(0.3, 0.0) + 0.75 / s) * (4.0 + s)
+            + 0.015 * s * s * wc / (s + wc)
+            + Complex::new(0.4, 0.0));
+    assert!((cascade_response(&g, 3.0, 2.0) - want).norm() < 1e-12);
+}

@@ -9,12 +9,12 @@
 //! so the verdict is about the loops alone.
 
 use nalgebra::{Complex, DMatrix};
-use quadtune_sim::{Axis, AxisPlant, Gains, HoverModel, Scenario, Vehicle, idx};
+use quadtune_sim::{Axis, AxisPlant, CascadeGains, Gains, HoverModel, Scenario, Vehicle, idx};
 use quadtune_sim::{ClosedLoopState, eigenvalues};
 use serde_json::{Value, json};
 
 use crate::analysis::margins::{
-    FrequencyGrid, Margins, margins_on, pid_response, sensitivity_peak,
+    FrequencyGrid, Margins, cascade_response, margins_on, pid_response, sensitivity_peak,
 };
 
 /// Real parts above this [1/s] count as unstable (continuous time).
@@ -33,6 +33,9 @@ pub struct LoopModel {
     grid: FrequencyGrid,
     /// P(jw) on the grid, per axis.
     plant: [Vec<Complex<f64>>; 4],
+    /// The unit of each cascaded loop's output, from the controller's
+    /// (nominal) vehicle.
+    authority: [f64; 4],
 }
 
 /// One closed-loop mode.
@@ -236,6 +239,7 @@ impl LoopModel {
             ts: scenario.simulation.control_period_s(),
             grid,
             plant,
+            authority: quadtune_sim::authority(&scenario.vehicle),
         }
     }
 
@@ -247,6 +251,23 @@ impl LoopModel {
     /// L(jw) = C(jw) P(jw) of `axis` at any frequency (an exact solve).
     pub fn loop_response(&self, gains: &Gains, axis: Axis, w: f64) -> Complex<f64> {
         pid_response(gains.axis(axis), w) * self.axis_plants[axis.index()].response(w)
+    }
+
+    /// The margins of one axis's cascaded loop (`docs/cascade.md`), broken
+    /// at the plant input as the PID's are.
+    pub fn cascade_margins(&self, gains: &CascadeGains, axis: Axis) -> Margins {
+        let (g, a) = (gains.axis(axis), self.authority[axis.index()]);
+        let p = &self.axis_plants[axis.index()];
+        let values: Vec<Complex<f64>> = self
+            .grid
+            .w
+            .iter()
+            .zip(&self.plant[axis.index()])
+            .map(|(&w, &pw)| cascade_response(g, a, w) * pw)
+            .collect();
+        margins_on(&self.grid.w, &values, &|w| {
+            cascade_response(g, a, w) * p.response(w)
+        })
     }
 
     /// P(jw) of one axis at hover.

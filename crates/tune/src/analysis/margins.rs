@@ -6,7 +6,7 @@
 //! with every crossing and peak refined on the exact L.
 
 use nalgebra::Complex;
-use quadtune_sim::{Derivative, PidGains};
+use quadtune_sim::{CascadeLoopGains, Derivative, PidGains};
 
 /// A log-spaced frequency grid [rad/s].
 #[derive(Debug, Clone, PartialEq)]
@@ -82,6 +82,24 @@ pub fn pid_response(g: &PidGains, w: f64) -> Complex<f64> {
         Derivative::MeasuredRate => g.kd * s,
     };
     Complex::new(g.kp, 0.0) + g.ki / s + derivative
+}
+
+/// The cascade of `docs/cascade.md` as one controller from -y to the plant
+/// input, so that its loop broken at the plant input is C(jw) P(jw): with
+/// r = 0 the rate setpoint is -P_out y, the rate s y, and
+/// `C = A [(K P + K I/s)(P_out + s) + K D s^2 F(s) + FF P_out]`, F the
+/// derivative's first-order low-pass (1 when off), A the loop's output unit
+/// ([`quadtune_sim::authority`]). The rate limit is left out (a linear model).
+pub fn cascade_response(g: &CascadeLoopGains, authority: f64, w: f64) -> Complex<f64> {
+    let s = Complex::new(0.0, w);
+    let filter = if g.d_cutoff_hz > 0.0 {
+        let wc = 2.0 * std::f64::consts::PI * g.d_cutoff_hz;
+        wc / (s + wc)
+    } else {
+        Complex::new(1.0, 0.0)
+    };
+    let rate = g.k * g.p + g.k * g.i / s;
+    authority * (rate * (g.outer_p + s) + g.k * g.d * s * s * filter + g.ff * g.outer_p)
 }
 
 /// Phase of `z` plus 180 deg, wrapped to (-180, 180]: the angle from -1 to z.
