@@ -92,6 +92,43 @@ impl CascadeGains {
                 .validate(&format!("{path}.{}", axis.name()), problems);
         }
     }
+
+    /// One-loop PIDs mapped onto the cascade flown by a controller built on
+    /// `vehicle` (`docs/cascade.md` section 4): outer P = Kp/Kd, rate P =
+    /// Kd/A, rate I = Ki/(A outer P), K = 1, no D, FF or derivative filter,
+    /// a rate limit no case reaches (100 rad/s or m/s), the integrator
+    /// limited to the whole output (1, or g for altitude). Exact for a PD
+    /// with b = 1, c = 0 and a measured-rate derivative; with integral
+    /// action the cascade's integral adds a proportional term, -(Ki/P_out) y.
+    pub fn mapped_pid(pid: &crate::Gains, vehicle: &Vehicle) -> Self {
+        let a = authority(vehicle);
+        let map = |axis: Axis| {
+            let g = pid.axis(axis);
+            let outer_p = g.kp / g.kd;
+            let unit = a[axis.index()];
+            CascadeLoopGains {
+                outer_p,
+                rate_max: 100.0,
+                p: g.kd / unit,
+                i: g.ki / (unit * outer_p),
+                d: 0.0,
+                k: 1.0,
+                ff: 0.0,
+                int_lim: if axis == Axis::Altitude {
+                    vehicle.gravity_m_s2
+                } else {
+                    1.0
+                },
+                d_cutoff_hz: 0.0,
+            }
+        };
+        CascadeGains {
+            roll: map(Axis::Roll),
+            pitch: map(Axis::Pitch),
+            yaw: map(Axis::Yaw),
+            altitude: map(Axis::Altitude),
+        }
+    }
 }
 
 /// What one unit of each loop's normalised output is, indexed by

@@ -22,27 +22,7 @@ fn one_loop() -> Gains {
 
 /// The same PDs as cascades on `vehicle`.
 fn mapped(g: &Gains, vehicle: &Vehicle) -> CascadeGains {
-    let a = authority(vehicle);
-    let map = |axis: Axis| {
-        let p = g.axis(axis);
-        CascadeLoopGains {
-            outer_p: p.kp / p.kd,
-            rate_max: 1e9,
-            p: p.kd / a[axis.index()],
-            i: 0.0,
-            d: 0.0,
-            k: 1.0,
-            ff: 0.0,
-            int_lim: 1.0,
-            d_cutoff_hz: 0.0,
-        }
-    };
-    CascadeGains {
-        roll: map(Axis::Roll),
-        pitch: map(Axis::Pitch),
-        yaw: map(Axis::Yaw),
-        altitude: map(Axis::Altitude),
-    }
+    CascadeGains::mapped_pid(g, vehicle)
 }
 
 #[test]

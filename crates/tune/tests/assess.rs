@@ -278,11 +278,10 @@ fn the_searchs_ms_is_the_assessments() {
 /// says, checked at one frequency by hand.
 #[test]
 fn the_cascade_loop_is_the_mapped_pid_loop_and_its_closed_form() {
-    use quadtune_sim::{CascadeGains, CascadeLoopGains, Derivative, authority};
+    use quadtune_sim::{CascadeGains, CascadeLoopGains, Derivative};
     use quadtune_tune::analysis::margins::cascade_response;
     let scenario = quadtune_sim::paper_scenario();
     let model = LoopModel::new(&scenario);
-    let a = authority(&scenario.vehicle);
     let mut pd = Gains::PAPER;
     for axis in Axis::ALL {
         let g = pd.axis_mut(axis);
@@ -290,26 +289,7 @@ fn the_cascade_loop_is_the_mapped_pid_loop_and_its_closed_form() {
         g.c = 0.0;
         g.derivative = Derivative::MeasuredRate;
     }
-    let map = |axis: Axis| {
-        let g = pd.axis(axis);
-        CascadeLoopGains {
-            outer_p: g.kp / g.kd,
-            rate_max: 10.0,
-            p: g.kd / a[axis.index()],
-            i: 0.0,
-            d: 0.0,
-            k: 1.0,
-            ff: 0.0,
-            int_lim: 1.0,
-            d_cutoff_hz: 0.0,
-        }
-    };
-    let cascade = CascadeGains {
-        roll: map(Axis::Roll),
-        pitch: map(Axis::Pitch),
-        yaw: map(Axis::Yaw),
-        altitude: map(Axis::Altitude),
-    };
+    let cascade = CascadeGains::mapped_pid(&pd, &scenario.vehicle);
     for axis in Axis::ALL {
         let (m, c) = (
             model.margins(&pd, axis),
