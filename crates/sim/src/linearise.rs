@@ -276,6 +276,68 @@ pub struct AxisPlant {
 }
 
 impl AxisPlant {
+    /// The continuous closed loop of this plant with the cascaded loop `g`
+    /// (`docs/cascade.md`), its output unit `unit` (reference zero, no rate
+    /// limit): the plant's states, then the integrator I if `g.i > 0`, then
+    /// the derivative filter's state if it is on. With w = c A x the rate
+    /// and w' = c A^2 x + c A b u its derivative,
+    /// `u = unit (-K P (P_out y + w) + I - K D w'_f - FF P_out y)`,
+    /// `I' = K i (-P_out y - w)`, `z' = wc (w' - z)` with `w'_f = z`
+    /// (filtered) or `w'` itself (solved for u, when the filter is off).
+    pub fn cascade_closed_loop(&self, g: &crate::CascadeLoopGains, unit: f64) -> DMatrix<f64> {
+        let n = self.a.nrows();
+        let ca = self.c.transpose() * &self.a;
+        let ca2 = &ca * &self.a;
+        let cab = (&ca * &self.b)[(0, 0)];
+        let with_i = g.i > 0.0;
+        let filtered = g.d_cutoff_hz > 0.0;
+        let (xi, xz) = (n, n + usize::from(with_i));
+        let size = n + usize::from(with_i) + usize::from(filtered);
+        let wc = 2.0 * std::f64::consts::PI * g.d_cutoff_hz;
+        // u as a row over the closed-loop state: u = row . state.
+        let mut row = DVector::zeros(size);
+        for k in 0..n {
+            row[k] = -unit
+                * (g.k * g.p * (g.outer_p * self.c[k] + ca[k]) + g.ff * g.outer_p * self.c[k]);
+        }
+        if with_i {
+            row[xi] = unit;
+        }
+        if filtered {
+            row[xz] = -unit * g.k * g.d;
+        } else {
+            // w' = c A^2 x + c A b u: u (1 + unit K D c A b) = ... - unit K D c A^2 x.
+            for k in 0..n {
+                row[k] -= unit * g.k * g.d * ca2[k];
+            }
+            let scale = 1.0 / (1.0 + unit * g.k * g.d * cab);
+            row *= scale;
+        }
+        let mut m = DMatrix::zeros(size, size);
+        m.view_mut((0, 0), (n, n)).copy_from(&self.a);
+        for i in 0..n {
+            for k in 0..size {
+                m[(i, k)] += self.b[i] * row[k];
+            }
+        }
+        if with_i {
+            for k in 0..n {
+                m[(xi, k)] = -g.k * g.i * (g.outer_p * self.c[k] + ca[k]);
+            }
+        }
+        if filtered {
+            // z' = wc (c A^2 x + c A b u - z).
+            for k in 0..size {
+                m[(xz, k)] = wc * cab * row[k];
+            }
+            for k in 0..n {
+                m[(xz, k)] += wc * ca2[k];
+            }
+            m[(xz, xz)] -= wc;
+        }
+        m
+    }
+
     /// The continuous closed loop of this plant with the PID `g` (reference
     /// zero): the plant's states, then the integral and the filter state.
     pub fn closed_loop(&self, g: &crate::PidGains) -> DMatrix<f64> {

@@ -326,3 +326,78 @@ fn the_cascade_loop_is_the_mapped_pid_loop_and_its_closed_form() {
             + Complex::new(0.4, 0.0));
     assert!((cascade_response(&g, 3.0, 2.0) - want).norm() < 1e-12);
 }
+
+/// The cascade's closed loop: a mapped PD's modes are the one-loop
+/// measured-rate PD's (its integrator and filter states, which feed
+/// nothing, aside); K scales the whole loop, so below the lower gain margin
+/// the frequency response gives, the eigenvalues say unstable, and above it
+/// stable.
+#[test]
+fn the_cascade_closed_loop_has_the_mapped_pds_modes() {
+    use quadtune_sim::{CascadeGains, Derivative, authority, eigenvalues};
+    let scenario = quadtune_sim::paper_scenario();
+    let model = LoopModel::new(&scenario);
+    let a = authority(&scenario.vehicle);
+    let mut pd = Gains::PAPER;
+    for axis in Axis::ALL {
+        let g = pd.axis_mut(axis);
+        g.ki = 0.0;
+        g.c = 0.0;
+        g.derivative = Derivative::MeasuredRate;
+    }
+    let cascade = CascadeGains::mapped_pid(&pd, &scenario.vehicle);
+    let sorted = |mut l: Vec<C>| {
+        l.sort_by(|x, y| x.re.total_cmp(&y.re).then(x.im.total_cmp(&y.im)));
+        l
+    };
+    for axis in Axis::ALL {
+        let plant = model.model().axis_plant(axis);
+        let one = sorted(
+            eigenvalues(&plant.closed_loop(pd.axis(axis)))
+                .unwrap()
+                .into_iter()
+                .filter(|l| l.norm() > 1e-9 && (l.re + pd.axis(axis).n).abs() > 1e-6)
+                .collect(),
+        );
+        let two = sorted(
+            eigenvalues(&plant.cascade_closed_loop(cascade.axis(axis), a[axis.index()])).unwrap(),
+        );
+        assert_eq!(one.len(), two.len(), "{axis}: {one:?} vs {two:?}");
+        for (x, y) in one.iter().zip(&two) {
+            assert!(
+                (x - y).norm() < 1e-9 * x.norm().max(1.0),
+                "{axis}: {x} vs {y}"
+            );
+        }
+        assert!(model.cascade_axis_stable(&cascade, axis), "{axis}");
+    }
+    // Integral action and a filtered derivative add their states and stay stable.
+    let mut full = cascade;
+    full.roll.i = 0.05;
+    full.roll.d = 0.002;
+    full.roll.d_cutoff_hz = 20.0;
+    let m = model
+        .model()
+        .axis_plant(Axis::Roll)
+        .cascade_closed_loop(&full.roll, a[0]);
+    assert_eq!(
+        m.nrows(),
+        model.model().axis_plant(Axis::Roll).a.nrows() + 2
+    );
+    assert!(model.cascade_axis_stable(&full, Axis::Roll));
+    // With integral action the loop is conditionally stable: below its
+    // lower gain margin the integrator's lag wins.
+    let gm = model
+        .cascade_margins(&full, Axis::Roll)
+        .gain_margin_lower
+        .unwrap();
+    for (factor, stable) in [(1.1, true), (0.9, false)] {
+        let mut scaled = full;
+        scaled.roll.k = factor * gm;
+        assert_eq!(
+            model.cascade_axis_stable(&scaled, Axis::Roll),
+            stable,
+            "K = {factor} x the gain margin {gm}"
+        );
+    }
+}

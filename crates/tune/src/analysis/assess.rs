@@ -312,6 +312,17 @@ impl LoopModel {
             && uncontrolled.iter().all(|&(_, l)| l <= CONTINUOUS_TOLERANCE)
     }
 
+    /// Whether `axis`'s continuous closed loop under the cascade `gains` is
+    /// stable (its own small realisation, as [`LoopModel::axis_stable`]).
+    pub fn cascade_axis_stable(&self, gains: &CascadeGains, axis: Axis) -> bool {
+        let m = self.axis_plants[axis.index()]
+            .cascade_closed_loop(gains.axis(axis), self.authority[axis.index()]);
+        let (controlled, uncontrolled) = split_uncontrolled(&m);
+        eigenvalues(&submatrix(&m, &controlled))
+            .is_some_and(|ls| ls.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE))
+            && uncontrolled.iter().all(|&(_, l)| l <= CONTINUOUS_TOLERANCE)
+    }
+
     /// Eigenvalues, verdicts, modes and margins of `gains`.
     pub fn assess(&self, gains: &Gains) -> Assessment {
         let continuous = mixer_coordinates(&self.model.closed_loop(gains));
