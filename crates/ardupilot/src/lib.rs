@@ -4,8 +4,11 @@
 //! documentation (AC_AttitudeControl, AC_PID, AC_PosControl, AP_Motors;
 //! Copter 4.6 names, centimetre units); [`ParmFile`] reads and writes the
 //! `.parm` file that Mission Planner and MAVProxy load: one `NAME,VALUE`
-//! per line, `#` comment lines. Errors name the file, the line and the
-//! parameter. The forms the parameters enter are in `docs/cascade.md`.
+//! per line, `#` comment lines; [`export`] and [`import`] map quadtune's
+//! cascade gains to ArduPilot's parameters and back (ArduPilot has no K,
+//! and its acceleration stage becomes a feed-forward about the hover
+//! throttle). Errors name the file, the line and the parameter. The forms
+//! the parameters enter are in `docs/cascade.md`.
 
 #![deny(missing_docs)]
 
@@ -35,10 +38,13 @@ const fn def(
 /// derivative FLTD) and integrator limits, the rate limits, and the
 /// altitude cascade of position P, velocity PID and acceleration PID about
 /// the hover throttle.
-pub const PARAMS: [ParamDef; 38] = [
+pub const PARAMS: [ParamDef; 44] = [
     def("ATC_ANG_RLL_P", "1/s", 4.5, 3.0, 12.0, ATT),
     def("ATC_ANG_PIT_P", "1/s", 4.5, 3.0, 12.0, ATT),
     def("ATC_ANG_YAW_P", "1/s", 4.5, 3.0, 12.0, ATT),
+    def("ATC_ACCEL_R_MAX", "cdeg/s/s", 110000.0, 0.0, 180000.0, ATT),
+    def("ATC_ACCEL_P_MAX", "cdeg/s/s", 110000.0, 0.0, 180000.0, ATT),
+    def("ATC_ACCEL_Y_MAX", "cdeg/s/s", 27000.0, 0.0, 72000.0, ATT),
     def("ATC_RATE_R_MAX", "deg/s", 0.0, 0.0, 1080.0, ATT),
     def("ATC_RATE_P_MAX", "deg/s", 0.0, 0.0, 1080.0, ATT),
     def("ATC_RATE_Y_MAX", "deg/s", 0.0, 0.0, 1080.0, ATT),
@@ -70,9 +76,12 @@ pub const PARAMS: [ParamDef; 38] = [
     def("PSC_VELZ_P", "(cm/s^2)/(cm/s)", 5.0, 1.0, 8.0, POS),
     def("PSC_VELZ_I", "(cm/s^2)/cm", 0.0, 0.02, 1.0, POS),
     def("PSC_VELZ_D", "(cm/s^2)/(cm/s^2)", 0.0, 0.0, 1.0, POS),
+    def("PSC_VELZ_IMAX", "cm/s^2", 1000.0, 1.0, 8.0, POS),
+    def("PSC_VELZ_FLTD", "Hz", 5.0, 0.0, 100.0, POS),
     def("PSC_ACCZ_P", "d%/(cm/s^2)", 0.5, 0.2, 1.5, POS),
     def("PSC_ACCZ_I", "d%/(cm/s)", 1.0, 0.0, 3.0, POS),
     def("PSC_ACCZ_D", "d%/(cm/s^3)", 0.0, 0.0, 0.4, POS),
+    def("PSC_ACCZ_FF", "d%/(cm/s^2)", 0.0, 0.0, 0.5, POS),
     def("MOT_THST_HOVER", "throttle 0..1", 0.35, 0.2, 0.8, MOT),
 ];
 
@@ -202,6 +211,162 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
     quadtune_params::range_warnings(&PARAMS, "ArduPilot", params)
 }
 
+/// The ArduPilot parameters of cascade gains flown by `vehicle`, with a
+/// warning for each value outside ArduPilot's documented range. The map
+/// (`docs/cascade.md`):
+/// - angle P as it is, the acceleration limits 0 (ArduPilot's angle loop is
+///   then a pure P), rate limits in deg/s;
+/// - ArduPilot has no K: its rate P, I and D are K P, K I and K D; FF, the
+///   integrator limit and the derivative cutoff (FLTD) as they are, no
+///   target or error filter (FLTT = FLTE = 0: off, below the documented
+///   range, so warned). One difference remains: ArduPilot's D acts on the
+///   error's derivative, quadtune's (PX4's) on the measured rate's, which
+///   agree while the rate setpoint is steady;
+/// - altitude in centimetres: position P, velocity P, I, D and the
+///   integrator limit (cm/s^2); the acceleration stage a pure feed-forward,
+///   throttle = MOT_THST_HOVER (1 + a/g), so PSC_ACCZ_P = I = D = 0 and
+///   PSC_ACCZ_FF = 10 MOT_THST_HOVER / g per cm/s^2 (its output is in d%, a
+///   thousandth of the throttle), with MOT_THST_HOVER = m g / (4 b
+///   Omega_max^2).
+pub fn export(
+    gains: &quadtune_sim::CascadeGains,
+    vehicle: &quadtune_sim::Vehicle,
+) -> Result<Export, String> {
+    let z = &gains.altitude;
+    if z.k != 1.0 || z.ff != 0.0 {
+        return Err(format!(
+            "cascade.altitude: ArduPilot's velocity loop has no K or feed-forward of its own; got k {}, ff {}",
+            z.k, z.ff
+        ));
+    }
+    let hover = vehicle.mass_kg * vehicle.gravity_m_s2
+        / (4.0 * vehicle.thrust_coeff * vehicle.omega_max_rad_s.powi(2));
+    let deg = f64::to_degrees;
+    let mut params = Vec::new();
+    for (axis, angle, accel, rate_max) in [
+        ("RLL", "ATC_ANG_RLL_P", "ATC_ACCEL_R_MAX", "ATC_RATE_R_MAX"),
+        ("PIT", "ATC_ANG_PIT_P", "ATC_ACCEL_P_MAX", "ATC_RATE_P_MAX"),
+        ("YAW", "ATC_ANG_YAW_P", "ATC_ACCEL_Y_MAX", "ATC_RATE_Y_MAX"),
+    ] {
+        let g = match axis {
+            "RLL" => &gains.roll,
+            "PIT" => &gains.pitch,
+            _ => &gains.yaw,
+        };
+        params.push((angle.to_string(), g.outer_p));
+        params.push((accel.to_string(), 0.0));
+        params.push((rate_max.to_string(), deg(g.rate_max)));
+        for (term, v) in [
+            ("P", g.k * g.p),
+            ("I", g.k * g.i),
+            ("D", g.k * g.d),
+            ("FF", g.ff),
+            ("IMAX", g.int_lim),
+            ("FLTT", 0.0),
+            ("FLTE", 0.0),
+            ("FLTD", g.d_cutoff_hz),
+        ] {
+            params.push((format!("ATC_RAT_{axis}_{term}"), v));
+        }
+    }
+    let cm = 100.0;
+    params.extend(
+        [
+            ("PSC_POSZ_P", z.outer_p),
+            ("PSC_VELZ_P", z.p),
+            ("PSC_VELZ_I", z.i),
+            ("PSC_VELZ_D", z.d),
+            ("PSC_VELZ_IMAX", z.int_lim * cm),
+            ("PSC_VELZ_FLTD", z.d_cutoff_hz),
+            ("PSC_ACCZ_P", 0.0),
+            ("PSC_ACCZ_I", 0.0),
+            ("PSC_ACCZ_D", 0.0),
+            ("PSC_ACCZ_FF", 1000.0 * hover / (cm * vehicle.gravity_m_s2)),
+            ("MOT_THST_HOVER", hover),
+        ]
+        .map(|(n, v)| (n.to_string(), v)),
+    );
+    let named: Vec<(&str, f64)> = params.iter().map(|(n, v)| (n.as_str(), *v)).collect();
+    let warnings = range_warnings(&named);
+    Ok(Export { params, warnings })
+}
+
+/// What [`export`] gives: the parameters, and the values outside
+/// ArduPilot's documented ranges.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Export {
+    /// (name, value), angle and rate loops by axis, then altitude.
+    pub params: Vec<(String, f64)>,
+    /// One line per value outside ArduPilot's documented range.
+    pub warnings: Vec<String>,
+}
+
+/// The cascade gains a `.parm` file sets (K = 1: ArduPilot's gains are
+/// K P, K I, K D). Every parameter [`export`] writes is required but the
+/// acceleration stage, the acceleration limits and the hover throttle,
+/// which the model does not take from a file; the climb rate is not
+/// limited (ArduPilot's limit is the pilot's, PILOT_SPEED_UP, not a gain).
+pub fn import(file: &ParmFile, origin: &Path) -> Result<quadtune_sim::CascadeGains, Error> {
+    let v = |name: &'static str| file.require(name, origin);
+    let rad = f64::to_radians;
+    let attitude = |names: [&'static str; 8]| -> Result<quadtune_sim::CascadeLoopGains, Error> {
+        Ok(quadtune_sim::CascadeLoopGains {
+            outer_p: v(names[0])?,
+            rate_max: rad(v(names[1])?),
+            p: v(names[2])?,
+            i: v(names[3])?,
+            d: v(names[4])?,
+            k: 1.0,
+            ff: v(names[5])?,
+            int_lim: v(names[6])?,
+            d_cutoff_hz: v(names[7])?,
+        })
+    };
+    Ok(quadtune_sim::CascadeGains {
+        roll: attitude([
+            "ATC_ANG_RLL_P",
+            "ATC_RATE_R_MAX",
+            "ATC_RAT_RLL_P",
+            "ATC_RAT_RLL_I",
+            "ATC_RAT_RLL_D",
+            "ATC_RAT_RLL_FF",
+            "ATC_RAT_RLL_IMAX",
+            "ATC_RAT_RLL_FLTD",
+        ])?,
+        pitch: attitude([
+            "ATC_ANG_PIT_P",
+            "ATC_RATE_P_MAX",
+            "ATC_RAT_PIT_P",
+            "ATC_RAT_PIT_I",
+            "ATC_RAT_PIT_D",
+            "ATC_RAT_PIT_FF",
+            "ATC_RAT_PIT_IMAX",
+            "ATC_RAT_PIT_FLTD",
+        ])?,
+        yaw: attitude([
+            "ATC_ANG_YAW_P",
+            "ATC_RATE_Y_MAX",
+            "ATC_RAT_YAW_P",
+            "ATC_RAT_YAW_I",
+            "ATC_RAT_YAW_D",
+            "ATC_RAT_YAW_FF",
+            "ATC_RAT_YAW_IMAX",
+            "ATC_RAT_YAW_FLTD",
+        ])?,
+        altitude: quadtune_sim::CascadeLoopGains {
+            outer_p: v("PSC_POSZ_P")?,
+            rate_max: 100.0,
+            p: v("PSC_VELZ_P")?,
+            i: v("PSC_VELZ_I")?,
+            d: v("PSC_VELZ_D")?,
+            k: 1.0,
+            ff: 0.0,
+            int_lim: v("PSC_VELZ_IMAX")? / 100.0,
+            d_cutoff_hz: v("PSC_VELZ_FLTD")?,
+        },
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -214,6 +379,7 @@ mod tests {
         let mut want: Vec<String> = Vec::new();
         // AC_AttitudeControl.cpp: the angle P gains and the rate limits.
         want.extend(["ATC_ANG_RLL_P", "ATC_ANG_PIT_P", "ATC_ANG_YAW_P"].map(String::from));
+        want.extend(["ATC_ACCEL_R_MAX", "ATC_ACCEL_P_MAX", "ATC_ACCEL_Y_MAX"].map(String::from));
         want.extend(["ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"].map(String::from));
         // AC_AttitudeControl_Multi.cpp: each axis's AC_PID, prefix ATC_RAT_{RLL,PIT,YAW}_.
         for axis in ["RLL", "PIT", "YAW"] {
@@ -228,9 +394,12 @@ mod tests {
                 "PSC_VELZ_P",
                 "PSC_VELZ_I",
                 "PSC_VELZ_D",
+                "PSC_VELZ_IMAX",
+                "PSC_VELZ_FLTD",
                 "PSC_ACCZ_P",
                 "PSC_ACCZ_I",
                 "PSC_ACCZ_D",
+                "PSC_ACCZ_FF",
             ]
             .map(String::from),
         );
@@ -238,11 +407,111 @@ mod tests {
         want.push("MOT_THST_HOVER".into());
         assert_eq!(names, want);
         assert!(PARAMS.iter().all(|p| p.name.len() <= MAX_NAME));
-        // Every default inside its own documented range but one: ArduPilot's
-        // PSC_VELZ_I defaults to 0, below its @Range of 0.02-1.00.
+        // Every default inside its own documented range but two, as
+        // ArduPilot documents them: PSC_VELZ_I defaults to 0, below its
+        // @Range of 0.02-1.00, and PSC_VELZ_IMAX to 1000, above 1-8.
         let defaults: Vec<(&str, f64)> = PARAMS.iter().map(|p| (p.name, p.default)).collect();
         let w = range_warnings(&defaults);
-        assert!(w.len() == 1 && w[0].starts_with("PSC_VELZ_I = 0 "), "{w:?}");
+        assert!(
+            w.len() == 2
+                && w[0].starts_with("PSC_VELZ_I = 0 ")
+                && w[1].starts_with("PSC_VELZ_IMAX = 1000 "),
+            "{w:?}"
+        );
+    }
+
+    fn a_cascade(k: f64) -> quadtune_sim::CascadeGains {
+        let l = |outer_p, p, i, d| quadtune_sim::CascadeLoopGains {
+            outer_p,
+            rate_max: 3.5,
+            p,
+            i,
+            d,
+            k,
+            ff: 0.01,
+            int_lim: 0.3,
+            d_cutoff_hz: 25.0,
+        };
+        quadtune_sim::CascadeGains {
+            roll: l(6.5, 0.14, 0.21, 0.0031),
+            pitch: l(6.0, 0.15, 0.2, 0.003),
+            yaw: l(4.5, 0.2, 0.1, 0.0),
+            altitude: quadtune_sim::CascadeLoopGains {
+                outer_p: 1.5,
+                rate_max: 100.0,
+                p: 5.0,
+                i: 0.5,
+                d: 0.0,
+                k: 1.0,
+                ff: 0.0,
+                int_lim: 9.81,
+                d_cutoff_hz: 5.0,
+            },
+        }
+    }
+
+    /// export, write, read, import: the same gains (K folded into P, I and
+    /// D, as ArduPilot has no K), but the degrees round trip (1e-15).
+    #[test]
+    fn export_then_import_gives_back_the_same_gains() {
+        let v = quadtune_sim::Vehicle::PAPER;
+        for k in [1.0, 1.25] {
+            let gains = a_cascade(k);
+            let out = export(&gains, &v).unwrap();
+            let named: Vec<(&str, f64)> =
+                out.params.iter().map(|(n, x)| (n.as_str(), *x)).collect();
+            let text = ParmFile::of(&named).to_text("quadtune export");
+            let back = import(
+                &ParmFile::parse(&text, Path::new("v.parm")).unwrap(),
+                Path::new("v.parm"),
+            )
+            .unwrap();
+            for axis in quadtune_sim::Axis::ALL {
+                let (a, b) = (gains.axis(axis), back.axis(axis));
+                assert!(
+                    (a.rate_max - b.rate_max).abs() < 1e-15 * a.rate_max,
+                    "{axis}"
+                );
+                let folded = quadtune_sim::CascadeLoopGains {
+                    p: a.k * a.p,
+                    i: a.k * a.i,
+                    d: a.k * a.d,
+                    k: 1.0,
+                    rate_max: b.rate_max,
+                    ..*a
+                };
+                assert_eq!(folded, *b, "{axis}, K {k}");
+            }
+            assert!(
+                out.params.iter().all(|(n, _)| param(n).is_some()),
+                "every name ArduPilot's"
+            );
+        }
+    }
+
+    /// Table 1's vehicle: the hover throttle 0.162 is below ArduPilot's
+    /// MOT_THST_HOVER range, and the pure-feed-forward acceleration stage
+    /// below PSC_ACCZ_P's; both are named, and the throttle map holds:
+    /// 0.001 PSC_ACCZ_FF a [cm/s^2] = MOT_THST_HOVER a / g.
+    #[test]
+    fn the_hover_throttle_and_the_acceleration_stage_are_named_when_out_of_range() {
+        let v = quadtune_sim::Vehicle::PAPER;
+        let out = export(&a_cascade(1.0), &v).unwrap();
+        let get = |n: &str| out.params.iter().find(|(m, _)| m == n).unwrap().1;
+        let hover = get("MOT_THST_HOVER");
+        assert!((hover - 0.16214).abs() < 1e-5);
+        assert!((0.001 * get("PSC_ACCZ_FF") * 100.0 - hover / v.gravity_m_s2).abs() < 1e-15);
+        let warned: Vec<&str> = out
+            .warnings
+            .iter()
+            .map(|w| w.split(' ').next().unwrap())
+            .collect();
+        for name in ["MOT_THST_HOVER", "PSC_ACCZ_P", "ATC_RAT_RLL_FLTT"] {
+            assert!(warned.contains(&name), "{name}: {:?}", out.warnings);
+        }
+        let mut g = a_cascade(1.0);
+        g.altitude.ff = 0.2;
+        assert!(export(&g, &v).unwrap_err().starts_with("cascade.altitude:"));
     }
 
     #[test]
