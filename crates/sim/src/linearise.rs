@@ -249,6 +249,65 @@ impl HoverModel {
         m
     }
 
+    /// The closed loop under the cascade `gains` sampled every `ts` seconds,
+    /// as the rollout flies it (`docs/cascade.md`): the plant under
+    /// zero-order hold, outputs scaled by `unit` (the authority), the rate
+    /// and the outputs read from the state with no delay. The state is
+    /// (x_k, then per axis I_k, z_{k-1}, w_{k-1}): the integrator, the
+    /// filtered rate derivative and the previous rate, with
+    /// `z_k = (1 - alpha) z_{k-1} + alpha (w_k - w_{k-1}) / ts` and
+    /// `I_{k+1} = I_k + K i e_w ts` (no rate limit, no clamp: linear).
+    pub fn sampled_cascade_closed_loop(
+        &self,
+        gains: &crate::CascadeGains,
+        unit: &[f64; 4],
+        ts: f64,
+    ) -> DMatrix<f64> {
+        let (phi, gamma) = self.zero_order_hold(ts);
+        let n = STATE_LEN + 12;
+        let ii = |a: Axis| STATE_LEN + 3 * a.index();
+        let mut u = DMatrix::zeros(4, n);
+        let mut next = DMatrix::zeros(n, n);
+        for axis in Axis::ALL {
+            let g = gains.axis(axis);
+            let (j, out, rate) = (axis.index(), axis.state_index(), axis.rate_state_index());
+            let (i_at, z_at, w_at) = (ii(axis), ii(axis) + 1, ii(axis) + 2);
+            let fc = g.d_cutoff_hz;
+            let alpha = if fc > 0.0 && fc < 0.5 / ts {
+                ts / (ts + 1.0 / (2.0 * std::f64::consts::PI * fc))
+            } else {
+                1.0
+            };
+            // z_k as a row over the sampled state.
+            let mut z = DVector::zeros(n);
+            z[z_at] = 1.0 - alpha;
+            z[rate] += alpha / ts;
+            z[w_at] -= alpha / ts;
+            // e_w = -P_out y - w; u = A (K P e_w + I - K D z_k - FF P_out y).
+            let a = unit[j];
+            u[(j, out)] = -a * (g.k * g.p + g.ff) * g.outer_p;
+            u[(j, rate)] = -a * g.k * g.p;
+            u[(j, i_at)] = a;
+            for k in 0..n {
+                u[(j, k)] -= a * g.k * g.d * z[k];
+            }
+            next[(i_at, i_at)] = 1.0;
+            next[(i_at, out)] = -g.k * g.i * g.outer_p * ts;
+            next[(i_at, rate)] = -g.k * g.i * ts;
+            for k in 0..n {
+                next[(z_at, k)] = z[k];
+            }
+            next[(w_at, rate)] = 1.0;
+        }
+        let top = &gamma * &u;
+        for r in 0..STATE_LEN {
+            for k in 0..n {
+                next[(r, k)] = top[(r, k)] + if k < STATE_LEN { phi[(r, k)] } else { 0.0 };
+            }
+        }
+        next
+    }
+
     /// Phi = exp(A ts) and Gamma = int_0^ts exp(A s) ds B, from the matrix
     /// exponential of [[A, B], [0, 0]] ts.
     pub fn zero_order_hold(&self, ts: f64) -> (DMatrix<f64>, DMatrix<f64>) {

@@ -102,3 +102,67 @@ fn integral_action_and_the_rate_limit_act() {
     let at = t.rows.iter().find(|r| r.t >= 0.6).unwrap();
     assert!(at.state[idx::PHI] <= 0.05 + 1e-9, "{}", at.state[idx::PHI]);
 }
+
+/// The sampled closed loop, as the rollout flies the cascade: a mapped PD
+/// has the sampled one-loop PD's modes (the states that feed nothing
+/// aside), and a loop it calls unstable never settles in the nonlinear
+/// rollout while one it calls stable does.
+#[test]
+fn the_sampled_cascade_loop_has_the_pds_modes_and_predicts_the_rollout() {
+    let scenario = paper_scenario();
+    let v = scenario.vehicle;
+    let model = HoverModel::at_hover(&v, &v);
+    let ts = scenario.simulation.control_period_s();
+    let pd = one_loop();
+    let cascade = mapped(&pd, &v);
+    let unit = authority(&v);
+    let live = |m: &nalgebra::DMatrix<f64>, idle: &[f64]| {
+        let mut l: Vec<nalgebra::Complex<f64>> = eigenvalues(m)
+            .unwrap()
+            .into_iter()
+            // Modes that feed nothing sit at 0 and 1 (integrators without
+            // gain, the uncontrolled positions), split by round-off to about
+            // sqrt(eps) where they repeat.
+            .filter(|z| z.norm() > 1e-6 && (z - 1.0).norm() > 1e-6)
+            .filter(|z| {
+                idle.iter()
+                    .all(|&i| (z.re - i).abs() > 1e-6 || z.im.abs() > 1e-6)
+            })
+            .collect();
+        l.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+        l
+    };
+    // The PID's idle filter modes sit at 1 - ts N/(1 + N ts).
+    let d = 100.0 / (1.0 + 100.0 * ts);
+    let one = live(&model.sampled_closed_loop(&pd, ts), &[1.0 - ts * d]);
+    let two = live(&model.sampled_cascade_closed_loop(&cascade, &unit, ts), &[]);
+    assert_eq!(one.len(), two.len(), "{one:?}\nvs {two:?}");
+    for (a, b) in one.iter().zip(&two) {
+        assert!((a - b).norm() < 1e-9, "{a} vs {b}");
+    }
+    // Stiffer and stiffer rate loops: the largest |z| against what the
+    // roll step does.
+    for (k, stable) in [(1.0, true), (200.0, false)] {
+        let mut c = cascade;
+        c.roll.k = k;
+        let rho = live(&model.sampled_cascade_closed_loop(&c, &unit, ts), &[])
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max);
+        assert_eq!(rho < 1.0 + 1e-9, stable, "K {k}: spectral radius {rho}");
+        // The mixer's limits keep an unstable loop bounded (a limit cycle,
+        // not a flip), so the test is whether the step settles: the roll
+        // over the last two seconds within 1 mrad of its target, or not.
+        let spec =
+            RolloutSpec::new(&scenario, 0, &scenario.gains, Draw::Nominal, 0).with_cascade(c);
+        let mut t = Trajectory::default();
+        run(&spec, &mut t);
+        let tail = t
+            .rows
+            .iter()
+            .filter(|r| r.t >= 8.0)
+            .map(|r| (r.state[idx::PHI] - 0.2).abs())
+            .fold(0.0, f64::max);
+        assert_eq!(tail < 1e-3, stable, "K {k}: the last 2 s stray {tail} rad");
+    }
+}
