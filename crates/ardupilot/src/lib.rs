@@ -15,7 +15,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-pub use quadtune_params::{Error, ParamDef};
+pub use quadtune_params::{Error, Export, ParamDef};
 
 const ATT: &str = "libraries/AC_AttitudeControl/AC_AttitudeControl.cpp";
 const MULTI: &str = "libraries/AC_AttitudeControl/AC_AttitudeControl_Multi.cpp";
@@ -231,7 +231,7 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
 pub fn export(
     gains: &quadtune_sim::CascadeGains,
     vehicle: &quadtune_sim::Vehicle,
-) -> Result<Export, String> {
+) -> Result<Export<String>, String> {
     let z = &gains.altitude;
     if z.k != 1.0 || z.ff != 0.0 {
         return Err(format!(
@@ -239,8 +239,7 @@ pub fn export(
             z.k, z.ff
         ));
     }
-    let hover = vehicle.mass_kg * vehicle.gravity_m_s2
-        / (4.0 * vehicle.thrust_coeff * vehicle.omega_max_rad_s.powi(2));
+    let hover = quadtune_sim::hover_thrust(vehicle);
     let deg = f64::to_degrees;
     let mut params = Vec::new();
     for (axis, angle, accel, rate_max) in [
@@ -289,16 +288,6 @@ pub fn export(
     let named: Vec<(&str, f64)> = params.iter().map(|(n, v)| (n.as_str(), *v)).collect();
     let warnings = range_warnings(&named);
     Ok(Export { params, warnings })
-}
-
-/// What [`export`] gives: the parameters, and the values outside
-/// ArduPilot's documented ranges.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Export {
-    /// (name, value), angle and rate loops by axis, then altitude.
-    pub params: Vec<(String, f64)>,
-    /// One line per value outside ArduPilot's documented range.
-    pub warnings: Vec<String>,
 }
 
 /// The cascade gains a `.parm` file sets (K = 1: ArduPilot's gains are

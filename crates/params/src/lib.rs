@@ -70,6 +70,16 @@ pub fn range_warnings(defs: &[ParamDef], stack: &str, params: &[(&str, f64)]) ->
         .collect()
 }
 
+/// What a stack's export gives: its parameters (names as `N`), and one
+/// warning per value outside the stack's documented range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Export<N> {
+    /// (name, value), in the order the stack groups them.
+    pub params: Vec<(N, f64)>,
+    /// One line per value outside the stack's documented range.
+    pub warnings: Vec<String>,
+}
+
 /// Why a parameter file was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]

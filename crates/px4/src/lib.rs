@@ -15,7 +15,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-pub use quadtune_params::{Error, ParamDef};
+pub use quadtune_params::{Error, Export, ParamDef};
 
 use ParamDef as D;
 
@@ -308,7 +308,7 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
 pub fn export(
     gains: &quadtune_sim::CascadeGains,
     vehicle: &quadtune_sim::Vehicle,
-) -> Result<Export, String> {
+) -> Result<Export<&'static str>, String> {
     let (r, p, y, z) = (&gains.roll, &gains.pitch, &gains.yaw, &gains.altitude);
     if r.d_cutoff_hz != p.d_cutoff_hz || r.d_cutoff_hz != y.d_cutoff_hz {
         return Err(format!(
@@ -356,25 +356,10 @@ pub fn export(
         ("MPC_Z_VEL_D_ACC", z.d),
         ("MPC_Z_VEL_MAX_UP", z.rate_max),
         ("MPC_Z_VEL_MAX_DN", z.rate_max),
-        ("MPC_THR_HOVER", hover_thrust(vehicle)),
+        ("MPC_THR_HOVER", quadtune_sim::hover_thrust(vehicle)),
     ];
     let warnings = range_warnings(&params);
     Ok(Export { params, warnings })
-}
-
-/// What [`export`] gives: the parameters, and the values outside PX4's ranges.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Export {
-    /// (name, value), in PX4's groups: attitude, rate, limits, altitude.
-    pub params: Vec<(&'static str, f64)>,
-    /// One line per value outside PX4's documented range.
-    pub warnings: Vec<String>,
-}
-
-/// The normalised hover thrust of `vehicle`: m g / (4 b Omega_max^2).
-pub fn hover_thrust(vehicle: &quadtune_sim::Vehicle) -> f64 {
-    vehicle.mass_kg * vehicle.gravity_m_s2
-        / (4.0 * vehicle.thrust_coeff * vehicle.omega_max_rad_s.powi(2))
 }
 
 /// The cascade gains a PX4 parameter file sets, for a vehicle with gravity
@@ -573,7 +558,7 @@ mod tests {
         // Every name written is PX4's.
         assert!(params.iter().all(|(n, _)| param(n).is_some()));
         // Table 1's hover thrust: 0.162 (docs/cascade.md section 3).
-        assert!((hover_thrust(&v) - 0.16214).abs() < 1e-5);
+        assert!((quadtune_sim::hover_thrust(&v) - 0.16214).abs() < 1e-5);
     }
 
     #[test]

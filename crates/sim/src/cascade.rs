@@ -11,7 +11,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::Axis;
-use crate::lanes::{self, Lanes, and};
+use crate::lanes::{self, Lanes};
 use crate::validate::Problems;
 use crate::vehicle::Vehicle;
 
@@ -42,6 +42,18 @@ pub struct CascadeLoopGains {
 }
 
 impl CascadeLoopGains {
+    /// The derivative low-pass's coefficient at sample period `ts`, as PX4's
+    /// AlphaFilter: `y += alpha (x - y)`, `alpha = ts / (ts + 1/(2 pi fc))`;
+    /// 1 (no filter) when the cutoff is 0 or at or past the Nyquist rate.
+    pub fn derivative_alpha(&self, ts: f64) -> f64 {
+        let fc = self.d_cutoff_hz;
+        if fc > 0.0 && fc < 0.5 / ts {
+            ts / (ts + 1.0 / (2.0 * std::f64::consts::PI * fc))
+        } else {
+            1.0
+        }
+    }
+
     /// Adds every problem of these gains to `problems`, below `path`.
     pub fn validate(&self, path: &str, problems: &mut Problems) {
         for (name, v) in [
@@ -146,6 +158,13 @@ pub fn authority(v: &Vehicle) -> [f64; 4] {
     [roll, roll, 4.0 * v.drag_coeff * delta, v.mass_kg]
 }
 
+/// The normalised collective thrust of hover on `v`, for a thrust linear in
+/// the command up to `4 b Omega_max^2`: `m g / (4 b Omega_max^2)` (PX4's
+/// MPC_THR_HOVER, ArduPilot's MOT_THST_HOVER).
+pub fn hover_thrust(v: &Vehicle) -> f64 {
+    v.mass_kg * v.gravity_m_s2 / (4.0 * v.thrust_coeff * v.omega_max_rad_s.powi(2))
+}
+
 /// One cascaded loop's discrete-time state, for each of `L` rollouts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CascadeLoop<const L: usize = 1> {
@@ -189,14 +208,7 @@ impl<const L: usize> CascadeLoop<L> {
             kd: lane(|g| g.k * g.d),
             ff: lane(|g| g.ff),
             int_lim: lane(|g| g.int_lim),
-            alpha: Lanes::from_fn(|i| {
-                let fc = gains[i].d_cutoff_hz;
-                if fc > 0.0 && fc < 0.5 / ts {
-                    ts / (ts + 1.0 / (2.0 * std::f64::consts::PI * fc))
-                } else {
-                    1.0
-                }
-            }),
+            alpha: Lanes::from_fn(|i| gains[i].derivative_alpha(ts)),
             scale,
             ts,
             anti_windup,
@@ -233,18 +245,7 @@ impl<const L: usize> CascadeLoop<L> {
     #[inline(always)]
     pub fn advance_integral_lanes(&mut self, rate_error: Lanes<L>, shortfall: Lanes<L>) {
         let push = self.ki * rate_error;
-        let zero = Lanes::splat(0.0);
-        let pushes_further = lanes::or(
-            and(
-                push.test(zero, |p, z| p > z),
-                shortfall.test(zero, |s, z| s > z),
-            ),
-            and(
-                push.test(zero, |p, z| p < z),
-                shortfall.test(zero, |s, z| s < z),
-            ),
-        );
-        let held = and(pushes_further, [self.anti_windup; L]);
+        let held = lanes::windup_held(push, shortfall, self.anti_windup);
         let next = (self.integral + self.ts * push)
             .min(self.int_lim)
             .max(-self.int_lim);

@@ -161,8 +161,13 @@ impl<const L: usize> FlightController<L> {
             let g: [PidGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
             Pid::lanes(&g, ts, settings.anti_windup)
         };
+        Self::with_loops(Loops::Pid(Axis::ALL.map(pid)), vehicle, settings)
+    }
+
+    /// The loops with the mixer and hover feed-forward of `vehicle`.
+    fn with_loops(loops: Loops<L>, vehicle: &Vehicle, settings: &ControllerSettings) -> Self {
         Self {
-            loops: Loops::Pid(Axis::ALL.map(pid)),
+            loops,
             mixer: Mixer::new(vehicle),
             hover_thrust_n: vehicle.mass_kg * vehicle.gravity_m_s2,
             tilt_compensation: settings.tilt_compensation,
@@ -182,12 +187,7 @@ impl<const L: usize> FlightController<L> {
             let g: [CascadeLoopGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
             CascadeLoop::lanes(&g, scale[axis.index()], ts, settings.anti_windup)
         };
-        Self {
-            loops: Loops::Cascade(Axis::ALL.map(cascade)),
-            mixer: Mixer::new(vehicle),
-            hover_thrust_n: vehicle.mass_kg * vehicle.gravity_m_s2,
-            tilt_compensation: settings.tilt_compensation,
-        }
+        Self::with_loops(Loops::Cascade(Axis::ALL.map(cascade)), vehicle, settings)
     }
 
     /// [`FlightController::update`] of every lane.

@@ -157,6 +157,26 @@ pub fn and<const L: usize>(mut a: Mask<L>, b: Mask<L>) -> Mask<L> {
     a
 }
 
+/// Clamping anti-windup's rule, lane by lane: hold an integrator whose
+/// `push` (gain times error) has the same nonzero sign as the actuator's
+/// `shortfall` (commanded minus delivered), when `on`. NaN anywhere
+/// compares false, as `signum`'s would.
+#[inline(always)]
+pub fn windup_held<const L: usize>(push: Lanes<L>, shortfall: Lanes<L>, on: bool) -> Mask<L> {
+    let zero = Lanes::splat(0.0);
+    let pushes_further = or(
+        and(
+            push.test(zero, |p, z| p > z),
+            shortfall.test(zero, |s, z| s > z),
+        ),
+        and(
+            push.test(zero, |p, z| p < z),
+            shortfall.test(zero, |s, z| s < z),
+        ),
+    );
+    and(pushes_further, [on; L])
+}
+
 /// Lane-wise `a | b`.
 #[inline(always)]
 pub fn or<const L: usize>(mut a: Mask<L>, b: Mask<L>) -> Mask<L> {

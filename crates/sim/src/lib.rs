@@ -38,7 +38,9 @@ mod validate;
 mod vehicle;
 
 pub use axis::Axis;
-pub use cascade::{CascadeGains, CascadeLoop, CascadeLoopGains, CascadeOutput, authority};
+pub use cascade::{
+    CascadeGains, CascadeLoop, CascadeLoopGains, CascadeOutput, authority, hover_thrust,
+};
 pub use controller::{ControlOutput, ControllerSettings, FlightController, Gains};
 pub use dynamics::{
     External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx, rotation_matrix,
@@ -68,6 +70,22 @@ pub use vehicle::{GyroModel, Vehicle};
 /// not part of the API.
 #[doc(hidden)]
 pub mod testing {
+    use crate::{Axis, Derivative, Gains};
+
+    /// `gains` as PDs (no integral action) with c = 0 and the derivative on
+    /// the measured rate: what [`crate::CascadeGains::mapped_pid`] maps
+    /// onto the cascade exactly.
+    pub fn measured_rate_pd(gains: &Gains) -> Gains {
+        let mut g = *gains;
+        for axis in Axis::ALL {
+            let p = g.axis_mut(axis);
+            p.ki = 0.0;
+            p.c = 0.0;
+            p.derivative = Derivative::MeasuredRate;
+        }
+        g
+    }
+
     pub use crate::integrator::rk4_step;
     pub use crate::rollout::run_batch_portable;
     pub use crate::trig::sin_cos;

@@ -272,12 +272,7 @@ impl HoverModel {
             let g = gains.axis(axis);
             let (j, out, rate) = (axis.index(), axis.state_index(), axis.rate_state_index());
             let (i_at, z_at, w_at) = (ii(axis), ii(axis) + 1, ii(axis) + 2);
-            let fc = g.d_cutoff_hz;
-            let alpha = if fc > 0.0 && fc < 0.5 / ts {
-                ts / (ts + 1.0 / (2.0 * std::f64::consts::PI * fc))
-            } else {
-                1.0
-            };
+            let alpha = g.derivative_alpha(ts);
             // z_k as a row over the sampled state.
             let mut z = DVector::zeros(n);
             z[z_at] = 1.0 - alpha;

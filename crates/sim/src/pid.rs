@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::lanes::{self, Lanes, and};
+use crate::lanes::{self, Lanes};
 use crate::validate::Problems;
 
 /// Gains of one loop: `u = Kp (b r - y) + Ki int(e) + Kd N s/(s+N) (c r - y)`.
@@ -196,19 +196,7 @@ impl<const L: usize> Pid<L> {
     /// [`Pid::advance_integral`] of every lane.
     #[inline(always)]
     pub fn advance_integral_lanes(&mut self, error: Lanes<L>, shortfall: Lanes<L>) {
-        let push = self.ki * error;
-        // Same nonzero sign; NaN anywhere compares false, as signum's would.
-        let pushes_further = lanes::or(
-            and(
-                push.test(Lanes::splat(0.0), |p, z| p > z),
-                shortfall.test(Lanes::splat(0.0), |s, z| s > z),
-            ),
-            and(
-                push.test(Lanes::splat(0.0), |p, z| p < z),
-                shortfall.test(Lanes::splat(0.0), |s, z| s < z),
-            ),
-        );
-        let held = lanes::and(pushes_further, [self.anti_windup; L]);
+        let held = lanes::windup_held(self.ki * error, shortfall, self.anti_windup);
         self.integral = Lanes::select(held, self.integral, self.integral + self.ts * error);
     }
 }

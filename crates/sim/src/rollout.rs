@@ -388,7 +388,7 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
         }
         let reference_lanes = [0, 1, 2, 3].map(|i| Lanes::splat(reference[i]));
         // Rates are read without noise: the gyro and climb-rate channels are
-        // not modelled (only a measured-rate derivative reads them).
+        // not modelled (a measured-rate derivative and the cascade read them).
         let mut rates = [Lanes::splat(0.0); 4];
         for a in Axis::ALL {
             rates[a.index()] = x[a.rate_state_index()];

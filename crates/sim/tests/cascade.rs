@@ -10,14 +10,7 @@ use quadtune_sim::*;
 
 /// The paper's gains as PDs on the measured rate.
 fn one_loop() -> Gains {
-    let mut g = Gains::PAPER;
-    for axis in Axis::ALL {
-        let p = g.axis_mut(axis);
-        p.ki = 0.0;
-        p.c = 0.0;
-        p.derivative = Derivative::MeasuredRate;
-    }
-    g
+    quadtune_sim::testing::measured_rate_pd(&Gains::PAPER)
 }
 
 /// The same PDs as cascades on `vehicle`.

@@ -278,17 +278,11 @@ fn the_searchs_ms_is_the_assessments() {
 /// says, checked at one frequency by hand.
 #[test]
 fn the_cascade_loop_is_the_mapped_pid_loop_and_its_closed_form() {
-    use quadtune_sim::{CascadeGains, CascadeLoopGains, Derivative};
+    use quadtune_sim::{CascadeGains, CascadeLoopGains};
     use quadtune_tune::analysis::margins::cascade_response;
     let scenario = quadtune_sim::paper_scenario();
     let model = LoopModel::new(&scenario);
-    let mut pd = Gains::PAPER;
-    for axis in Axis::ALL {
-        let g = pd.axis_mut(axis);
-        g.ki = 0.0;
-        g.c = 0.0;
-        g.derivative = Derivative::MeasuredRate;
-    }
+    let pd = quadtune_sim::testing::measured_rate_pd(&Gains::PAPER);
     let cascade = CascadeGains::mapped_pid(&pd, &scenario.vehicle);
     for axis in Axis::ALL {
         let (m, c) = (
@@ -334,17 +328,11 @@ fn the_cascade_loop_is_the_mapped_pid_loop_and_its_closed_form() {
 /// stable.
 #[test]
 fn the_cascade_closed_loop_has_the_mapped_pds_modes() {
-    use quadtune_sim::{CascadeGains, Derivative, authority, eigenvalues};
+    use quadtune_sim::{CascadeGains, authority, eigenvalues};
     let scenario = quadtune_sim::paper_scenario();
     let model = LoopModel::new(&scenario);
     let a = authority(&scenario.vehicle);
-    let mut pd = Gains::PAPER;
-    for axis in Axis::ALL {
-        let g = pd.axis_mut(axis);
-        g.ki = 0.0;
-        g.c = 0.0;
-        g.derivative = Derivative::MeasuredRate;
-    }
+    let pd = quadtune_sim::testing::measured_rate_pd(&Gains::PAPER);
     let cascade = CascadeGains::mapped_pid(&pd, &scenario.vehicle);
     let sorted = |mut l: Vec<C>| {
         l.sort_by(|x, y| x.re.total_cmp(&y.re).then(x.im.total_cmp(&y.im)));
