@@ -22,7 +22,7 @@ use quadtune_tune::tuning;
 
 fn rollout(c: &mut Criterion) {
     let scenario = paper_scenario();
-    let spec = RolloutSpec::new(&scenario, 0, &scenario.gains, Draw::Nominal, 0);
+    let spec = RolloutSpec::new(&scenario, 0, scenario.gains, Draw::Nominal, 0);
     let steps = spec.sim.periods(spec.case.duration_s) as u64 + 1;
     let mut g = c.benchmark_group("rollout");
     g.throughput(Throughput::Elements(steps));

@@ -30,7 +30,7 @@ pub struct Args {
 pub fn run(args: &Args) -> Result<ExitCode> {
     let loaded = inputs::scenario(args.scenario.as_deref())?;
     let (gains, gains_source) = inputs::gains(args.gains.as_ref(), &loaded.scenario)?;
-    let assessment = LoopModel::new(&loaded.scenario).assess(&gains);
+    let assessment = LoopModel::new(&loaded.scenario).assess(gains);
     if args.json {
         let mut doc = assessment.to_json();
         doc["gains"] = gains_source.into();

@@ -46,6 +46,10 @@ pub struct Args {
     /// axis, else 8000 per draw).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     budget: Option<u64>,
+    /// The controller to tune: pid or cascade (default: the scenario's
+    /// `controller.structure`).
+    #[arg(long, value_parser = ["pid", "cascade"])]
+    structure: Option<String>,
 }
 
 /// A bar over all points: finished points' rollouts plus the current one's.
@@ -74,6 +78,8 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
     let scenario = Arc::new(loaded.scenario);
     let mut template = TuningRequest::defaults(scenario.clone(), &loaded.source, settings);
     template.axes = axes.clone();
+    (template.seed_gains, template.seed_gains_source) =
+        inputs::seed_gains(None, args.structure.as_deref(), &scenario)?;
     template.plan.search = Search::of(
         Method::from_name(&args.method).expect("clap checked the method"),
         ConvexSettings::default(),

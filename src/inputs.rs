@@ -6,7 +6,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
-use quadtune_sim::{Gains, Scenario, flight_scenario, paper_scenario};
+use quadtune_sim::{
+    CascadeGains, ControlGains, Scenario, Structure, flight_scenario, paper_scenario,
+};
 use quadtune_tune::output::gain_file::GainFile;
 
 /// A scenario and where it came from.
@@ -93,11 +95,47 @@ pub fn scenario_or(path: Option<&Path>, default: BuiltIn) -> Result<LoadedScenar
     })
 }
 
-/// The gains of a gain file, or the scenario's seed gains; and a label.
-pub fn gains(path: Option<&PathBuf>, scenario: &Scenario) -> Result<(Gains, String)> {
+/// The gains of a gain file, or the scenario's seed gains (of its
+/// `controller.structure`); and a label.
+pub fn gains(path: Option<&PathBuf>, scenario: &Scenario) -> Result<(ControlGains, String)> {
     Ok(match path {
         Some(p) => (GainFile::from_file(p)?.axes, p.display().to_string()),
-        None => (scenario.gains, "the scenario's seed gains".to_string()),
+        None => (
+            scenario.seed_gains(),
+            "the scenario's seed gains".to_string(),
+        ),
+    })
+}
+
+/// The seed gains of `optimize` and `front`: of the structure `asked`
+/// (`--structure`), else the seed file's, else the scenario's. A one-loop
+/// seed file seeds the cascade mapped ([`CascadeGains::mapped_pid`]); a
+/// cascade cannot seed a one-loop PID.
+pub fn seed_gains(
+    path: Option<&PathBuf>,
+    asked: Option<&str>,
+    scenario: &Scenario,
+) -> Result<(ControlGains, String)> {
+    let asked = asked.map(|s| Structure::from_name(s).expect("clap checked the structure"));
+    let Some(p) = path else {
+        let structure = asked.unwrap_or(scenario.controller.structure);
+        let label = match structure == scenario.controller.structure {
+            true => "the scenario's seed gains".to_string(),
+            false => format!("the scenario's seed gains of the {structure}"),
+        };
+        return Ok((scenario.seed_gains_of(structure), label));
+    };
+    let file = GainFile::from_file(p)?.axes;
+    let label = p.display().to_string();
+    Ok(match (file, asked.unwrap_or(file.structure())) {
+        (ControlGains::Pid(g), Structure::Cascade) => (
+            ControlGains::Cascade(CascadeGains::mapped_pid(&g, &scenario.vehicle)),
+            format!("{label}, mapped onto the cascade"),
+        ),
+        (ControlGains::Cascade(_), Structure::Pid) => bail!(
+            "--seed-gains: {label} holds cascade gains, which do not seed a one-loop PID; seed it from a pid gain file, or tune the cascade (--structure cascade)"
+        ),
+        (g, _) => (g, label),
     })
 }
 

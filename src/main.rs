@@ -16,6 +16,7 @@ mod optimize;
 mod output;
 mod report;
 mod simulate;
+mod stacks;
 
 /// PID auto-tuning for quadcopters: simulate, assess and optimise the roll,
 /// pitch, yaw and altitude loops of the paper's quadrotor or your own.
@@ -42,6 +43,10 @@ enum Command {
     Assess(assess::Args),
     /// Throughput of the simulator and the tuner on a scenario (--json for machines).
     Bench(bench::Args),
+    /// Write a cascade gain file as PX4 (.params) or ArduPilot (.parm) parameters.
+    Export(stacks::ExportArgs),
+    /// Read a PX4 or ArduPilot parameter file back into a cascade gain file.
+    Import(stacks::ImportArgs),
     /// Print the JSON Schema of a file contract (the committed copies are in schemas/).
     Schema(SchemaArgs),
 }
@@ -93,6 +98,8 @@ fn main() -> ExitCode {
         Command::Compare(args) => report::run_compare(&args),
         Command::Optimize(args) => optimize::run(&args, interrupt_flag()),
         Command::Front(args) => front::run(&args, interrupt_flag()),
+        Command::Export(args) => stacks::run_export(&args),
+        Command::Import(args) => stacks::run_import(&args),
         Command::Schema(args) => schema(&args),
     };
     match result {

@@ -9,8 +9,9 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::ProgressBar;
-use quadtune_sim::{Axis, Problems};
+use quadtune_sim::{Axis, ControlGains, Problems, Structure};
 use quadtune_tune::objective::{Aggregate, TuningSettings};
+use quadtune_tune::output::report::loop_gains_text;
 use quadtune_tune::request::{self, ConvexSettings, Search, SearchPlan, TuningRequest};
 use quadtune_tune::search::convex::ConvexLimits;
 use quadtune_tune::search::{Method, Progress};
@@ -58,6 +59,14 @@ pub struct Args {
     /// Lower limit on each tuned loop's phase margin [deg].
     #[arg(long, value_name = "DEG")]
     min_phase_margin: Option<f64>,
+    /// Upper limit on each tuned loop's slowest closed-loop time constant
+    /// [s] (default: the scenario's, else none).
+    #[arg(long, value_name = "S")]
+    max_time_constant: Option<f64>,
+    /// Lower limit on the damping ratio of each tuned loop's least damped
+    /// closed-loop mode (default: the scenario's, else none).
+    #[arg(long, value_name = "ZETA")]
+    min_damping: Option<f64>,
     /// How cases and draws combine: mean, worst, mean+worst or cvar:LEVEL.
     #[arg(long, value_name = "AGG")]
     aggregate: Option<String>,
@@ -66,7 +75,8 @@ pub struct Args {
     /// first) or off (default: the scenario's, else 0.05:8).
     #[arg(long, value_name = "F:N|off")]
     neighbourhood: Option<String>,
-    /// Hold parameters fixed, e.g. b=1,c=1 (names kp, ki, kd, b, c).
+    /// Hold parameters fixed, e.g. b=1,c=1 (names kp, ki, kd, b, c; for the
+    /// cascade outer_p, p, i, d, ff).
     #[arg(long, value_name = "P=V,...")]
     fix: Option<String>,
     /// Write the pictures of each tuned axis (step, motors, Monte Carlo envelope, convergence) here.
@@ -75,6 +85,11 @@ pub struct Args {
     /// Start from this gain file instead of the scenario's seed gains.
     #[arg(long, value_name = "GAINS.json")]
     seed_gains: Option<PathBuf>,
+    /// The controller to tune: pid (the paper's one loop per axis) or
+    /// cascade (PX4's and ArduPilot's angle P and rate PID). Default: the
+    /// seed file's, else the scenario's `controller.structure`.
+    #[arg(long, value_parser = ["pid", "cascade"])]
+    structure: Option<String>,
 }
 
 /// `--axis`'s list.
@@ -84,7 +99,7 @@ pub fn parse_axes(s: &str) -> Result<Vec<Axis>> {
 
 /// The flag that sets a request field, for messages in the user's words.
 fn flag_of(path: &str) -> &str {
-    const FLAGS: [(&str, &str); 11] = [
+    const FLAGS: [(&str, &str); 14] = [
         ("axes", "--axis"),
         ("fixed", "--fix"),
         ("search.convex.ms", "--ms"),
@@ -93,9 +108,13 @@ fn flag_of(path: &str) -> &str {
         ("budget", "--budget"),
         ("tuning.max_ms", "--max-ms"),
         ("tuning.min_phase_margin_deg", "--min-phase-margin"),
+        ("tuning.max_time_constant_s", "--max-time-constant"),
+        ("tuning.min_damping_ratio", "--min-damping"),
         ("tuning.aggregate", "--aggregate"),
         ("tuning.neighbourhood", "--neighbourhood"),
         ("tuning.budget", "--budget"),
+        // After its sub-fields: the first match names the flag.
+        ("search", "--method"),
     ];
     FLAGS
         .iter()
@@ -180,15 +199,24 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         None => Vec::new(),
     };
     let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
-    let settings = settings(
+    let mut settings = settings(
         loaded.tuning_settings()?,
         args.max_ms.as_deref(),
         args.min_phase_margin,
         args.aggregate.as_deref(),
         args.neighbourhood.as_deref(),
     )?;
-    let (seed_gains, seed_gains_source) =
-        inputs::gains(args.seed_gains.as_ref(), &loaded.scenario)?;
+    if let Some(t) = args.max_time_constant {
+        settings.max_time_constant_s = Some(t);
+    }
+    if let Some(z) = args.min_damping {
+        settings.min_damping_ratio = Some(z);
+    }
+    let (seed_gains, seed_gains_source) = inputs::seed_gains(
+        args.seed_gains.as_ref(),
+        args.structure.as_deref(),
+        &loaded.scenario,
+    )?;
     let convex = ConvexSettings {
         ms: args.ms,
         mt: args.mt,
@@ -248,7 +276,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
                 &stem,
                 &request.scenario,
                 &request.settings,
-                &request.scenario.gains,
+                &request.scenario.gains.into(),
                 &outcome.gains,
                 axis,
                 log,
@@ -286,15 +314,27 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
         o.budget,
     );
     s += &format!(
-        "{:<9} {:<6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>8}   gains kp / ki / kd, b, c\n",
-        "axis", "", "J_step", "J_reg", "cost", "penalty", "ms", "pm_deg", "ratio"
+        "{:<9} {:<6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>8}   gains kp / ki / kd, b, c{}\n",
+        "axis",
+        "",
+        "J_step",
+        "J_reg",
+        "cost",
+        "penalty",
+        "ms",
+        "pm_deg",
+        "ratio",
+        match o.gains.structure() {
+            Structure::Pid => "",
+            Structure::Cascade => " (tuned: outer P; rate P / I / D, FF)",
+        }
     );
     s += &format!(
         "(J_step, J_reg: the nominal vehicle; cost: J_step + J_reg over {} draws, penalties beside it; ms, pm_deg: worst over the draws)\n",
         o.tuning_draws
     );
     let num = |v: Option<f64>| v.map_or(format!("{:>8}", "-"), |x| format!("{x:>8.4}"));
-    let paper = request.scenario.gains;
+    let paper = ControlGains::Pid(request.scenario.gains);
     let seed = o.seed_scores.as_deref();
     for (i, (t, p)) in o.scores.iter().zip(&o.paper_scores).enumerate() {
         if !request.axes.contains(&t.axis) {
@@ -312,7 +352,7 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
                 format!("{:>8}", "")
             };
             s += &format!(
-                "{:<9} {label:<6} {} {} {:>8.4} {:>8.4} {:>8.3} {} {ratio}   {:.4} / {:.4} / {:.4}, {:.3}, {:.3}\n",
+                "{:<9} {label:<6} {} {} {:>8.4} {:>8.4} {:>8.3} {} {ratio}   {}\n",
                 t.axis.name(),
                 num(sc.step.as_ref().map(|r| r.nominal.cost)),
                 num(sc.regulation.as_ref().map(|r| r.nominal.cost)),
@@ -321,11 +361,7 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
                 sc.ms,
                 sc.phase_margin_deg
                     .map_or(format!("{:>7}", "-"), |x| format!("{x:>7.2}")),
-                g.kp,
-                g.ki,
-                g.kd,
-                g.b,
-                g.c,
+                loop_gains_text(&g),
             );
         }
     }

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
-use quadtune_sim::{Axis, Gains, Scenario};
+use quadtune_sim::{Axis, ControlGains, Gains, Scenario, Structure};
 use quadtune_tune::front::{FRONT_SCHEMA, Front, FrontFile};
 use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::output::gain_file::{GAINS_SCHEMA, GainFile};
@@ -23,7 +23,9 @@ pub struct ReportArgs {
     /// cost (penalties left out) is not below the paper's, an Ms limit breaks
     /// on some draw, a cost rises over 20 % on a plant a few percent off, the
     /// gains are unstable, a front fails to dominate the paper gains at their
-    /// own Ms, or REPORT.md is stale; writes nothing.
+    /// own Ms, a tuned cascade costs more than 1.1 x the one-loop PID tuned
+    /// on its suite or breaks Ms 2, its exports in export/ are stale, or
+    /// REPORT.md is stale; writes nothing.
     #[arg(long)]
     check: bool,
     /// The directory of gain files; REPORT.md and plots/ are written there.
@@ -62,7 +64,7 @@ fn load(path: &Path) -> Result<Loaded> {
 /// The suite a file names (`named`, the built-in paper suite where it names
 /// none): a built-in suite, or a scenario file found as written or relative
 /// to the parent of the file's directory.
-fn scenario_named(file: &Path, named: Option<&str>) -> Result<(Arc<Scenario>, PathBuf)> {
+pub(crate) fn scenario_named(file: &Path, named: Option<&str>) -> Result<(Arc<Scenario>, PathBuf)> {
     let named = named.unwrap_or("built-in paper suite");
     if let Some(built_in) = crate::inputs::BuiltIn::named(named) {
         return Ok((
@@ -98,8 +100,8 @@ fn write_pictures(
     stem: &str,
     scenario: &Scenario,
     settings: &TuningSettings,
-    reference: &Gains,
-    candidate: &Gains,
+    reference: &ControlGains,
+    candidate: &ControlGains,
     axes: &[Axis],
     file: Option<&GainFile>,
     write: bool,
@@ -185,7 +187,7 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
            `scenarios/flight.json` (spec 4c). Gains tuned on steps alone are seen here failing gusts.\n\n\
            | gains | roll J_step | roll J_reg | pitch J_step | pitch J_reg | yaw J_step | yaw J_reg | altitude J_step | altitude J_reg |\n\
            |---|---|---|---|---|---|---|---|---|\n";
-    let row = |label: &str, g: &Gains| {
+    let row = |label: &str, g: &ControlGains| {
         let cells: Vec<String> = report::steps_and_gusts(g)
             .into_iter()
             .flat_map(|(_, a, b)| [a, b])
@@ -193,13 +195,14 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
             .collect();
         format!("| {label} | {} |\n", cells.join(" | "))
     };
-    md += &row("paper (Table 2)", &Gains::PAPER);
+    md += &row("paper (Table 2)", &Gains::PAPER.into());
     for f in &files {
         if let ResultFile::Gains(file) = f {
             md += &row(&file_name(&file.path), &file.gains.axes);
         }
     }
     let mut failures = Vec::new();
+    md += &cascade_sections(dir, &files, args.check, &mut failures)?;
     for f in &files {
         match f {
             ResultFile::Gains(file) => {
@@ -240,6 +243,152 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// How far a tuned cascade's cost may exceed the one-loop PID's tuned on
+/// the same suite, per axis.
+const CASCADE_TOLERANCE: f64 = 1.1;
+/// The Ms a tuned cascade must hold on every axis.
+const CASCADE_MAX_MS: f64 = 2.0;
+
+/// For each cascade gain file: its costs beside the one-loop PID's tuned on
+/// the same suite and the paper's (the files' own claims, which their
+/// sections recompute), checked against [`CASCADE_TOLERANCE`] and
+/// [`CASCADE_MAX_MS`]; and its PX4 and ArduPilot exports, written to (or,
+/// with `check`, compared with) `dir/export/STEM.params` and `.parm`.
+fn cascade_sections(
+    dir: &Path,
+    files: &[ResultFile],
+    check: bool,
+    failures: &mut Vec<String>,
+) -> Result<String> {
+    let gain_files = || {
+        files.iter().filter_map(|f| match f {
+            ResultFile::Gains(g) => Some(g.as_ref()),
+            ResultFile::Front(..) => None,
+        })
+    };
+    let suite = |f: &Loaded| f.gains.provenance.as_ref().map(|p| p.scenario.clone());
+    let mut md = String::new();
+    for cascade in gain_files().filter(|f| f.gains.structure == Structure::Cascade) {
+        let name = file_name(&cascade.path);
+        let pid = gain_files().find(|f| {
+            f.gains.structure == Structure::Pid && suite(f).is_some() && suite(f) == suite(cascade)
+        });
+        let (Some(pid), Some(cs)) = (pid, cascade.gains.score.as_ref()) else {
+            failures.push(format!(
+                "{name}: no one-loop PID gain file tuned on its suite to compare it with"
+            ));
+            continue;
+        };
+        let Some(ps) = pid.gains.score.as_ref() else {
+            continue;
+        };
+        let pid_name = file_name(&pid.path);
+        md += &format!(
+            "\n## The cascade against the one-loop PID: {name}\n\n\
+             The flight stacks' cascade (`docs/cascade.md`: angle P, then a rate PID with its \
+             derivative on the measured rate's derivative), tuned on suite `{}` inside PX4's \
+             documented gain ranges, beside the one-loop PID tuned on the same suite \
+             (`{pid_name}`) and the paper's Table 2, each file's objective over its tuning draws \
+             (penalties left out; each file's own section below recomputes its numbers). \
+             `--check` fails when the cascade costs more than {CASCADE_TOLERANCE} x the PID on an \
+             axis, or its Ms passes {CASCADE_MAX_MS}.{}\n\n\
+             | axis | paper cost | PID cost | PID Ms | cascade cost | cascade Ms | cascade / PID | cascade gains: outer P; rate P / I / D, FF |\n\
+             |---|---|---|---|---|---|---|---|\n",
+            cascade
+                .gains
+                .provenance
+                .as_ref()
+                .map_or("", |p| p.scenario_name.as_str()),
+            extra_limits(&report::recorded_settings(&cascade.gains)),
+        );
+        for (axis, c) in &cs.axes {
+            let Some(p) = ps.axes.get(axis) else { continue };
+            let ratio = c.cost / p.cost;
+            md += &format!(
+                "| {axis} | {:.4} | {:.4} | {:.3} | {:.4} | {:.3} | {ratio:.3} | {} |\n",
+                p.paper_cost,
+                p.cost,
+                p.ms,
+                c.cost,
+                c.ms,
+                report::loop_gains_text(&cascade.gains.axes.axis(*axis)),
+            );
+            if ratio.is_nan() || ratio > CASCADE_TOLERANCE {
+                failures.push(format!(
+                    "{name}: {axis}: the cascade's cost {:.4} is {ratio:.3} x the one-loop PID's {:.4} ({pid_name}), more than {CASCADE_TOLERANCE}",
+                    c.cost, p.cost
+                ));
+            }
+            if c.ms.is_nan() || c.ms > CASCADE_MAX_MS {
+                failures.push(format!(
+                    "{name}: {axis}: the cascade's Ms {:.4} is over {CASCADE_MAX_MS}",
+                    c.ms
+                ));
+            }
+        }
+        let scenario = crate::stacks::scenario_of(&cascade.path, &cascade.gains)?;
+        let stem = cascade
+            .path
+            .file_stem()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        let exports = dir.join("export");
+        if !check {
+            std::fs::create_dir_all(&exports)
+                .with_context(|| format!("{}: cannot create", exports.display()))?;
+        }
+        md += "\nIts parameter files (`quadtune export`), and the values outside each stack's \
+               documented range:\n\n";
+        for (format, ext) in [("px4", "params"), ("ardupilot", "parm")] {
+            let (text, warnings) =
+                crate::stacks::export_text(&cascade.path, &cascade.gains, &scenario, format)?;
+            let out = exports.join(format!("{stem}.{ext}"));
+            let link = format!("export/{stem}.{ext}");
+            if check {
+                if std::fs::read_to_string(&out).ok().as_deref() != Some(text.as_str()) {
+                    failures.push(format!(
+                        "{}: stale; run quadtune report --dir {} and commit it",
+                        out.display(),
+                        dir.display()
+                    ));
+                }
+            } else {
+                output::write_atomically(&out, |w| w.write_all(text.as_bytes()))?;
+            }
+            md += &format!(
+                "- [{link}]({link}): {}\n",
+                if warnings.is_empty() {
+                    "none".to_string()
+                } else {
+                    warnings.join("; ")
+                }
+            );
+        }
+    }
+    Ok(md)
+}
+
+/// The limits a file was tuned under beyond Ms, as a sentence (or none).
+fn extra_limits(s: &TuningSettings) -> String {
+    let mut limits = Vec::new();
+    if let Some(t) = s.max_time_constant_s {
+        limits.push(format!(
+            "every loop's slowest mode within a time constant of {t} s"
+        ));
+    }
+    if let Some(z) = s.min_damping_ratio {
+        limits.push(format!(
+            "its least damped mode at a damping ratio of {z} or more"
+        ));
+    }
+    if let Some(pm) = s.min_phase_margin_deg {
+        limits.push(format!("a phase margin of {pm} deg or more"));
+    }
+    match limits.is_empty() {
+        true => String::new(),
+        false => format!(" It was tuned with {} as well.", limits.join(", and ")),
+    }
+}
+
 fn file_name(path: &Path) -> String {
     path.file_name()
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
@@ -259,7 +408,7 @@ fn gains_section(
     let c: Comparison = report::compare(
         &scenario,
         settings,
-        &scenario.gains,
+        &scenario.gains.into(),
         &file.gains.axes,
         &file.gains.tuned,
     );
@@ -289,7 +438,7 @@ fn gains_section(
         &stem,
         &scenario,
         &settings,
-        &scenario.gains,
+        &scenario.gains.into(),
         &file.gains.axes,
         &file.gains.tuned,
         Some(&file.gains),

@@ -14,3 +14,4 @@ mod front;
 mod optimize;
 mod report;
 mod simulate;
+mod stacks;

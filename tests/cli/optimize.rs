@@ -265,3 +265,86 @@ fn a_convex_design_with_no_feasible_start_keeps_the_seed_gains_and_says_so() {
     );
     assert_eq!(file["axes"]["roll"]["kp"], 1.0, "the seed (Table 2) kept");
 }
+
+/// `--structure cascade` tunes the cascade from a one-loop seed file mapped
+/// onto it; the file it writes says `cascade`, seeds nothing one-loop, and
+/// `assess` and `simulate` read it.
+#[test]
+fn optimize_tunes_the_cascade_from_a_mapped_pid_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("paper.json"), PAPER_GAINS).unwrap();
+    let ran = TestCommand::new(&[
+        "optimize",
+        "--axis",
+        "yaw",
+        "--structure",
+        "cascade",
+        "--seed-gains",
+        "paper.json",
+        "--budget",
+        "300",
+        "--out",
+        "c.json",
+    ])
+    .current_dir(d)
+    .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    assert!(
+        ran.stdout.contains("(tuned: outer P; rate P / I / D, FF)"),
+        "{}",
+        ran.stdout
+    );
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("c.json")).unwrap()).unwrap();
+    assert_eq!(file["structure"], "cascade");
+    assert_eq!(
+        file["provenance"]["seed_gains"],
+        "paper.json, mapped onto the cascade"
+    );
+    // Roll was not tuned: it is the paper's roll PD mapped, outer P = Kp/Kd.
+    let roll = &file["axes"]["roll"];
+    assert!((roll["outer_p"].as_f64().unwrap() - 1.0 / 1.2).abs() < 1e-12);
+    let ran = TestCommand::new(&["assess", "--gains", "c.json"])
+        .current_dir(d)
+        .run();
+    assert!(ran.status == 0 || ran.status == 1, "{}", ran.stderr);
+    assert!(ran.stdout.contains("yaw "), "{}", ran.stdout);
+    // compare scores the one-loop file and the cascade on the same suite.
+    let ran = TestCommand::new(&["compare", "paper.json", "c.json"])
+        .current_dir(d)
+        .run();
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    assert!(ran.stdout.contains("| yaw | B |"), "{}", ran.stdout);
+    // A cascade does not seed a one-loop PID, and the convex design is
+    // for one-loop PIDs.
+    TestCommand::new(&[
+        "optimize",
+        "--axis",
+        "yaw",
+        "--structure",
+        "pid",
+        "--seed-gains",
+        "c.json",
+        "--out",
+        "x.json",
+    ])
+    .current_dir(d)
+    .run()
+    .assert_bad_input(&["--seed-gains: c.json holds cascade gains"]);
+    TestCommand::new(&[
+        "optimize",
+        "--axis",
+        "yaw",
+        "--seed-gains",
+        "c.json",
+        "--method",
+        "convex",
+        "--out",
+        "x.json",
+    ])
+    .current_dir(d)
+    .run()
+    .assert_bad_input(&["--method: convex designs one-loop PIDs"]);
+    assert!(!d.join("x.json").exists());
+}

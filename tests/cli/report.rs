@@ -2,10 +2,10 @@
 
 use crate::util::{TestCommand, repo};
 
-/// A copy of results/ and scenarios/ in a scratch directory.
+/// A copy of results/ (with its exports) and scenarios/ in a scratch directory.
 fn results_copy() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    for sub in ["results", "scenarios"] {
+    for sub in ["results", "results/export", "scenarios"] {
         std::fs::create_dir_all(dir.path().join(sub)).unwrap();
         for entry in std::fs::read_dir(repo().join(sub)).unwrap() {
             let p = entry.unwrap().path();
@@ -104,6 +104,14 @@ fn report_regenerates_byte_identically() {
     let ran = TestCommand::new(&["report"]).current_dir(d).run();
     assert_eq!(ran.status, 0, "{}", ran.stderr);
     assert_eq!(std::fs::read(d.join("results/REPORT.md")).unwrap(), before);
+    for ext in ["params", "parm"] {
+        let name = format!("results/export/flight-cascade-gains.{ext}");
+        assert_eq!(
+            std::fs::read(d.join(&name)).unwrap(),
+            std::fs::read(repo().join(&name)).unwrap(),
+            "{name}"
+        );
+    }
     for entry in std::fs::read_dir(repo().join("results/plots")).unwrap() {
         let p = entry.unwrap().path();
         let fresh = std::fs::read(d.join("results/plots").join(p.file_name().unwrap())).unwrap();
@@ -134,4 +142,38 @@ fn report_skips_json_that_is_neither_gains_nor_front() {
         "{}",
         ran.stderr
     );
+}
+
+/// A committed export that no longer matches its gain file fails the check,
+/// named; so does a cascade that the PID tuned on its suite beats by more
+/// than 10 % on an axis.
+#[test]
+fn report_check_names_a_stale_export_and_a_cascade_worse_than_the_pid() {
+    let dir = results_copy();
+    let d = dir.path();
+    let parm = d.join("results/export/flight-cascade-gains.parm");
+    let text = std::fs::read_to_string(&parm).unwrap();
+    std::fs::write(
+        &parm,
+        text.replacen("ATC_RAT_RLL_P,0.", "ATC_RAT_RLL_P,0.1", 1),
+    )
+    .unwrap();
+    let path = d.join("results/flight-gains.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    // A PID file claiming a tenth of its yaw cost (its own check fails too).
+    let yaw = &mut v["score"]["axes"]["yaw"]["cost"];
+    *yaw = (yaw.as_f64().unwrap() / 10.0).into();
+    std::fs::write(&path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+    let ran = TestCommand::new(&["report", "--check"])
+        .current_dir(d)
+        .run();
+    assert_eq!(ran.status, 1, "{}", ran.stderr);
+    for expected in [
+        "results/export/flight-cascade-gains.parm: stale",
+        "flight-cascade-gains.json: yaw: the cascade's cost",
+        "x the one-loop PID's 0.3967",
+    ] {
+        assert!(ran.stderr.contains(expected), "{expected}: {}", ran.stderr);
+    }
 }

@@ -21,6 +21,7 @@ const ATT: &str = "libraries/AC_AttitudeControl/AC_AttitudeControl.cpp";
 const MULTI: &str = "libraries/AC_AttitudeControl/AC_AttitudeControl_Multi.cpp";
 const POS: &str = "libraries/AC_AttitudeControl/AC_PosControl.cpp";
 const MOT: &str = "libraries/AP_Motors/AP_MotorsMulticopter.cpp";
+const COPTER: &str = "ArduCopter/Parameters.cpp";
 
 const fn def(
     name: &'static str,
@@ -38,7 +39,7 @@ const fn def(
 /// derivative FLTD) and integrator limits, the rate limits, and the
 /// altitude cascade of position P, velocity PID and acceleration PID about
 /// the hover throttle.
-pub const PARAMS: [ParamDef; 44] = [
+pub const PARAMS: [ParamDef; 45] = [
     def("ATC_ANG_RLL_P", "1/s", 4.5, 3.0, 12.0, ATT),
     def("ATC_ANG_PIT_P", "1/s", 4.5, 3.0, 12.0, ATT),
     def("ATC_ANG_YAW_P", "1/s", 4.5, 3.0, 12.0, ATT),
@@ -83,6 +84,10 @@ pub const PARAMS: [ParamDef; 44] = [
     def("PSC_ACCZ_D", "d%/(cm/s^3)", 0.0, 0.0, 0.4, POS),
     def("PSC_ACCZ_FF", "d%/(cm/s^2)", 0.0, 0.0, 0.5, POS),
     def("MOT_THST_HOVER", "throttle 0..1", 0.35, 0.2, 0.8, MOT),
+    // The climb-rate limit AltHold gives the position controller
+    // (`set_max_speed_accel_z`); PILOT_SPEED_DN = 0, its default, means the
+    // same limit descending (`Copter::get_pilot_speed_dn`).
+    def("PILOT_SPEED_UP", "cm/s", 250.0, 50.0, 500.0, COPTER),
 ];
 
 /// The definition of `name`, if quadtune models it.
@@ -282,6 +287,7 @@ pub fn export(
             ("PSC_ACCZ_D", 0.0),
             ("PSC_ACCZ_FF", 1000.0 * hover / (cm * vehicle.gravity_m_s2)),
             ("MOT_THST_HOVER", hover),
+            ("PILOT_SPEED_UP", z.rate_max * cm),
         ]
         .map(|(n, v)| (n.to_string(), v)),
     );
@@ -293,8 +299,8 @@ pub fn export(
 /// The cascade gains a `.parm` file sets (K = 1: ArduPilot's gains are
 /// K P, K I, K D). Every parameter [`export`] writes is required but the
 /// acceleration stage, the acceleration limits and the hover throttle,
-/// which the model does not take from a file; the climb rate is not
-/// limited (ArduPilot's limit is the pilot's, PILOT_SPEED_UP, not a gain).
+/// which the model does not take from a file; the climb-rate limit is
+/// PILOT_SPEED_UP, the one AltHold flies.
 pub fn import(file: &ParmFile, origin: &Path) -> Result<quadtune_sim::CascadeGains, Error> {
     let v = |name: &'static str| file.require(name, origin);
     let rad = f64::to_radians;
@@ -344,7 +350,7 @@ pub fn import(file: &ParmFile, origin: &Path) -> Result<quadtune_sim::CascadeGai
         ])?,
         altitude: quadtune_sim::CascadeLoopGains {
             outer_p: v("PSC_POSZ_P")?,
-            rate_max: 100.0,
+            rate_max: v("PILOT_SPEED_UP")? / 100.0,
             p: v("PSC_VELZ_P")?,
             i: v("PSC_VELZ_I")?,
             d: v("PSC_VELZ_D")?,
@@ -394,6 +400,8 @@ mod tests {
         );
         // AP_MotorsMulticopter.cpp.
         want.push("MOT_THST_HOVER".into());
+        // ArduCopter/Parameters.cpp.
+        want.push("PILOT_SPEED_UP".into());
         assert_eq!(names, want);
         assert!(PARAMS.iter().all(|p| p.name.len() <= MAX_NAME));
         // Every default inside its own documented range but two, as
@@ -427,7 +435,7 @@ mod tests {
             yaw: l(4.5, 0.2, 0.1, 0.0),
             altitude: quadtune_sim::CascadeLoopGains {
                 outer_p: 1.5,
-                rate_max: 100.0,
+                rate_max: 2.5,
                 p: 5.0,
                 i: 0.5,
                 d: 0.0,

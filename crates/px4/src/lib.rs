@@ -30,7 +30,7 @@ const LIMITS: &str = "src/modules/mc_pos_control/multicopter_position_control_li
 /// loops, the rate PIDs (P, I, D, the gain K that scales P, I and D, the
 /// feed-forward FF, the integrator limits, the rate limits), the rate
 /// derivative's low-pass, and the altitude position-velocity cascade.
-pub const PARAMS: [ParamDef; 32] = [
+pub const PARAMS: [ParamDef; 33] = [
     D::new("MC_ROLL_P", "(rad/s)/rad", 4.0, 0.0, Some(12.0), ATT),
     D::new("MC_PITCH_P", "(rad/s)/rad", 4.0, 0.0, Some(12.0), ATT),
     D::new("MC_YAW_P", "(rad/s)/rad", 2.8, 0.0, Some(5.0), ATT),
@@ -52,6 +52,9 @@ pub const PARAMS: [ParamDef; 32] = [
     D::new("MC_YAWRATE_K", "", 1.0, 0.01, Some(5.0), RATE),
     D::new("MC_YAWRATE_FF", "1/(rad/s)", 0.0, 0.0, None, RATE),
     D::new("MC_YR_INT_LIM", "normalised torque", 0.3, 0.0, None, RATE),
+    // The yaw torque's low-pass, which quadtune's cascade does not have:
+    // exported 0 (off, as PX4 documents), warned of on import otherwise.
+    D::new("MC_YAW_TQ_CUTOFF", "Hz", 2.0, 0.0, Some(10.0), RATE),
     D::new("MC_ROLLRATE_MAX", "deg/s", 220.0, 0.0, Some(1800.0), ATT),
     D::new("MC_PITCHRATE_MAX", "deg/s", 220.0, 0.0, Some(1800.0), ATT),
     D::new("MC_YAWRATE_MAX", "deg/s", 200.0, 0.0, Some(1800.0), ATT),
@@ -89,6 +92,47 @@ pub const PARAMS: [ParamDef; 32] = [
 /// The definition of `name`, if quadtune models it.
 pub fn param(name: &str) -> Option<&'static ParamDef> {
     quadtune_params::find(&PARAMS, name)
+}
+
+/// The PX4 parameter that carries one searched gain of a cascaded loop:
+/// `field` is a [`quadtune_sim::CascadeLoopGains`] field (`outer_p`, `p`,
+/// `i`, `d`, `ff`); `None` where PX4 has none (the altitude feed-forward).
+pub fn gain_param(axis: quadtune_sim::Axis, field: &str) -> Option<&'static ParamDef> {
+    use quadtune_sim::Axis;
+    let names: [&str; 5] = match axis {
+        Axis::Roll => [
+            "MC_ROLL_P",
+            "MC_ROLLRATE_P",
+            "MC_ROLLRATE_I",
+            "MC_ROLLRATE_D",
+            "MC_ROLLRATE_FF",
+        ],
+        Axis::Pitch => [
+            "MC_PITCH_P",
+            "MC_PITCHRATE_P",
+            "MC_PITCHRATE_I",
+            "MC_PITCHRATE_D",
+            "MC_PITCHRATE_FF",
+        ],
+        Axis::Yaw => [
+            "MC_YAW_P",
+            "MC_YAWRATE_P",
+            "MC_YAWRATE_I",
+            "MC_YAWRATE_D",
+            "MC_YAWRATE_FF",
+        ],
+        Axis::Altitude => [
+            "MPC_Z_P",
+            "MPC_Z_VEL_P_ACC",
+            "MPC_Z_VEL_I_ACC",
+            "MPC_Z_VEL_D_ACC",
+            "",
+        ],
+    };
+    let at = ["outer_p", "p", "i", "d", "ff"]
+        .iter()
+        .position(|f| *f == field)?;
+    param(names[at])
 }
 
 /// MAVLink's `MAV_PARAM_TYPE` of a value: PX4's gains are REAL32 (9),
@@ -346,6 +390,7 @@ pub fn export(
         ("MC_YAWRATE_K", y.k),
         ("MC_YAWRATE_FF", y.ff),
         ("MC_YR_INT_LIM", y.int_lim),
+        ("MC_YAW_TQ_CUTOFF", 0.0),
         ("MC_ROLLRATE_MAX", deg(r.rate_max)),
         ("MC_PITCHRATE_MAX", deg(p.rate_max)),
         ("MC_YAWRATE_MAX", deg(y.rate_max)),
@@ -362,10 +407,24 @@ pub fn export(
     Ok(Export { params, warnings })
 }
 
+/// What a PX4 parameter file sets that quadtune's cascade does not fly,
+/// one warning each: a yaw torque low-pass (MC_YAW_TQ_CUTOFF > 0), which
+/// the imported yaw loop is then scored without.
+pub fn import_warnings(file: &ParamFile, origin: &Path) -> Vec<String> {
+    match file.get("MC_YAW_TQ_CUTOFF") {
+        Some(f) if f > 0.0 => vec![format!(
+            "{}: MC_YAW_TQ_CUTOFF = {f} Hz: quadtune's cascade has no yaw torque low-pass, so the yaw loop is scored without it (0 switches it off on the vehicle)",
+            origin.display()
+        )],
+        _ => Vec::new(),
+    }
+}
+
 /// The cascade gains a PX4 parameter file sets, for a vehicle with gravity
 /// `g` (the altitude integrator's limit). Every parameter [`export`] writes
-/// is required, but MPC_THR_HOVER (the vehicle's, not a gain) and
-/// MPC_Z_VEL_MAX_DN (the model takes one climb-rate limit, MPC_Z_VEL_MAX_UP).
+/// is required, but MPC_THR_HOVER (the vehicle's, not a gain),
+/// MPC_Z_VEL_MAX_DN (the model takes one climb-rate limit, MPC_Z_VEL_MAX_UP)
+/// and MC_YAW_TQ_CUTOFF ([`import_warnings`]).
 pub fn import(
     file: &ParamFile,
     origin: &Path,
@@ -477,6 +536,7 @@ mod tests {
                 "MC_YAWRATE_K",
                 "MC_YAWRATE_FF",
                 "MC_YR_INT_LIM",
+                "MC_YAW_TQ_CUTOFF",
                 // mc_att_control_params.yaml
                 "MC_ROLLRATE_MAX",
                 "MC_PITCHRATE_MAX",

@@ -97,6 +97,16 @@ impl CascadeGains {
         }
     }
 
+    /// The gains of one axis, to change.
+    pub fn axis_mut(&mut self, axis: Axis) -> &mut CascadeLoopGains {
+        match axis {
+            Axis::Roll => &mut self.roll,
+            Axis::Pitch => &mut self.pitch,
+            Axis::Yaw => &mut self.yaw,
+            Axis::Altitude => &mut self.altitude,
+        }
+    }
+
     /// Adds every problem of the four loops' gains to `problems`, below `path`.
     pub fn validate(&self, path: &str, problems: &mut Problems) {
         for axis in Axis::ALL {
@@ -107,31 +117,35 @@ impl CascadeGains {
 
     /// One-loop PIDs mapped onto the cascade flown by a controller built on
     /// `vehicle` (`docs/cascade.md` section 4): outer P = Kp/Kd, rate P =
-    /// Kd/A, rate I = Ki/(A outer P), K = 1, no D, FF or derivative filter,
-    /// a rate limit no case reaches (100 rad/s or m/s), the integrator
-    /// limited to the whole output (1, or g for altitude). Exact for a PD
-    /// with b = 1, c = 0 and a measured-rate derivative; with integral
-    /// action the cascade's integral adds a proportional term, -(Ki/P_out) y.
+    /// Kd/A, rate I = Ki/(A outer P), K = 1, no D or FF, and PX4's defaults
+    /// for what the paper has no counterpart of: rate limits of 220, 220 and
+    /// 200 deg/s and 3 m/s (MC_*RATE_MAX, MPC_Z_VEL_MAX_UP), integrator
+    /// limits 0.3 (MC_*_INT_LIM; g for altitude), a 20 Hz derivative cutoff
+    /// (IMU_DGYRO_CUTOFF). Exact for a PD with b = 1, c = 0 and a
+    /// measured-rate derivative while no rate limit is reached (the paper's
+    /// steps ask under a tenth of them); with integral action the cascade's
+    /// integral adds a proportional term, -(Ki/P_out) y.
     pub fn mapped_pid(pid: &crate::Gains, vehicle: &Vehicle) -> Self {
         let a = authority(vehicle);
         let map = |axis: Axis| {
             let g = pid.axis(axis);
             let outer_p = g.kp / g.kd;
             let unit = a[axis.index()];
+            let (rate_max, int_lim) = match axis {
+                Axis::Roll | Axis::Pitch => (220f64.to_radians(), 0.3),
+                Axis::Yaw => (200f64.to_radians(), 0.3),
+                Axis::Altitude => (3.0, vehicle.gravity_m_s2),
+            };
             CascadeLoopGains {
                 outer_p,
-                rate_max: 100.0,
+                rate_max,
                 p: g.kd / unit,
                 i: g.ki / (unit * outer_p),
                 d: 0.0,
                 k: 1.0,
                 ff: 0.0,
-                int_lim: if axis == Axis::Altitude {
-                    vehicle.gravity_m_s2
-                } else {
-                    1.0
-                },
-                d_cutoff_hz: 0.0,
+                int_lim,
+                d_cutoff_hz: 20.0,
             }
         };
         CascadeGains {

@@ -9,6 +9,7 @@ use crate::cascade::{CascadeGains, CascadeLoop, CascadeLoopGains, authority};
 use crate::lanes::{Lanes, Mask, and};
 use crate::mixer::Mixer;
 use crate::pid::{Pid, PidGains};
+use crate::structure::Structure;
 use crate::validate::Problems;
 use crate::vehicle::Vehicle;
 
@@ -68,6 +69,9 @@ impl Gains {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerSettings {
+    /// What `optimize` tunes and a scenario's seed gains fly: `pid` (the
+    /// paper's, the default) or `cascade`. A gain file flies its own.
+    pub structure: Structure,
     /// Clamping anti-windup on all four integrators (default: on).
     pub anti_windup: bool,
     /// Divide the thrust command by cos(phi) cos(theta) (default: off, as the paper).
@@ -77,6 +81,7 @@ pub struct ControllerSettings {
 impl Default for ControllerSettings {
     fn default() -> Self {
         Self {
+            structure: Structure::Pid,
             anti_windup: true,
             tilt_compensation: false,
         }

@@ -33,6 +33,7 @@ mod motors;
 mod pid;
 mod rollout;
 mod scenario;
+mod structure;
 mod trig;
 mod validate;
 mod vehicle;
@@ -63,6 +64,7 @@ pub use scenario::{
     ROBUST_SCENARIO_JSON, ReferenceStep, Regulation, SCENARIO_SCHEMA, Scenario, SensorNoise,
     SimSettings, Source, Uncertainty, flight_scenario, mix_seed, paper_scenario,
 };
+pub use structure::{ControlGains, LoopGains, Structure};
 pub use validate::{Problem, Problems};
 pub use vehicle::{GyroModel, Vehicle};
 

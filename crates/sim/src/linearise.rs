@@ -39,16 +39,21 @@ pub enum ClosedLoopState {
     Integral(Axis),
     /// An axis's derivative-filter state.
     Filter(Axis),
+    /// An axis's rate at the previous sample (the sampled cascade's
+    /// backward difference).
+    PreviousRate(Axis),
 }
 
 impl ClosedLoopState {
     /// The state at closed-loop index `i`: the plant's 16, then the four
-    /// integrals, then the four filter states, each in axis order.
+    /// integrals, the four filter states and (sampled cascade only) the
+    /// four previous rates, each in axis order.
     pub fn at(i: usize) -> ClosedLoopState {
         match i {
             i if i < STATE_LEN => ClosedLoopState::Plant(i),
             i if i < STATE_LEN + 4 => ClosedLoopState::Integral(Axis::ALL[i - STATE_LEN]),
-            i => ClosedLoopState::Filter(Axis::ALL[i - STATE_LEN - 4]),
+            i if i < STATE_LEN + 8 => ClosedLoopState::Filter(Axis::ALL[i - STATE_LEN - 4]),
+            i => ClosedLoopState::PreviousRate(Axis::ALL[(i - STATE_LEN - 8) % 4]),
         }
     }
 }
@@ -249,12 +254,87 @@ impl HoverModel {
         m
     }
 
+    /// The continuous closed loop under the cascade `gains` (reference zero,
+    /// no rate limit), outputs scaled by `unit` (the authority), in the PID
+    /// loop's layout ([`CLOSED_LOOP_LEN`]): the plant, the four integrators
+    /// I (output units), the four derivative filters z. With w the rate
+    /// state and `w' = A_w x + B_w u`,
+    /// `u = unit (-K P (P_out y + w) + I - K D w'_f - FF P_out y)`,
+    /// `I' = K i (-P_out y - w)` and `z' = wc (w' - z)`, `w'_f = z`; with a
+    /// filter off, `w'_f = w'` itself and u is solved for (its filter state
+    /// idles at -1, feeding nothing).
+    pub fn cascade_closed_loop(
+        &self,
+        gains: &crate::CascadeGains,
+        unit: &[f64; 4],
+    ) -> DMatrix<f64> {
+        let n = CLOSED_LOOP_LEN;
+        // u = r x_cl + q w', w' = A_w x + B_w u: rows r and diagonal q.
+        let mut r = DMatrix::zeros(4, n);
+        let mut q = DMatrix::zeros(4, 4);
+        let mut aw = DMatrix::zeros(4, n);
+        let mut bw = DMatrix::zeros(4, 4);
+        for axis in Axis::ALL {
+            let g = gains.axis(axis);
+            let (j, out, rate) = (axis.index(), axis.state_index(), axis.rate_state_index());
+            let a = unit[j];
+            r[(j, out)] = -a * (g.k * g.p + g.ff) * g.outer_p;
+            r[(j, rate)] = -a * g.k * g.p;
+            if g.i > 0.0 {
+                // An integrator without gain stays at 0: it feeds nothing.
+                r[(j, integral_index(axis))] = a;
+            }
+            if g.d_cutoff_hz > 0.0 {
+                r[(j, filter_index(axis))] = -a * g.k * g.d;
+            } else {
+                q[(j, j)] = -a * g.k * g.d;
+            }
+            for k in 0..STATE_LEN {
+                aw[(j, k)] = self.a[(rate, k)];
+            }
+            for i in 0..4 {
+                bw[(j, i)] = self.b[(rate, i)];
+            }
+        }
+        // (1 - q B_w) u = (r + q A_w) x_cl.
+        let lhs = DMatrix::identity(4, 4) - &q * &bw;
+        let u = lhs
+            .lu()
+            .solve(&(&r + &q * &aw))
+            .unwrap_or_else(|| DMatrix::from_element(4, n, f64::NAN));
+        let w_dot = &aw + &bw * &u;
+        let mut m = DMatrix::zeros(n, n);
+        m.view_mut((0, 0), (STATE_LEN, STATE_LEN))
+            .copy_from(&self.a);
+        let bu = self.b * &u;
+        let mut top = m.view_mut((0, 0), (STATE_LEN, n));
+        top += bu;
+        for axis in Axis::ALL {
+            let g = gains.axis(axis);
+            let (j, out, rate) = (axis.index(), axis.state_index(), axis.rate_state_index());
+            let (xi, f) = (integral_index(axis), filter_index(axis));
+            m[(xi, out)] = -g.k * g.i * g.outer_p;
+            m[(xi, rate)] = -g.k * g.i;
+            if g.d_cutoff_hz > 0.0 {
+                let wc = 2.0 * std::f64::consts::PI * g.d_cutoff_hz;
+                for k in 0..n {
+                    m[(f, k)] = wc * w_dot[(j, k)];
+                }
+                m[(f, f)] -= wc;
+            } else {
+                m[(f, f)] = -1.0;
+            }
+        }
+        m
+    }
+
     /// The closed loop under the cascade `gains` sampled every `ts` seconds,
     /// as the rollout flies it (`docs/cascade.md`): the plant under
     /// zero-order hold, outputs scaled by `unit` (the authority), the rate
     /// and the outputs read from the state with no delay. The state is
-    /// (x_k, then per axis I_k, z_{k-1}, w_{k-1}): the integrator, the
-    /// filtered rate derivative and the previous rate, with
+    /// (x_k, the four I_k, the four z_{k-1}, the four w_{k-1}): the
+    /// integrators, the filtered rate derivatives and the previous rates
+    /// ([`ClosedLoopState::at`]), with
     /// `z_k = (1 - alpha) z_{k-1} + alpha (w_k - w_{k-1}) / ts` and
     /// `I_{k+1} = I_k + K i e_w ts` (no rate limit, no clamp: linear).
     pub fn sampled_cascade_closed_loop(
@@ -264,14 +344,13 @@ impl HoverModel {
         ts: f64,
     ) -> DMatrix<f64> {
         let (phi, gamma) = self.zero_order_hold(ts);
-        let n = STATE_LEN + 12;
-        let ii = |a: Axis| STATE_LEN + 3 * a.index();
+        let n = CLOSED_LOOP_LEN + 4;
         let mut u = DMatrix::zeros(4, n);
         let mut next = DMatrix::zeros(n, n);
         for axis in Axis::ALL {
             let g = gains.axis(axis);
             let (j, out, rate) = (axis.index(), axis.state_index(), axis.rate_state_index());
-            let (i_at, z_at, w_at) = (ii(axis), ii(axis) + 1, ii(axis) + 2);
+            let (i_at, z_at, w_at) = (integral_index(axis), filter_index(axis), STATE_LEN + 8 + j);
             let alpha = g.derivative_alpha(ts);
             // z_k as a row over the sampled state.
             let mut z = DVector::zeros(n);
@@ -282,7 +361,10 @@ impl HoverModel {
             let a = unit[j];
             u[(j, out)] = -a * (g.k * g.p + g.ff) * g.outer_p;
             u[(j, rate)] = -a * g.k * g.p;
-            u[(j, i_at)] = a;
+            if g.i > 0.0 {
+                // An integrator without gain stays at 0: it feeds nothing.
+                u[(j, i_at)] = a;
+            }
             for k in 0..n {
                 u[(j, k)] -= a * g.k * g.d * z[k];
             }

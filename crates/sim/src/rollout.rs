@@ -16,6 +16,7 @@ use crate::dynamics::{External, Plant, PlantLanes, STATE_LEN, State, StateLanes,
 use crate::integrator::rk4_step;
 use crate::lanes::Lanes;
 use crate::scenario::{Case, Draw, Scenario, SimSettings};
+use crate::structure::ControlGains;
 use crate::vehicle::Vehicle;
 
 /// Above this distance from the origin [m] a rollout has diverged.
@@ -28,8 +29,8 @@ pub struct RolloutSpec<'a> {
     pub plant: Vehicle,
     /// The controller's model of it (mixer, hover feed-forward).
     pub nominal: Vehicle,
-    /// The four loops' gains.
-    pub gains: Gains,
+    /// The four loops' gains, of either structure.
+    pub gains: ControlGains,
     /// Anti-windup and tilt compensation.
     pub controller: ControllerSettings,
     /// Controller rate and integrator step.
@@ -38,9 +39,6 @@ pub struct RolloutSpec<'a> {
     pub case: &'a Case,
     /// Seed of this rollout's sensor noise.
     pub noise_seed: u64,
-    /// Fly the flight stacks' cascade with these gains instead of `gains`'
-    /// PIDs (`docs/cascade.md`).
-    pub cascade: Option<CascadeGains>,
 }
 
 impl<'a> RolloutSpec<'a> {
@@ -49,27 +47,18 @@ impl<'a> RolloutSpec<'a> {
     pub fn new(
         scenario: &'a Scenario,
         case_index: usize,
-        gains: &Gains,
+        gains: impl Into<ControlGains>,
         draw: Draw,
         seed: u64,
     ) -> Self {
         Self {
             plant: scenario.plant(draw, seed),
             nominal: scenario.vehicle,
-            gains: *gains,
+            gains: gains.into(),
             controller: scenario.controller,
             sim: scenario.simulation,
             case: &scenario.cases[case_index],
             noise_seed: scenario.noise_seed(case_index, draw, seed),
-            cascade: None,
-        }
-    }
-
-    /// This rollout flown by the cascade with `gains`.
-    pub fn with_cascade(self, gains: CascadeGains) -> Self {
-        Self {
-            cascade: Some(gains),
-            ..self
         }
     }
 }
@@ -308,7 +297,7 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
             && s.sim == first.sim
             && s.controller == first.controller
             && s.nominal == first.nominal
-            && s.cascade.is_some() == first.cascade.is_some()),
+            && s.gains.structure() == first.gains.structure()),
         "the rollouts of a batch share their case, settings, nominal vehicle and loop structure"
     );
     let sim = &first.sim;
@@ -318,11 +307,15 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
     let periods = sim.periods(case.duration_s);
     let each: [Plant; L] = std::array::from_fn(|l| Plant::new(&specs[l].plant));
     let plants = PlantLanes::of(&specs.each_ref().map(|s| &s.plant));
-    let gains: [Gains; L] = std::array::from_fn(|l| specs[l].gains);
-    let mut controller = match first.cascade {
-        None => FlightController::lanes(&first.nominal, &gains, &first.controller, ts),
-        Some(_) => {
-            let cascade = std::array::from_fn(|l| specs[l].cascade.expect("checked above"));
+    let mut controller = match first.gains {
+        ControlGains::Pid(_) => {
+            let gains: [Gains; L] =
+                std::array::from_fn(|l| *specs[l].gains.pid().expect("checked above"));
+            FlightController::lanes(&first.nominal, &gains, &first.controller, ts)
+        }
+        ControlGains::Cascade(_) => {
+            let cascade: [CascadeGains; L] =
+                std::array::from_fn(|l| *specs[l].gains.cascade().expect("checked above"));
             FlightController::cascade_lanes(&first.nominal, &cascade, &first.controller, ts)
         }
     };

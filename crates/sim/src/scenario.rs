@@ -11,9 +11,11 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 use crate::Axis;
+use crate::cascade::CascadeGains;
 use crate::controller::{ControllerSettings, Gains};
 use crate::dynamics::External;
 use crate::error::Error;
+use crate::structure::{ControlGains, Structure};
 use crate::validate::Problems;
 use crate::vehicle::Vehicle;
 
@@ -43,9 +45,15 @@ pub struct Scenario {
     pub description: String,
     /// The vehicle; also the controller's nominal model under uncertainty.
     pub vehicle: Vehicle,
-    /// Seed gains (the paper's Table 2 in the paper suite).
+    /// Seed gains (the paper's Table 2 in the paper suite), and the paper
+    /// gains that results are compared with.
     pub gains: Gains,
-    /// Anti-windup and tilt compensation.
+    /// The cascade's seed gains, for `controller.structure` cascade; without
+    /// them the cascade is seeded with `gains` mapped
+    /// ([`crate::CascadeGains::mapped_pid`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cascade_gains: Option<CascadeGains>,
+    /// The structure tuned, anti-windup and tilt compensation.
     #[serde(default)]
     pub controller: ControllerSettings,
     /// Controller rate and integrator step.
@@ -438,6 +446,9 @@ impl Scenario {
         let mut p = Problems::default();
         self.vehicle.validate("vehicle", &mut p);
         self.gains.validate("gains", &mut p);
+        if let Some(c) = &self.cascade_gains {
+            c.validate("cascade_gains", &mut p);
+        }
         let sim = &self.simulation;
         if p.finite("simulation.control_hz", sim.control_hz)
             && !(sim.control_hz > 0.0 && sim.control_hz <= MAX_CONTROL_HZ)
@@ -464,6 +475,23 @@ impl Scenario {
         }
         self.monte_carlo.validate(&self.vehicle, &mut p);
         p
+    }
+
+    /// The seed gains of the scenario's structure ([`Scenario::seed_gains_of`]).
+    pub fn seed_gains(&self) -> ControlGains {
+        self.seed_gains_of(self.controller.structure)
+    }
+
+    /// The seed gains of `structure`: `gains`, or for the cascade
+    /// `cascade_gains`, else `gains` mapped onto it.
+    pub fn seed_gains_of(&self, structure: Structure) -> ControlGains {
+        match structure {
+            Structure::Pid => ControlGains::Pid(self.gains),
+            Structure::Cascade => ControlGains::Cascade(
+                self.cascade_gains
+                    .unwrap_or_else(|| CascadeGains::mapped_pid(&self.gains, &self.vehicle)),
+            ),
+        }
     }
 
     /// The case called `name`.

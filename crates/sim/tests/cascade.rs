@@ -34,11 +34,13 @@ fn a_mapped_pd_cascade_flies_the_one_loop_pd_to_1e_9() {
     let cascade = mapped(&gains, &scenario.vehicle);
     let mut saturated = 0;
     for case in 0..scenario.cases.len() {
-        let mut spec = RolloutSpec::new(&scenario, case, &scenario.gains, Draw::Nominal, 0);
-        spec.gains = gains;
+        let spec = RolloutSpec::new(&scenario, case, gains, Draw::Nominal, 0);
         let (mut pd, mut cc) = (Trajectory::default(), Trajectory::default());
         let rp = run(&spec, &mut pd);
-        let rc = run(&spec.with_cascade(cascade), &mut cc);
+        let rc = run(
+            &RolloutSpec::new(&scenario, case, cascade, Draw::Nominal, 0),
+            &mut cc,
+        );
         assert_eq!(rp.status, RolloutStatus::Completed, "{}", spec.case.name);
         assert_eq!(rc.status, rp.status);
         assert_eq!(rc.saturated_samples, rp.saturated_samples);
@@ -71,8 +73,7 @@ fn integral_action_and_the_rate_limit_act() {
     }];
     let base = mapped(&one_loop(), &scenario.vehicle);
     let end_error = |c: CascadeGains| {
-        let spec = RolloutSpec::new(&scenario, roll_step, &scenario.gains, Draw::Nominal, 0)
-            .with_cascade(c);
+        let spec = RolloutSpec::new(&scenario, roll_step, c, Draw::Nominal, 0);
         let mut t = Trajectory::default();
         run(&spec, &mut t);
         let last = t.rows.last().unwrap();
@@ -88,8 +89,7 @@ fn integral_action_and_the_rate_limit_act() {
     // after the step) the roll is below 0.05 rad.
     let mut limited = base;
     limited.roll.rate_max = 0.5;
-    let spec = RolloutSpec::new(&scenario, roll_step, &scenario.gains, Draw::Nominal, 0)
-        .with_cascade(limited);
+    let spec = RolloutSpec::new(&scenario, roll_step, limited, Draw::Nominal, 0);
     let mut t = Trajectory::default();
     run(&spec, &mut t);
     let at = t.rows.iter().find(|r| r.t >= 0.6).unwrap();
@@ -128,7 +128,12 @@ fn the_sampled_cascade_loop_has_the_pds_modes_and_predicts_the_rollout() {
     // The PID's idle filter modes sit at 1 - ts N/(1 + N ts).
     let d = 100.0 / (1.0 + 100.0 * ts);
     let one = live(&model.sampled_closed_loop(&pd, ts), &[1.0 - ts * d]);
-    let two = live(&model.sampled_cascade_closed_loop(&cascade, &unit, ts), &[]);
+    // The cascade's idle derivative filters (D = 0) sit at 1 - alpha.
+    let alpha = cascade.roll.derivative_alpha(ts);
+    let two = live(
+        &model.sampled_cascade_closed_loop(&cascade, &unit, ts),
+        &[1.0 - alpha],
+    );
     assert_eq!(one.len(), two.len(), "{one:?}\nvs {two:?}");
     for (a, b) in one.iter().zip(&two) {
         assert!((a - b).norm() < 1e-9, "{a} vs {b}");
@@ -146,8 +151,7 @@ fn the_sampled_cascade_loop_has_the_pds_modes_and_predicts_the_rollout() {
         // The mixer's limits keep an unstable loop bounded (a limit cycle,
         // not a flip), so the test is whether the step settles: the roll
         // over the last two seconds within 1 mrad of its target, or not.
-        let spec =
-            RolloutSpec::new(&scenario, 0, &scenario.gains, Draw::Nominal, 0).with_cascade(c);
+        let spec = RolloutSpec::new(&scenario, 0, c, Draw::Nominal, 0);
         let mut t = Trajectory::default();
         run(&spec, &mut t);
         let tail = t
@@ -158,4 +162,91 @@ fn the_sampled_cascade_loop_has_the_pds_modes_and_predicts_the_rollout() {
             .fold(0.0, f64::max);
         assert_eq!(tail < 1e-3, stable, "K {k}: the last 2 s stray {tail} rad");
     }
+}
+
+/// The full model's continuous cascade loop decouples at hover: its modes
+/// are each axis's own cascade loop's (`AxisPlant::cascade_closed_loop`, a
+/// separate derivation on the reduced realisation), with every term on
+/// (I, D through its filter, FF) and with the filter off.
+#[test]
+fn the_full_cascade_loop_has_each_axis_loops_modes() {
+    let v = paper_scenario().vehicle;
+    let model = HoverModel::at_hover(&v, &v);
+    let unit = authority(&v);
+    let mut full_on = mapped(&Gains::PAPER, &v);
+    for axis in Axis::ALL {
+        let g = full_on.axis_mut(axis);
+        g.d = 0.01 * g.p;
+        g.ff = 0.2 * g.p;
+        g.k = 1.3;
+    }
+    let mut filter_off = full_on;
+    for axis in Axis::ALL {
+        filter_off.axis_mut(axis).d_cutoff_hz = 0.0;
+    }
+    for gains in [full_on, filter_off] {
+        let full = eigenvalues(&model.cascade_closed_loop(&gains, &unit)).unwrap();
+        for axis in Axis::ALL {
+            let g = gains.axis(axis);
+            let own = model
+                .axis_plant(axis)
+                .cascade_closed_loop(g, unit[axis.index()]);
+            // The axis's realisation keeps the three rotor modes it does
+            // not excite, at -1/tau_m: in the full loop other axes move them.
+            let idle = -1.0 / v.tau_m_s;
+            for l in eigenvalues(&own).unwrap() {
+                if (l.re - idle).abs() < 1e-6 && l.im.abs() < 1e-6 {
+                    continue;
+                }
+                // Each of the axis's modes is a mode of the full loop.
+                let nearest = full
+                    .iter()
+                    .map(|z| (z - l).norm())
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    nearest < 1e-6 * l.norm().max(1.0),
+                    "{axis:?}: {l} not in {full:?}"
+                );
+                assert!(l.re < 0.0, "{axis:?}: {l}");
+            }
+        }
+    }
+}
+
+/// A scenario's `controller.structure` picks the seed gains a run flies:
+/// the paper's PIDs by default, them mapped onto the cascade for
+/// `cascade`, or the scenario's own `cascade_gains`, validated by path.
+#[test]
+fn a_scenarios_structure_picks_its_seed_gains() {
+    let text = PAPER_SCENARIO_JSON;
+    let origin = std::path::Path::new("s.json");
+    let pid = Scenario::from_json(text, origin).unwrap();
+    assert_eq!(pid.controller.structure, Structure::Pid);
+    assert_eq!(pid.seed_gains(), ControlGains::Pid(Gains::PAPER));
+    let cascade_text = text.replacen(
+        "\"controller\": {",
+        "\"controller\": {\"structure\": \"cascade\", ",
+        1,
+    );
+    let cascade = Scenario::from_json(&cascade_text, origin).unwrap();
+    let mapped = mapped(&Gains::PAPER, &cascade.vehicle);
+    assert_eq!(cascade.seed_gains(), ControlGains::Cascade(mapped));
+    let mut own = mapped;
+    own.roll.p = 0.25;
+    let block = format!(
+        "\"cascade_gains\": {}, \"controller\": {{",
+        serde_json::to_string(&own).unwrap()
+    );
+    let with_own = cascade_text.replacen("\"controller\": {", &block, 1);
+    let s = Scenario::from_json(&with_own, origin).unwrap();
+    assert_eq!(s.seed_gains(), ControlGains::Cascade(own));
+    assert_eq!(
+        s.seed_gains_of(Structure::Pid),
+        ControlGains::Pid(Gains::PAPER)
+    );
+    let negative = with_own.replacen("\"p\":0.25", "\"p\":-0.25", 1);
+    let err = Scenario::from_json(&negative, origin)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(err, "s.json: cascade_gains.roll.p: must be >= 0, got -0.25");
 }

@@ -60,7 +60,7 @@ fn fast_trajectories_match_the_straightforward_ones_to_1e_9() {
         for gains in [scenario.gains, aggressive()] {
             for case in 0..scenario.cases.len() {
                 for &draw in &draws {
-                    let spec = RolloutSpec::new(scenario, case, &gains, draw, 1);
+                    let spec = RolloutSpec::new(scenario, case, gains, draw, 1);
                     let (rs, ts) = trajectory::<Straightforward>(&spec);
                     let (rf, tf) = trajectory::<Fast>(&spec);
                     assert_eq!(rf.status, rs.status, "{}", spec.case.name);
@@ -94,7 +94,7 @@ fn a_lane_of_a_batch_is_the_rollout_flown_alone() {
         _ => aggressive(),
     });
     let specs: [RolloutSpec<'_>; 8] =
-        std::array::from_fn(|l| RolloutSpec::new(&robust, case, &gains[l], Draw::Sample(l), 3));
+        std::array::from_fn(|l| RolloutSpec::new(&robust, case, gains[l], Draw::Sample(l), 3));
     let mut batch: [Trajectory; 8] = Default::default();
     let reports = run_batch(&specs, &mut batch);
     let mut portable: [Trajectory; 8] = Default::default();
@@ -128,7 +128,7 @@ fn a_lane_of_a_batch_is_the_rollout_flown_alone() {
 fn the_dispatched_single_rollout_matches_the_portable_build() {
     let paper = paper_scenario();
     for case in 0..paper.cases.len() {
-        let spec = RolloutSpec::new(&paper, case, &aggressive(), Draw::Nominal, 0);
+        let spec = RolloutSpec::new(&paper, case, aggressive(), Draw::Nominal, 0);
         let (r1, t1) = trajectory::<Fast>(&spec);
         let mut t2 = Trajectory::default();
         let [r2] = run_batch_portable::<Fast, 1, _>(&[spec], &mut [&mut t2]);

@@ -14,7 +14,7 @@ fn paper_case(name: &str) -> (Scenario, usize) {
 }
 
 fn fly(scenario: &Scenario, case: usize) -> (RolloutReport, Trajectory) {
-    let spec = RolloutSpec::new(scenario, case, &scenario.gains, Draw::Nominal, 0);
+    let spec = RolloutSpec::new(scenario, case, scenario.gains, Draw::Nominal, 0);
     let mut tr = Trajectory::default();
     let report = run(&spec, &mut tr);
     (report, tr)
@@ -218,7 +218,7 @@ fn the_same_noise_seed_gives_the_same_rollout_and_another_seed_another() {
         ..SensorNoise::default()
     };
     let end = |seed| {
-        let spec = RolloutSpec::new(&s, i, &s.gains, Draw::Nominal, seed);
+        let spec = RolloutSpec::new(&s, i, s.gains, Draw::Nominal, seed);
         let mut tr = Trajectory::default();
         run(&spec, &mut tr);
         tr.rows.last().unwrap().state

@@ -28,7 +28,7 @@ fn every_shipped_scenario_parses_and_flies() {
             Draw::Nominal
         };
         for i in 0..s.cases.len() {
-            let spec = RolloutSpec::new(&s, i, &s.gains, draw, s.monte_carlo.seed);
+            let spec = RolloutSpec::new(&s, i, s.gains, draw, s.monte_carlo.seed);
             let report = run(&spec, &mut ());
             assert_eq!(
                 report.status,

@@ -98,7 +98,7 @@ pub fn cycling_jobs(scenario: &Scenario, rollouts: usize) -> Vec<Job> {
     (0..rollouts)
         .map(|k| Job {
             case_index: k % scenario.cases.len(),
-            gains: scenario.gains,
+            gains: scenario.gains.into(),
             draw: Draw::Nominal,
         })
         .collect()
@@ -113,7 +113,7 @@ pub fn suite_jobs(scenario: &Scenario) -> (Vec<Job>, u64) {
         .flat_map(|case_index| {
             mc.draws().into_iter().map(move |draw| Job {
                 case_index,
-                gains: scenario.gains,
+                gains: scenario.gains.into(),
                 draw,
             })
         })
@@ -151,7 +151,7 @@ pub fn parallel(
     let jobs: Vec<Job> = (0..rollouts)
         .map(|k| Job {
             case_index: k % scenario.cases.len(),
-            gains: scenario.gains,
+            gains: scenario.gains.into(),
             draw: Draw::Nominal,
         })
         .collect();
@@ -239,7 +239,7 @@ pub fn memory(scenario: &Scenario, case_index: usize, long_s: f64) -> Option<Mem
     long.cases[case_index].duration_s = long_s;
     let peak = |s: &Scenario| -> Option<u64> {
         std::fs::write("/proc/self/clear_refs", "5").ok()?;
-        let spec = RolloutSpec::new(s, case_index, &s.gains, Draw::Nominal, 0);
+        let spec = RolloutSpec::new(s, case_index, s.gains, Draw::Nominal, 0);
         let mut observer = CaseObserver::new(spec.case, &spec.sim);
         std::hint::black_box(quadtune_sim::run(&spec, &mut observer));
         peak_rss_kib()

@@ -6,8 +6,8 @@
 //! result does not depend on the batching or the number of threads.
 
 use quadtune_sim::{
-    Axis, Case, Draw, Gains, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample, Scenario,
-    SimSettings, Trajectory, run, run_batch,
+    Axis, Case, ControlGains, Draw, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample,
+    Scenario, SimSettings, Trajectory, run, run_batch,
 };
 use rayon::prelude::*;
 
@@ -185,7 +185,7 @@ impl CaseOutcome {
 pub fn evaluate_case(
     scenario: &Scenario,
     case_index: usize,
-    gains: &Gains,
+    gains: impl Into<ControlGains>,
     draw: Draw,
     seed: u64,
     weights: &CostWeights,
@@ -209,7 +209,7 @@ pub fn evaluate_case(
 pub fn evaluate_plant(
     scenario: &Scenario,
     case_index: usize,
-    gains: &Gains,
+    gains: impl Into<ControlGains>,
     plant: &quadtune_sim::Vehicle,
     weights: &CostWeights,
 ) -> CaseOutcome {
@@ -258,8 +258,8 @@ pub const LANES: usize = 8;
 pub struct Job {
     /// Index of the case in the scenario.
     pub case_index: usize,
-    /// The gains that fly it.
-    pub gains: Gains,
+    /// The gains that fly it, of either structure.
+    pub gains: ControlGains,
     /// Which plant flies.
     pub draw: Draw,
 }
@@ -276,9 +276,10 @@ pub fn evaluate_jobs(
     weights: &CostWeights,
 ) -> Vec<CaseOutcome> {
     let mut order: Vec<usize> = (0..jobs.len()).collect();
-    order.sort_by_key(|&j| jobs[j].case_index);
+    let key = |j: usize| (jobs[j].case_index, jobs[j].gains.structure() as u8);
+    order.sort_by_key(|&j| key(j));
     let batches: Vec<&[usize]> = order
-        .chunk_by(|&a, &b| jobs[a].case_index == jobs[b].case_index)
+        .chunk_by(|&a, &b| key(a) == key(b))
         .flat_map(|same_case| same_case.chunks(LANES))
         .collect();
     let flown: Vec<Vec<(usize, CaseOutcome)>> = batches
@@ -313,17 +314,18 @@ pub fn draws(samples: Option<usize>) -> Vec<Draw> {
 pub fn evaluate_suite(
     scenario: &Scenario,
     cases: &[usize],
-    gains: &Gains,
+    gains: impl Into<ControlGains>,
     draws: &[Draw],
     seed: u64,
     weights: &CostWeights,
 ) -> Vec<CaseOutcome> {
+    let gains = gains.into();
     let jobs: Vec<Job> = cases
         .iter()
         .flat_map(|&case_index| {
             draws.iter().map(move |&draw| Job {
                 case_index,
-                gains: *gains,
+                gains,
                 draw,
             })
         })
@@ -343,7 +345,7 @@ fn fly_batch<const L: usize>(
     let job = |l: usize| &jobs[batch[l.min(batch.len() - 1)]];
     let specs: [RolloutSpec<'_>; L] = std::array::from_fn(|l| {
         let j = job(l);
-        RolloutSpec::new(scenario, j.case_index, &j.gains, j.draw, seed)
+        RolloutSpec::new(scenario, j.case_index, j.gains, j.draw, seed)
     });
     let mut observers: [CaseObserver; L] =
         std::array::from_fn(|l| CaseObserver::new(specs[l].case, &specs[l].sim));

@@ -10,7 +10,7 @@ use std::str::FromStr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use quadtune_sim::{Axis, Gains, PidGains};
+use quadtune_sim::{Axis, LoopGains};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -67,13 +67,13 @@ pub struct FrontScore {
     pub ms: f64,
     /// The objective's penalties (0 when every limit holds).
     pub penalty: f64,
-    /// The loop's gains, a gain file's axis form.
-    pub gains: PidGains,
+    /// The loop's gains, a gain file's axis form (a PID or a cascaded loop).
+    pub gains: LoopGains,
 }
 
 impl FrontScore {
     /// The figures of an [`AxisScore`] of `gains`.
-    pub fn of(score: &AxisScore, gains: PidGains) -> Self {
+    pub fn of(score: &AxisScore, gains: LoopGains) -> Self {
         Self {
             j_step: score.step_cost,
             j_reg: score.regulation_cost.unwrap_or(0.0),
@@ -145,16 +145,26 @@ pub fn budget_per_point(template: &mut TuningRequest, asked: Option<usize>) -> u
 /// Scores the paper gains (the scenario's) on `axis` as the front states them.
 pub fn paper_score(template: &TuningRequest, axis: Axis) -> FrontScore {
     let request = limited(template, axis, template.settings.max_ms.unwrap_or(2.0));
-    let paper = request.scenario.gains;
+    let paper = request.scenario.gains.into();
     let suite = request.suite();
-    FrontScore::of(&suite.score_axis(axis, &paper), *paper.axis(axis))
+    FrontScore::of(&suite.score_axis(axis, &paper), paper.axis(axis))
 }
 
 /// Re-scores `gains` on `axis` under `ms_limit`: what `report --check`
-/// compares with a point's claims (the other loops at the paper gains).
-pub fn rescore(template: &TuningRequest, axis: Axis, ms_limit: f64, gains: PidGains) -> FrontScore {
+/// compares with a point's claims (the other loops at the scenario's seed
+/// gains of the point's structure: the paper's, or them mapped).
+pub fn rescore(
+    template: &TuningRequest,
+    axis: Axis,
+    ms_limit: f64,
+    gains: LoopGains,
+) -> FrontScore {
     let request = limited(template, axis, ms_limit);
-    let all = with_axis(&request.scenario.gains, axis, gains);
+    let all = request
+        .scenario
+        .seed_gains_of(gains.structure())
+        .with_axis(axis, gains)
+        .expect("the seed gains of the loop's own structure");
     let suite = request.suite();
     FrontScore::of(&suite.score_axis(axis, &all), gains)
 }
@@ -185,7 +195,9 @@ pub fn front(
                 MsLimit::Paper => reference.ms,
             };
             let mut request = limited(template, axis, ms_limit);
-            request.seed_gains = request.scenario.gains;
+            request.seed_gains = request
+                .scenario
+                .seed_gains_of(template.seed_gains.structure());
             let outcome = crate::tuning::run(&request, progress.clone(), stop.clone())?;
             interrupted |= outcome.interrupted;
             let score = outcome
@@ -197,7 +209,7 @@ pub fn front(
                 axis,
                 limit: limit.to_string(),
                 ms_limit,
-                score: FrontScore::of(score, *outcome.gains.axis(axis)),
+                score: FrontScore::of(score, outcome.gains.axis(axis)),
                 rollouts: outcome.tunings.iter().map(|t| t.rollouts).sum(),
             });
             done(points.last().expect("just pushed"));
@@ -335,7 +347,7 @@ pub fn check(name: &str, front: &Front, template: &TuningRequest, tolerance: f64
                 template,
                 p.axis,
                 p.ms_limit,
-                *template.scenario.gains.axis(p.axis),
+                LoopGains::Pid(*template.scenario.gains.axis(p.axis)),
             );
             if !got.dominates(&paper) {
                 failures.push(format!(
@@ -346,11 +358,4 @@ pub fn check(name: &str, front: &Front, template: &TuningRequest, tolerance: f64
         }
     }
     failures
-}
-
-/// The paper gains with one axis replaced: what a front point flies.
-pub fn with_axis(paper: &Gains, axis: Axis, gains: PidGains) -> Gains {
-    let mut g = *paper;
-    *g.axis_mut(axis) = gains;
-    g
 }

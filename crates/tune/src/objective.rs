@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use argmin::core::{CostFunction, Error as ArgminError};
-use quadtune_sim::{Axis, Draw, Gains, PidGains, Scenario};
+use quadtune_sim::{Axis, ControlGains, Draw, LoopGains, Scenario, Structure};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -130,6 +130,17 @@ pub struct TuningSettings {
     pub max_ms: Option<f64>,
     /// Robustness limit on the phase margin [deg] (default none).
     pub min_phase_margin_deg: Option<f64>,
+    /// Limit on the slowest closed-loop mode of each tuned loop, as a time
+    /// constant -1/Re [s], worst over the draws' loops (default none): a
+    /// loop whose integral action takes longer than this to remove a trim
+    /// offset is refused however it scores on the cases' horizon.
+    pub max_time_constant_s: Option<f64>,
+    /// Limit on the damping ratio -Re/|lambda| of each tuned loop's least
+    /// damped closed-loop mode, worst over the draws' loops (default none):
+    /// a lightly damped loop rings, and a response that rings parks its
+    /// lobes on the 2 % band, where a few percent of model error moves
+    /// them across it.
+    pub min_damping_ratio: Option<f64>,
     /// Each searched gain ranges this many decades either side of its seed (default 2).
     pub bounds_decades: f64,
     /// Rollouts for a whole `optimize` run (default
@@ -209,6 +220,8 @@ impl Default for TuningSettings {
             aggregate: Aggregate::Mean,
             max_ms: Some(2.0),
             min_phase_margin_deg: None,
+            max_time_constant_s: None,
+            min_damping_ratio: None,
             bounds_decades: 2.0,
             budget: None,
             neighbourhood: Some(Neighbourhood::default()),
@@ -267,6 +280,12 @@ impl TuningSettings {
         if let Some(pm) = self.min_phase_margin_deg {
             p.within("tuning.min_phase_margin_deg", pm, 0.0, 90.0);
         }
+        if let Some(t) = self.max_time_constant_s {
+            p.positive("tuning.max_time_constant_s", t);
+        }
+        if let Some(z) = self.min_damping_ratio {
+            p.within("tuning.min_damping_ratio", z, 0.0, 1.0);
+        }
         p.within("tuning.bounds_decades", self.bounds_decades, 0.1, 6.0);
         if self.budget == Some(0) {
             p.push("tuning.budget", "must be at least 1 rollout");
@@ -278,9 +297,10 @@ impl TuningSettings {
     }
 }
 
-/// A searched parameter of one loop.
+/// A searched parameter of one loop: a one-loop PID's, or a cascaded
+/// loop's (named as its gain-file fields).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "snake_case")]
 pub enum Param {
     /// Kp, searched in log10.
     Kp,
@@ -292,11 +312,55 @@ pub enum Param {
     B,
     /// Setpoint weight c in [0, 1].
     C,
+    /// The cascade's outer P, in log10.
+    OuterP,
+    /// The cascade's rate P, in log10.
+    P,
+    /// The cascade's rate I, in log10.
+    I,
+    /// The cascade's rate D, in log10.
+    D,
+    /// The cascade's feed-forward, in log10.
+    Ff,
 }
 
 impl Param {
-    /// All five, in search order.
-    pub const ALL: [Param; 5] = [Param::Kp, Param::Ki, Param::Kd, Param::B, Param::C];
+    /// The one-loop PID's, in search order.
+    pub const PID: [Param; 5] = [Param::Kp, Param::Ki, Param::Kd, Param::B, Param::C];
+
+    /// The cascade's, in search order (K, the limits and the derivative
+    /// cutoff keep their seed values: K only rescales P, I and D).
+    pub const CASCADE: [Param; 5] = [Param::OuterP, Param::P, Param::I, Param::D, Param::Ff];
+
+    /// Every parameter.
+    pub const ALL: [Param; 10] = [
+        Param::Kp,
+        Param::Ki,
+        Param::Kd,
+        Param::B,
+        Param::C,
+        Param::OuterP,
+        Param::P,
+        Param::I,
+        Param::D,
+        Param::Ff,
+    ];
+
+    /// The parameters of `structure`'s loops.
+    pub fn of(structure: Structure) -> &'static [Param; 5] {
+        match structure {
+            Structure::Pid => &Param::PID,
+            Structure::Cascade => &Param::CASCADE,
+        }
+    }
+
+    /// The structure whose loops have this parameter.
+    pub fn structure(self) -> Structure {
+        match Param::PID.contains(&self) {
+            true => Structure::Pid,
+            false => Structure::Cascade,
+        }
+    }
 
     /// The name of flags and files.
     pub fn name(self) -> &'static str {
@@ -306,6 +370,11 @@ impl Param {
             Param::Kd => "kd",
             Param::B => "b",
             Param::C => "c",
+            Param::OuterP => "outer_p",
+            Param::P => "p",
+            Param::I => "i",
+            Param::D => "d",
+            Param::Ff => "ff",
         }
     }
 
@@ -314,38 +383,70 @@ impl Param {
         Param::ALL.into_iter().find(|p| p.name() == s)
     }
 
-    fn get(self, g: &PidGains) -> f64 {
-        match self {
-            Param::Kp => g.kp,
-            Param::Ki => g.ki,
-            Param::Kd => g.kd,
-            Param::B => g.b,
-            Param::C => g.c,
-        }
+    /// Searched on a log scale (the gains), else linearly in [0, 1] (b, c).
+    fn is_log(self) -> bool {
+        !matches!(self, Param::B | Param::C)
     }
 
-    fn set(self, g: &mut PidGains, v: f64) {
+    /// Its value in `g`, `None` for a parameter of the other structure.
+    fn get(self, g: &LoopGains) -> Option<f64> {
+        Some(match (self, g) {
+            (Param::Kp, LoopGains::Pid(g)) => g.kp,
+            (Param::Ki, LoopGains::Pid(g)) => g.ki,
+            (Param::Kd, LoopGains::Pid(g)) => g.kd,
+            (Param::B, LoopGains::Pid(g)) => g.b,
+            (Param::C, LoopGains::Pid(g)) => g.c,
+            (Param::OuterP, LoopGains::Cascade(g)) => g.outer_p,
+            (Param::P, LoopGains::Cascade(g)) => g.p,
+            (Param::I, LoopGains::Cascade(g)) => g.i,
+            (Param::D, LoopGains::Cascade(g)) => g.d,
+            (Param::Ff, LoopGains::Cascade(g)) => g.ff,
+            _ => return None,
+        })
+    }
+
+    /// Sets it in `g`; a parameter of the other structure changes nothing.
+    fn set(self, g: &mut LoopGains, v: f64) {
+        let slot = match (self, g) {
+            (Param::Kp, LoopGains::Pid(g)) => &mut g.kp,
+            (Param::Ki, LoopGains::Pid(g)) => &mut g.ki,
+            (Param::Kd, LoopGains::Pid(g)) => &mut g.kd,
+            (Param::B, LoopGains::Pid(g)) => &mut g.b,
+            (Param::C, LoopGains::Pid(g)) => &mut g.c,
+            (Param::OuterP, LoopGains::Cascade(g)) => &mut g.outer_p,
+            (Param::P, LoopGains::Cascade(g)) => &mut g.p,
+            (Param::I, LoopGains::Cascade(g)) => &mut g.i,
+            (Param::D, LoopGains::Cascade(g)) => &mut g.d,
+            (Param::Ff, LoopGains::Cascade(g)) => &mut g.ff,
+            _ => return,
+        };
+        *slot = v;
+    }
+
+    /// The gain a seed of 0 of this parameter is widened from, relative to
+    /// the loop's main gain (Kp, or the rate P): 1e-3 for the PID's, 0.1
+    /// for the cascade's rate D and feed-forward, whose useful values reach
+    /// the rate P's size (D on the angular acceleration is what offsets the
+    /// motors' lag), so that the box reaches them.
+    fn zero_floor(self) -> f64 {
         match self {
-            Param::Kp => g.kp = v,
-            Param::Ki => g.ki = v,
-            Param::Kd => g.kd = v,
-            Param::B => g.b = v,
-            Param::C => g.c = v,
+            Param::D | Param::Ff => 0.1,
+            _ => ZERO_SEED_FLOOR,
         }
     }
 }
 
 /// The map between search coordinates u in [0, 1]^d and one loop's gains:
-/// Kp, Ki, Kd log-uniform within `bounds_decades` of the seed (gains span
+/// the gains log-uniform within `bounds_decades` of the seed (gains span
 /// decades, and a log map makes "twice as large" the same step everywhere),
 /// b and c linear in [0, 1]; fixed parameters are not searched.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SearchSpace {
-    /// The seed gains: the box is centred on them, and N and fixed
-    /// parameters come from them.
-    pub seed: PidGains,
+    /// The seed gains: the box is centred on them, and the parameters not
+    /// searched (N, K, the cascade's limits) come from them.
+    pub seed: LoopGains,
     /// Where a search starts (the seed, unless refining an earlier result).
-    pub start: PidGains,
+    pub start: LoopGains,
     /// Searched parameters with their (lo, hi) in log10 for gains, linear for weights.
     pub params: Vec<(Param, f64, f64)>,
 }
@@ -354,22 +455,27 @@ pub struct SearchSpace {
 const ZERO_SEED_FLOOR: f64 = 1e-3;
 
 impl SearchSpace {
-    /// The space around `seed` with `fixed` parameters held at their values.
-    pub fn new(seed: PidGains, fixed: &[(Param, f64)], decades: f64) -> Self {
-        let mut seed = seed;
+    /// The space around `seed` with `fixed` parameters held at their values
+    /// (those of the other structure are ignored).
+    pub fn new(seed: impl Into<LoopGains>, fixed: &[(Param, f64)], decades: f64) -> Self {
+        let mut seed = seed.into();
         for &(p, v) in fixed {
             p.set(&mut seed, v);
         }
-        let params = Param::ALL
-            .into_iter()
+        let main = match seed {
+            LoopGains::Pid(g) => g.kp,
+            LoopGains::Cascade(g) => g.p,
+        }
+        .max(ZERO_SEED_FLOOR);
+        let params = Param::of(seed.structure())
+            .iter()
+            .copied()
             .filter(|p| !fixed.iter().any(|(f, _)| f == p))
-            .map(|p| match p {
-                Param::B | Param::C => (p, 0.0, 1.0),
-                _ => {
-                    let centre = p
-                        .get(&seed)
-                        .max(ZERO_SEED_FLOOR * seed.kp.max(ZERO_SEED_FLOOR))
-                        .log10();
+            .map(|p| match p.is_log() {
+                false => (p, 0.0, 1.0),
+                true => {
+                    let value = p.get(&seed).expect("a parameter of the seed's structure");
+                    let centre = value.max(p.zero_floor() * main).log10();
                     (p, centre - decades, centre + decades)
                 }
             })
@@ -381,47 +487,108 @@ impl SearchSpace {
         }
     }
 
+    /// This space with each searched gain of a cascaded loop of `axis` kept
+    /// inside PX4's documented range for it ([`px4_range`]), and a gain PX4
+    /// has no parameter for (the altitude feed-forward) left at its seed:
+    /// the cascade is PX4's form, and a gain outside that range is one
+    /// QGroundControl flags and no pilot is handed. A box past a limit
+    /// slides inside it, keeping its width where it can.
+    pub fn within_px4_ranges(mut self, axis: Axis) -> Self {
+        self.params
+            .retain(|(p, _, _)| px4_range(axis, *p).is_some());
+        for (p, lo, hi) in &mut self.params {
+            let (min, max) = px4_range(axis, *p).expect("kept above");
+            let width = *hi - *lo;
+            // log10 and back can round past a limit: step inside it.
+            let (top, bottom) = (max.map(log10_at_most), log10_at_least(min));
+            if let Some(top) = top {
+                *hi = hi.min(top);
+                *lo = lo.min(*hi - width);
+            }
+            if let Some(bottom) = bottom {
+                *lo = lo.max(bottom);
+                *hi = hi.max(*lo + width).min(top.unwrap_or(f64::INFINITY));
+            }
+        }
+        self
+    }
+
     /// Number of searched coordinates.
     pub fn dim(&self) -> usize {
         self.params.len()
     }
 
     /// The gains at `u` (clamped into [0, 1]) and how far outside the box `u` was.
-    pub fn gains(&self, u: &[f64]) -> (PidGains, f64) {
+    pub fn gains(&self, u: &[f64]) -> (LoopGains, f64) {
         let mut g = self.seed;
         let mut outside = 0.0;
         for (&(p, lo, hi), &x) in self.params.iter().zip(u) {
             let x = if x.is_nan() { 0.5 } else { x };
             let c = x.clamp(0.0, 1.0);
             outside += (x - c).abs();
-            let v = lo + c * (hi - lo);
-            p.set(
-                &mut g,
-                if matches!(p, Param::B | Param::C) {
-                    v
-                } else {
-                    10f64.powf(v)
-                },
-            );
+            // Clamped again: lo + (hi - lo) can round past hi.
+            let v = (lo + c * (hi - lo)).clamp(lo, hi);
+            p.set(&mut g, if p.is_log() { 10f64.powf(v) } else { v });
         }
         (g, outside)
     }
 
     /// The coordinates of `g` (clamped into the box).
-    pub fn coordinates(&self, g: &PidGains) -> Vec<f64> {
+    pub fn coordinates(&self, g: &LoopGains) -> Vec<f64> {
         self.params
             .iter()
             .map(|&(p, lo, hi)| {
-                let v = p.get(g);
-                let v = if matches!(p, Param::B | Param::C) {
-                    v
-                } else {
-                    v.max(1e-300).log10()
-                };
+                let v = p.get(g).unwrap_or(f64::NAN);
+                let v = if p.is_log() { v.max(1e-300).log10() } else { v };
                 ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
             })
             .collect()
     }
+}
+
+/// The range PX4 documents for a cascaded loop's gain (`None` for no
+/// maximum), `None` if PX4 has no parameter for it. Roll and pitch share
+/// the narrower of their two: PX4 gives them the same defaults, but caps
+/// MC_ROLLRATE_P at 0.5 and MC_PITCHRATE_P at 0.6, and MC_ROLLRATE_D at
+/// 0.01 and MC_PITCHRATE_D not at all, and a symmetric frame flies the
+/// same gains on both. (ArduPilot's ranges are narrower still, e.g.
+/// PSC_VELZ_P <= 8 and ATC_RAT_*_I >= 0.01; its export warns of a value
+/// outside them.)
+pub fn px4_range(axis: Axis, p: Param) -> Option<(f64, Option<f64>)> {
+    let axes: &[Axis] = match axis {
+        Axis::Roll | Axis::Pitch => &[Axis::Roll, Axis::Pitch],
+        _ => std::slice::from_ref(&axis),
+    };
+    let mut range = (0.0f64, None::<f64>);
+    for &a in axes {
+        let def = quadtune_px4::gain_param(a, p.name())?;
+        range.0 = range.0.max(def.min);
+        range.1 = match (range.1, def.max) {
+            (Some(x), Some(y)) => Some(x.min(y)),
+            (x, y) => x.or(y),
+        };
+    }
+    Some(range)
+}
+
+/// The largest x with 10^x <= v (v > 0).
+fn log10_at_most(v: f64) -> f64 {
+    let mut x = v.log10();
+    while 10f64.powf(x) > v {
+        x = x.next_down();
+    }
+    x
+}
+
+/// The smallest x with 10^x >= v, `None` for v <= 0 (no bound in log10).
+fn log10_at_least(v: f64) -> Option<f64> {
+    (v > 0.0).then(|| {
+        let mut x = v.log10();
+        while 10f64.powf(x) < v {
+            x = x.next_up();
+        }
+        x
+    })
 }
 
 /// Penalty per unit of relative violation of a robustness limit (spec 4b: 100).
@@ -475,8 +642,8 @@ pub struct AxisObjective {
     pub scenario: Arc<Scenario>,
     /// The loop being tuned.
     pub axis: Axis,
-    /// The other loops' gains (and this one's seed).
-    pub base: Gains,
+    /// The other loops' gains (and this one's seed), of the structure tuned.
+    pub base: ControlGains,
     /// Indices of the cases that step this axis or regulate it.
     pub cases: Vec<usize>,
     /// The draws every candidate flies (common random numbers).
@@ -501,16 +668,17 @@ impl AxisObjective {
     }
 
     /// The full gains of a candidate at coordinates `u`.
-    pub fn candidate(&self, u: &[f64]) -> (Gains, f64) {
+    pub fn candidate(&self, u: &[f64]) -> (ControlGains, f64) {
         let (g, outside) = self.space.gains(u);
         (self.with_loop(&g), outside)
     }
 
-    /// The other loops' gains with this axis's loop at `g`.
-    pub fn with_loop(&self, g: &PidGains) -> Gains {
-        let mut gains = self.base;
-        *gains.axis_mut(self.axis) = *g;
-        gains
+    /// The other loops' gains with this axis's loop at `g`, which is of the
+    /// base's structure (the search space is built on it).
+    pub fn with_loop(&self, g: &LoopGains) -> ControlGains {
+        self.base
+            .with_axis(self.axis, *g)
+            .expect("the search space has the base's structure")
     }
 
     /// The cost of one rollout's axis outcome with the extra terms.
@@ -538,10 +706,12 @@ impl AxisObjective {
     /// and phase margin worst over the draws' loops, stability on all.
     /// With `full` false and no phase-margin limit, only Ms is computed (the
     /// same number; the phase margin is then `None`): what a search needs.
-    fn robustness(&self, gains: &Gains, full: bool) -> (f64, f64, Option<f64>, bool) {
+    fn robustness(&self, gains: &ControlGains, full: bool) -> (f64, f64, Option<f64>, bool) {
         let mut ms = f64::NEG_INFINITY;
         let mut phase_margin: Option<f64> = Some(f64::INFINITY);
         let mut stable = true;
+        let mut slowest = 0.0f64;
+        let mut damping = f64::INFINITY;
         let full = full || self.settings.min_phase_margin_deg.is_some();
         for l in self.loops.iter() {
             let this_ms = if full {
@@ -558,6 +728,13 @@ impl AxisObjective {
                 ms.max(this_ms)
             };
             stable &= l.axis_stable(gains, self.axis);
+            if self.settings.max_time_constant_s.is_some()
+                || self.settings.min_damping_ratio.is_some()
+            {
+                let modes = l.axis_modes(gains, self.axis);
+                slowest = slowest.max(modes.slowest_time_constant_s);
+                damping = damping.min(modes.least_damping_ratio);
+            }
         }
         let phase_margin_deg = phase_margin.filter(|p| p.is_finite());
         let mut penalty = 0.0;
@@ -570,6 +747,16 @@ impl AxisObjective {
                 penalty += LIMIT_PENALTY * (ms / max - 1.0).min(1e3) + LIMIT_STEP;
             }
         }
+        if let Some(max) = self.settings.max_time_constant_s
+            && (slowest.is_nan() || slowest > max)
+        {
+            penalty += LIMIT_PENALTY * (slowest / max - 1.0).min(1e3) + LIMIT_STEP;
+        }
+        if let Some(min) = self.settings.min_damping_ratio
+            && (damping.is_nan() || damping < min)
+        {
+            penalty += LIMIT_PENALTY * (1.0 - damping / min).clamp(0.0, 1e3) + LIMIT_STEP;
+        }
         if let Some(min) = self.settings.min_phase_margin_deg {
             let pm = phase_margin_deg.unwrap_or(-180.0);
             if pm < min {
@@ -581,7 +768,7 @@ impl AxisObjective {
 
     /// Scores complete gains (e.g. the seed's) in full, without counting
     /// rollouts against the budget.
-    pub fn breakdown_of(&self, gains: &Gains, outside: f64) -> Breakdown {
+    pub fn breakdown_of(&self, gains: &ControlGains, outside: f64) -> Breakdown {
         let outcomes = self.fly(&[*gains]);
         let mut b = self.summarise(gains, outside, &outcomes, true);
         b.outcomes = outcomes;
@@ -596,7 +783,7 @@ impl AxisObjective {
     }
 
     /// Every rollout of each of `candidates`, candidate-major.
-    fn fly(&self, candidates: &[Gains]) -> Vec<CaseOutcome> {
+    fn fly(&self, candidates: &[ControlGains]) -> Vec<CaseOutcome> {
         let each = self.jobs();
         let jobs: Vec<Job> = candidates
             .iter()
@@ -619,7 +806,7 @@ impl AxisObjective {
     /// The objective of `gains` from its rollouts (`outcomes` left empty).
     fn summarise(
         &self,
-        gains: &Gains,
+        gains: &ControlGains,
         outside: f64,
         outcomes: &[CaseOutcome],
         full: bool,
@@ -662,9 +849,9 @@ impl AxisObjective {
     /// Objective values of many candidates: every rollout of the batch in one
     /// parallel map, then each candidate's margins, all in a fixed order.
     pub fn evaluate_batch(&self, us: &[&Vec<f64>]) -> Vec<f64> {
-        let candidates: Vec<(Gains, f64)> = us.iter().map(|u| self.candidate(u)).collect();
+        let candidates: Vec<(ControlGains, f64)> = us.iter().map(|u| self.candidate(u)).collect();
         let per = self.jobs().len();
-        let gains: Vec<Gains> = candidates.iter().map(|c| c.0).collect();
+        let gains: Vec<ControlGains> = candidates.iter().map(|c| c.0).collect();
         let outcomes = self.fly(&gains);
         self.rollouts.fetch_add(outcomes.len(), Ordering::Relaxed);
         candidates
@@ -712,18 +899,70 @@ mod tests {
         assert!("cvar:1.5".parse::<Aggregate>().is_err());
     }
 
+    /// Every gain a cascade search can reach is inside PX4's documented
+    /// range, the box's corners included, and the altitude feed-forward
+    /// (no PX4 parameter) is not searched.
+    #[test]
+    fn a_cascade_search_stays_inside_px4s_ranges() {
+        let s = quadtune_sim::flight_scenario();
+        let seed = quadtune_sim::CascadeGains::mapped_pid(&s.gains, &s.vehicle);
+        for axis in Axis::ALL {
+            let space = SearchSpace::new(*seed.axis(axis), &[], 2.0).within_px4_ranges(axis);
+            let searched: Vec<Param> = space.params.iter().map(|p| p.0).collect();
+            let want: &[Param] = match axis {
+                Axis::Altitude => &Param::CASCADE[..4],
+                _ => &Param::CASCADE,
+            };
+            assert_eq!(searched, want, "{axis}");
+            for corner in [0.0, 1.0] {
+                let (LoopGains::Cascade(g), _) = space.gains(&vec![corner; space.dim()]) else {
+                    panic!("a cascade space gives cascades")
+                };
+                for (name, v) in [
+                    ("outer_p", g.outer_p),
+                    ("p", g.p),
+                    ("i", g.i),
+                    ("d", g.d),
+                    ("ff", g.ff),
+                ] {
+                    let Some(def) = quadtune_px4::gain_param(axis, name) else {
+                        assert_eq!(v, 0.0, "{axis} {name}");
+                        continue;
+                    };
+                    assert!(
+                        v >= def.min && def.max.is_none_or(|m| v <= m),
+                        "{axis} {name} = {v} outside {} [{}, {:?}]",
+                        def.name,
+                        def.min,
+                        def.max
+                    );
+                    // Roll's and pitch's, both: the same box for a symmetric frame.
+                    if axis == Axis::Pitch {
+                        let roll = quadtune_px4::gain_param(Axis::Roll, name).unwrap();
+                        assert!(roll.max.is_none_or(|m| v <= m), "pitch {name} = {v}");
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn search_space_round_trips_and_clamps() {
-        let seed = PidGains::new(1.0, 0.01, 1.2);
+        let seed = quadtune_sim::PidGains::new(1.0, 0.01, 1.2);
         let space = SearchSpace::new(seed, &[(Param::B, 1.0)], 2.0);
         assert_eq!(space.dim(), 4);
-        let u = space.coordinates(&seed);
+        let u = space.coordinates(&LoopGains::Pid(seed));
         let (g, outside) = space.gains(&u);
+        let LoopGains::Pid(g) = g else {
+            panic!("a PID space gives PIDs")
+        };
         assert!(
             (g.kp - 1.0).abs() < 1e-12 && (g.ki - 0.01).abs() < 1e-14 && (g.kd - 1.2).abs() < 1e-12
         );
         assert_eq!((g.b, g.c, outside), (1.0, 1.0, 0.0));
-        let (g, outside) = space.gains(&[1.5, 0.5, 0.5, -0.25]);
+        let (LoopGains::Pid(g), outside) = space.gains(&[1.5, 0.5, 0.5, -0.25]) else {
+            panic!("a PID space gives PIDs")
+        };
         assert!((g.kp - 100.0).abs() < 1e-9 && g.c == 0.0 && (outside - 0.75).abs() < 1e-12);
     }
 }

@@ -8,7 +8,7 @@
 
 use std::sync::Arc;
 
-use quadtune_sim::{Axis, Gains, Problems, Scenario};
+use quadtune_sim::{Axis, ControlGains, Problems, Scenario, Structure};
 use serde::{Deserialize, Serialize};
 
 use crate::objective::{AxisObjective, Param, SearchSpace, TuningSettings};
@@ -161,8 +161,9 @@ pub struct TuningRequest {
     pub scenario_source: String,
     /// The loops to tune; the others keep their seed gains.
     pub axes: Vec<Axis>,
-    /// Where the search starts, and the gains of untuned loops.
-    pub seed_gains: Gains,
+    /// Where the search starts, and the gains of untuned loops: their
+    /// structure is the one tuned.
+    pub seed_gains: ControlGains,
     /// Where the seed gains came from.
     pub seed_gains_source: String,
     /// Objective settings (the scenario's, with the caller's changes).
@@ -179,7 +180,7 @@ impl TuningRequest {
     pub fn defaults(scenario: Arc<Scenario>, source: &str, settings: TuningSettings) -> Self {
         Self {
             axes: crate::suite::measured_axes(&scenario),
-            seed_gains: scenario.gains,
+            seed_gains: scenario.seed_gains(),
             scenario,
             scenario_source: source.to_string(),
             seed_gains_source: "the scenario's seed gains".into(),
@@ -208,7 +209,20 @@ impl TuningRequest {
                 );
             }
         }
+        let structure = self.seed_gains.structure();
         for &(param, v) in &self.fixed {
+            if param.structure() != structure {
+                let names: Vec<&str> = Param::of(structure).iter().map(|p| p.name()).collect();
+                p.push(
+                    "fixed",
+                    format!(
+                        "{} is not a parameter of the {structure} loops being tuned ({})",
+                        param.name(),
+                        names.join(", ")
+                    ),
+                );
+                continue;
+            }
             let ok = match param {
                 Param::B | Param::C => (0.0..=1.0).contains(&v),
                 _ => v.is_finite() && v > 0.0,
@@ -223,6 +237,15 @@ impl TuningRequest {
                 );
             }
         }
+        if structure == Structure::Cascade && self.plan.search.convex().is_some() {
+            p.push(
+                "search",
+                format!(
+                    "{} designs one-loop PIDs; tune the cascade with nm, pso or pso+nm",
+                    self.plan.search.method().name()
+                ),
+            );
+        }
         p.0.extend(self.plan.problems().0);
         p.0.extend(self.settings.problems().0);
         p
@@ -235,12 +258,17 @@ impl TuningRequest {
 
     /// The objective of tuning `axis` on `suite`, the other loops at `base`,
     /// in the search box around the seed gains with the fixed parameters held.
-    pub fn objective(&self, axis: Axis, base: &Gains, suite: &Suite) -> AxisObjective {
-        let space = SearchSpace::new(
-            *self.seed_gains.axis(axis),
+    /// A cascade's gains stay inside PX4's documented ranges
+    /// ([`SearchSpace::within_px4_ranges`]).
+    pub fn objective(&self, axis: Axis, base: &ControlGains, suite: &Suite) -> AxisObjective {
+        let mut space = SearchSpace::new(
+            self.seed_gains.axis(axis),
             &self.fixed,
             self.settings.bounds_decades,
         );
+        if self.seed_gains.structure() == Structure::Cascade {
+            space = space.within_px4_ranges(axis);
+        }
         suite.objective(axis, base, space)
     }
 

@@ -9,7 +9,7 @@
 use std::sync::Arc;
 use std::sync::atomic::AtomicUsize;
 
-use quadtune_sim::{Axis, Draw, Gains, MonteCarlo, Scenario};
+use quadtune_sim::{Axis, ControlGains, Draw, MonteCarlo, Scenario};
 
 use crate::analysis::assess::LoopModel;
 use crate::evaluate::{AxisOutcome, Response, Spread, evaluate_suite};
@@ -87,7 +87,7 @@ impl Suite {
     }
 
     /// The objective of tuning `axis` in `space`, the other loops at `base`.
-    pub fn objective(&self, axis: Axis, base: &Gains, space: SearchSpace) -> AxisObjective {
+    pub fn objective(&self, axis: Axis, base: &ControlGains, space: SearchSpace) -> AxisObjective {
         AxisObjective {
             scenario: self.scenario.clone(),
             axis,
@@ -102,8 +102,10 @@ impl Suite {
         }
     }
 
-    /// Every axis some case measures, scored with [`Suite::score_axis`].
-    pub fn score(&self, gains: &Gains) -> Score {
+    /// Every axis some case measures, scored with [`Suite::score_axis`],
+    /// for gains of either structure.
+    pub fn score(&self, gains: impl Into<ControlGains>) -> Score {
+        let gains = &gains.into();
         Score(
             measured_axes(&self.given)
                 .into_iter()
@@ -116,8 +118,8 @@ impl Suite {
     /// cost and penalties over the tuning draws, and the nominal rollout and the
     /// spread over the suite's own draws (none for a suite without them, whose
     /// figures stay nominal) of its step and its regulation case.
-    pub fn score_axis(&self, axis: Axis, gains: &Gains) -> AxisScore {
-        let space = SearchSpace::new(*gains.axis(axis), &[], self.settings.bounds_decades);
+    pub fn score_axis(&self, axis: Axis, gains: &ControlGains) -> AxisScore {
+        let space = SearchSpace::new(gains.axis(axis), &[], self.settings.bounds_decades);
         let b = self.objective(axis, gains, space).breakdown_of(gains, 0.0);
         let scenario = &self.given;
         // The objective's rollouts are the suite's draws when it has its own,

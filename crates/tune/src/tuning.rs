@@ -11,7 +11,7 @@ use std::sync::atomic::AtomicBool;
 
 use std::collections::BTreeMap;
 
-use quadtune_sim::{Axis, Gains};
+use quadtune_sim::{Axis, ControlGains};
 
 use crate::analysis::assess::Assessment;
 use crate::error::{Error, Result};
@@ -34,7 +34,7 @@ use crate::suite::{AxisScore, ResponseScore};
 #[derive(Debug, Clone)]
 pub struct TuningOutcome {
     /// The joint gains: tuned axes replaced, the others the seed's.
-    pub gains: Gains,
+    pub gains: ControlGains,
     /// Each tuned axis's search.
     pub tunings: Vec<AxisTuning>,
     /// The joint gains scored, for every axis some case measures.
@@ -109,12 +109,12 @@ pub fn run(
         .run(request, &suite, &mut tunings, progress, stop)?;
     }
     let gains = combined(&request.seed_gains, &tunings);
-    let paper = request.scenario.gains;
+    let paper = ControlGains::Pid(request.scenario.gains);
     Ok(TuningOutcome {
-        scores: suite.score(&gains).0,
-        paper_scores: suite.score(&paper).0,
-        seed_scores: (request.seed_gains != paper).then(|| suite.score(&request.seed_gains).0),
-        assessment: suite.nominal.assess(&gains),
+        scores: suite.score(gains).0,
+        paper_scores: suite.score(paper).0,
+        seed_scores: (request.seed_gains != paper).then(|| suite.score(request.seed_gains).0),
+        assessment: suite.nominal.assess(gains),
         interrupted: tunings.iter().any(|t| t.interrupted),
         gains,
         tunings,
@@ -173,6 +173,7 @@ impl TuningOutcome {
         let sum = |scores: &[AxisScore], f: fn(&AxisScore) -> f64| scores.iter().map(f).sum();
         GainFile {
             schema: GAINS_SCHEMA.into(),
+            structure: self.gains.structure(),
             axes: self.gains,
             tuned: request.axes.clone(),
             provenance: Some(Provenance {

@@ -62,7 +62,7 @@ fn characteristic(j: f64, tau: f64, g: &PidGains) -> Vec<f64> {
 #[test]
 fn paper_eigenvalues_are_the_roots_of_each_axis_characteristic_polynomial() {
     let s = paper_scenario();
-    let a = LoopModel::new(&s).assess(&s.gains);
+    let a = LoopModel::new(&s).assess(s.gains);
     assert_eq!(a.eigenvalues.len(), 24);
     let zeros = a.eigenvalues.iter().filter(|z| z.norm() == 0.0).count();
     assert_eq!(zeros, 4, "x, vx, y, vy: {:?}", a.uncontrolled);
@@ -110,7 +110,7 @@ fn paper_eigenvalues_are_the_roots_of_each_axis_characteristic_polynomial() {
 #[test]
 fn slow_sampled_eigenvalues_are_close_to_exp_of_the_continuous_ones() {
     let s = paper_scenario();
-    let a = LoopModel::new(&s).assess(&s.gains);
+    let a = LoopModel::new(&s).assess(s.gains);
     let ts = 1e-3;
     for m in a.modes.iter().filter(|m| m.eigenvalue.norm() * ts < 0.05) {
         let expected = (m.eigenvalue * ts).exp();
@@ -142,7 +142,7 @@ fn paper_margins_match_a_brute_force_frequency_response() {
     let s = paper_scenario();
     let model = LoopModel::new(&s);
     for axis in Axis::ALL {
-        let m = model.margins(&s.gains, axis);
+        let m = model.margins(s.gains, axis);
         let l = spec_loop(
             s.vehicle.axis_inertia(axis),
             s.vehicle.tau_m_s,
@@ -175,7 +175,7 @@ fn paper_margins_match_a_brute_force_frequency_response() {
         assert!(m.phase_margin_deg.unwrap() >= 2.0 * (0.5 / m.ms).asin().to_degrees() - 1e-9);
     }
     // Spec 4b: the paper's roll loop has Ms 3.46 and an 18 deg phase margin.
-    let roll = model.margins(&s.gains, Axis::Roll);
+    let roll = model.margins(s.gains, Axis::Roll);
     assert!((roll.ms - 3.46).abs() < 0.005 && (roll.phase_margin_deg.unwrap() - 18.0).abs() < 0.1);
 }
 
@@ -191,7 +191,7 @@ fn the_sampled_verdict_is_what_the_nonlinear_rollout_does() {
         ..PidGains::new(0.0, 0.0, 0.0)
     };
     let fragile: Gains = s.gains;
-    let a = LoopModel::new(&s).assess(&fragile);
+    let a = LoopModel::new(&s).assess(fragile);
     assert!(
         a.stable && !a.discrete_stable,
         "{} {}",
@@ -206,7 +206,7 @@ fn the_sampled_verdict_is_what_the_nonlinear_rollout_does() {
             time_s: 0.5,
             value: 1e-3,
         }];
-        let spec = RolloutSpec::new(&s, 0, &s.gains, Draw::Nominal, 0);
+        let spec = RolloutSpec::new(&s, 0, s.gains, Draw::Nominal, 0);
         let mut tr = Trajectory::default();
         run(&spec, &mut tr);
         let swing = |from: f64, to: f64| {
@@ -221,7 +221,7 @@ fn the_sampled_verdict_is_what_the_nonlinear_rollout_does() {
     assert!(growth(&fragile) > 1.0, "{}", growth(&fragile));
     let mut safe = fragile;
     safe.roll.kp = 1.5;
-    assert!(LoopModel::new(&s).assess(&safe).is_stable());
+    assert!(LoopModel::new(&s).assess(safe).is_stable());
     assert!(growth(&safe) < 1.0, "{}", growth(&safe));
 }
 
@@ -240,15 +240,15 @@ fn a_draws_loop_is_its_own_vehicles() {
     scaled.roll.ki /= 0.9;
     scaled.roll.kd /= 0.9;
     let (a, b) = (
-        drawn.margins(&s.gains, Axis::Roll),
-        nominal.margins(&scaled, Axis::Roll),
+        drawn.margins(s.gains, Axis::Roll),
+        nominal.margins(scaled, Axis::Roll),
     );
     assert!((a.ms - b.ms).abs() < 1e-9 * b.ms, "{} vs {}", a.ms, b.ms);
     let (pa, pb) = (a.phase_margin_deg.unwrap(), b.phase_margin_deg.unwrap());
     assert!((pa - pb).abs() < 1e-7, "{pa} vs {pb}");
     // A lighter vehicle with the same gains is a hotter loop: Ms grows
     // from the nominal 3.46.
-    assert!(a.ms > nominal.margins(&s.gains, Axis::Roll).ms);
+    assert!(a.ms > nominal.margins(s.gains, Axis::Roll).ms);
 }
 
 /// The search's Ms is the assessment's, to the bit: the gate and the
@@ -264,8 +264,8 @@ fn the_searchs_ms_is_the_assessments() {
             p.kp *= scale;
             p.kd *= scale;
             assert_eq!(
-                model.ms(&g, axis),
-                model.margins(&g, axis).ms,
+                model.ms(g, axis),
+                model.margins(g, axis).ms,
                 "{axis} x{scale}"
             );
         }
@@ -285,10 +285,7 @@ fn the_cascade_loop_is_the_mapped_pid_loop_and_its_closed_form() {
     let pd = quadtune_sim::testing::measured_rate_pd(&Gains::PAPER);
     let cascade = CascadeGains::mapped_pid(&pd, &scenario.vehicle);
     for axis in Axis::ALL {
-        let (m, c) = (
-            model.margins(&pd, axis),
-            model.cascade_margins(&cascade, axis),
-        );
+        let (m, c) = (model.margins(pd, axis), model.margins(cascade, axis));
         assert!(
             (m.ms - c.ms).abs() < 1e-9 * m.ms,
             "{axis}: {} vs {}",
@@ -347,8 +344,14 @@ fn the_cascade_closed_loop_has_the_mapped_pds_modes() {
                 .filter(|l| l.norm() > 1e-9 && (l.re + pd.axis(axis).n).abs() > 1e-6)
                 .collect(),
         );
+        // The cascade's derivative filter (D = 0) idles at -2 pi f_D.
+        let idle = -2.0 * std::f64::consts::PI * cascade.axis(axis).d_cutoff_hz;
         let two = sorted(
-            eigenvalues(&plant.cascade_closed_loop(cascade.axis(axis), a[axis.index()])).unwrap(),
+            eigenvalues(&plant.cascade_closed_loop(cascade.axis(axis), a[axis.index()]))
+                .unwrap()
+                .into_iter()
+                .filter(|l| (l.re - idle).abs() > 1e-6 || l.im.abs() > 1e-6)
+                .collect(),
         );
         assert_eq!(one.len(), two.len(), "{axis}: {one:?} vs {two:?}");
         for (x, y) in one.iter().zip(&two) {
@@ -357,7 +360,7 @@ fn the_cascade_closed_loop_has_the_mapped_pds_modes() {
                 "{axis}: {x} vs {y}"
             );
         }
-        assert!(model.cascade_axis_stable(&cascade, axis), "{axis}");
+        assert!(model.axis_stable(cascade, axis), "{axis}");
     }
     // Integral action and a filtered derivative add their states and stay stable.
     let mut full = cascade;
@@ -372,18 +375,15 @@ fn the_cascade_closed_loop_has_the_mapped_pds_modes() {
         m.nrows(),
         model.model().axis_plant(Axis::Roll).a.nrows() + 2
     );
-    assert!(model.cascade_axis_stable(&full, Axis::Roll));
+    assert!(model.axis_stable(full, Axis::Roll));
     // With integral action the loop is conditionally stable: below its
     // lower gain margin the integrator's lag wins.
-    let gm = model
-        .cascade_margins(&full, Axis::Roll)
-        .gain_margin_lower
-        .unwrap();
+    let gm = model.margins(full, Axis::Roll).gain_margin_lower.unwrap();
     for (factor, stable) in [(1.1, true), (0.9, false)] {
         let mut scaled = full;
         scaled.roll.k = factor * gm;
         assert_eq!(
-            model.cascade_axis_stable(&scaled, Axis::Roll),
+            model.axis_stable(scaled, Axis::Roll),
             stable,
             "K = {factor} x the gain margin {gm}"
         );

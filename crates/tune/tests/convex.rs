@@ -16,7 +16,7 @@ use quadtune_tune::tuning;
 fn convex_gains_meet_their_limits_on_a_ten_times_finer_grid() {
     let scenario = paper_scenario();
     let request = TuningRequest {
-        seed_gains: scenario.gains,
+        seed_gains: scenario.gains.into(),
         scenario: Arc::new(scenario.clone()),
         scenario_source: "built-in".into(),
         axes: Axis::ALL.to_vec(),
@@ -34,7 +34,7 @@ fn convex_gains_meet_their_limits_on_a_ten_times_finer_grid() {
     for t in &outcome.tunings {
         let c = t.convex.as_ref().unwrap();
         assert!(c.solves >= 2 && c.ki > 0.0, "{:?}", c);
-        let g = *outcome.gains.axis(t.axis);
+        let g = *outcome.gains.pid().unwrap().axis(t.axis);
         assert_eq!(g.ki, c.ki, "pure convex keeps the designed loop");
         let (j, tau) = (
             scenario.vehicle.axis_inertia(t.axis),

@@ -40,10 +40,10 @@ fn a_scored_rollout_allocates_nothing() {
         });
     // The first rollout of a process asks the CPU once which vector
     // instructions it has (std's feature detection may allocate for that).
-    let warm_up = RolloutSpec::new(&scenario, 0, &scenario.gains, Draw::Nominal, 0);
+    let warm_up = RolloutSpec::new(&scenario, 0, scenario.gains, Draw::Nominal, 0);
     run(&warm_up, &mut ());
     for case in 0..scenario.cases.len() {
-        let spec = RolloutSpec::new(&scenario, case, &scenario.gains, Draw::Nominal, 0);
+        let spec = RolloutSpec::new(&scenario, case, scenario.gains, Draw::Nominal, 0);
         let mut observer = CaseObserver::new(spec.case, &spec.sim);
         let before = ALLOCATIONS.load(Ordering::Relaxed);
         let report = run(&spec, &mut observer);

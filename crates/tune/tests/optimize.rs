@@ -7,10 +7,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use argmin::core::{CostFunction, Error};
-use quadtune_sim::{Axis, Gains, paper_scenario};
+use quadtune_sim::{Axis, paper_scenario};
 use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::output::gain_file::GainFile;
-use quadtune_tune::request::{SearchPlan, TuningRequest};
+use quadtune_tune::request::{Search, SearchPlan, TuningRequest};
 use quadtune_tune::search::{Method, SearchProblem, SearchSettings, Silent, StageEnd, minimise};
 use quadtune_tune::tuning;
 
@@ -163,7 +163,7 @@ fn every_listed_start_is_polished_before_the_first_restart() {
 fn roll_request(budget: usize) -> TuningRequest {
     let scenario = paper_scenario();
     TuningRequest {
-        seed_gains: scenario.gains,
+        seed_gains: scenario.gains.into(),
         scenario: Arc::new(scenario),
         scenario_source: "built-in".into(),
         axes: vec![Axis::Roll],
@@ -211,8 +211,14 @@ fn tuned_roll_beats_table_2_within_the_robustness_limit_on_every_draw() {
     assert!(outcome.assessment.is_stable());
     assert!(outcome.tunings[0].rollouts <= 4000);
     // Only roll changed.
-    assert_eq!(outcome.gains.pitch, request.seed_gains.pitch);
-    assert_ne!(outcome.gains.roll, request.seed_gains.roll);
+    assert_eq!(
+        outcome.gains.axis(Axis::Pitch),
+        request.seed_gains.axis(Axis::Pitch)
+    );
+    assert_ne!(
+        outcome.gains.axis(Axis::Roll),
+        request.seed_gains.axis(Axis::Roll)
+    );
 }
 
 #[test]
@@ -239,7 +245,7 @@ fn a_written_gain_file_reads_back_as_the_same_gains() {
         tuning::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
     let text = serde_json::to_string_pretty(&outcome.gain_file(&request)).unwrap();
     let read = GainFile::from_json(&text, Path::new("g.json")).unwrap();
-    let expected: Gains = outcome.gains;
+    let expected = outcome.gains;
     assert_eq!(read.axes, expected);
     assert_eq!(read.tuned, vec![Axis::Roll]);
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -260,4 +266,74 @@ fn a_written_gain_file_reads_back_as_the_same_gains() {
             .collect();
         assert!(best.windows(2).all(|w| w[1] <= w[0]), "{phase}");
     }
+}
+
+/// The cascade is tuned as the PID is: seeded with the paper's gains mapped,
+/// the tuned roll beats that seed and the paper on the same draws inside the
+/// Ms limit, stays inside PX4's documented ranges, the other loops keep
+/// their mapped seed, the gain file says `cascade` and reads back, and the
+/// paper gains it is scored beside are the paper's one-loop PIDs.
+#[test]
+fn a_tuned_cascade_beats_its_mapped_seed_inside_px4s_ranges() {
+    let mut request = roll_request(3000);
+    let scenario = request.scenario.clone();
+    request.seed_gains = scenario.seed_gains_of(quadtune_sim::Structure::Cascade);
+    let outcome =
+        tuning::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
+    let score = |s: &[quadtune_tune::suite::AxisScore]| {
+        s.iter().find(|s| s.axis == Axis::Roll).unwrap().clone()
+    };
+    let (tuned, paper) = (score(&outcome.scores), score(&outcome.paper_scores));
+    let seed = score(outcome.seed_scores.as_deref().unwrap());
+    let paper_nominal = paper.step.as_ref().unwrap().nominal.cost;
+    assert!((paper_nominal - 4.74051800).abs() < 1e-6, "{paper_nominal}");
+    assert!(
+        tuned.cost < 0.5 * seed.cost,
+        "{} vs {}",
+        tuned.cost,
+        seed.cost
+    );
+    assert!(tuned.cost < paper.cost, "{} vs {}", tuned.cost, paper.cost);
+    assert!(tuned.ms <= 2.0 && tuned.penalty == 0.0, "{tuned:?}");
+    assert!(outcome.assessment.is_stable());
+    let quadtune_sim::LoopGains::Cascade(roll) = outcome.gains.axis(Axis::Roll) else {
+        panic!("a cascade run gives cascade gains")
+    };
+    for (name, v) in [("outer_p", roll.outer_p), ("p", roll.p), ("d", roll.d)] {
+        let def = quadtune_px4::gain_param(Axis::Roll, name).unwrap();
+        assert!(v >= def.min && def.max.is_none_or(|m| v <= m), "{name} {v}");
+    }
+    assert_eq!(
+        outcome.gains.axis(Axis::Pitch),
+        request.seed_gains.axis(Axis::Pitch)
+    );
+    let text = outcome.gain_file(&request).to_text();
+    assert!(text.contains("\"structure\": \"cascade\""));
+    let read = GainFile::from_json(&text, Path::new("c.json")).unwrap();
+    assert_eq!(read.axes, outcome.gains);
+}
+
+/// What the cascade cannot be asked: a convex design (of one-loop PIDs),
+/// or a PID parameter held fixed; both named at once.
+#[test]
+fn a_cascade_request_refuses_convex_and_pid_parameters() {
+    let mut request = roll_request(100);
+    request.seed_gains = request
+        .scenario
+        .seed_gains_of(quadtune_sim::Structure::Cascade);
+    request.plan.search = Search::Convex(Default::default());
+    request.fixed = vec![(quadtune_tune::objective::Param::Kp, 1.0)];
+    let problems = request.problems().to_string();
+    assert!(
+        problems.contains(
+            "fixed: kp is not a parameter of the cascade loops being tuned (outer_p, p, i, d, ff)"
+        ),
+        "{problems}"
+    );
+    assert!(
+        problems.contains(
+            "search: convex designs one-loop PIDs; tune the cascade with nm, pso or pso+nm"
+        ),
+        "{problems}"
+    );
 }

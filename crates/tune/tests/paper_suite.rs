@@ -16,7 +16,7 @@ fn paper_gains_cost_what_spec_4b_says() {
     let outcomes = evaluate_suite(
         &s,
         &all_cases(&s),
-        &s.gains,
+        s.gains,
         &draws(None),
         0,
         &CostWeights::default(),
@@ -59,7 +59,7 @@ fn paper_gains_regulation_costs_are_what_an_independent_implementation_gives() {
     let outcomes = evaluate_suite(
         &s,
         &all_cases(&s),
-        &s.gains,
+        s.gains,
         &[quadtune_sim::Draw::Nominal],
         s.monte_carlo.seed,
         &CostWeights::default(),
@@ -110,7 +110,7 @@ fn robust_outcomes(threads: usize, samples: usize, seed: u64) -> Vec<CaseOutcome
         evaluate_suite(
             &s,
             &all_cases(&s),
-            &s.gains,
+            s.gains,
             &draws(Some(samples)),
             seed,
             &CostWeights::default(),

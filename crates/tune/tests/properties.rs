@@ -114,7 +114,7 @@ fn roll_rollout(g: PidGains) -> (RolloutStatus, f64) {
     let o = evaluate_case(
         &s,
         0,
-        &gains,
+        gains,
         Draw::Nominal,
         0,
         &CostWeights::default(),

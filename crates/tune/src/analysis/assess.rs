@@ -9,7 +9,7 @@
 //! so the verdict is about the loops alone.
 
 use nalgebra::{Complex, DMatrix};
-use quadtune_sim::{Axis, AxisPlant, CascadeGains, Gains, HoverModel, Scenario, Vehicle, idx};
+use quadtune_sim::{Axis, AxisPlant, ControlGains, HoverModel, Scenario, Vehicle, idx};
 use quadtune_sim::{ClosedLoopState, eigenvalues};
 use serde_json::{Value, json};
 
@@ -36,6 +36,17 @@ pub struct LoopModel {
     /// The unit of each cascaded loop's output, from the controller's
     /// (nominal) vehicle.
     authority: [f64; 4],
+}
+
+/// What [`LoopModel::axis_modes`] reads off an axis's controlled modes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisModes {
+    /// -1/Re of the slowest [s]; infinite if any is not stable (or the
+    /// eigenvalues do not converge).
+    pub slowest_time_constant_s: f64,
+    /// -Re/|lambda| of the least damped (1 for real stable poles only;
+    /// negative when unstable; -infinity without an answer).
+    pub least_damping_ratio: f64,
 }
 
 /// One closed-loop mode.
@@ -206,6 +217,7 @@ pub fn state_name(s: ClosedLoopState) -> String {
         ClosedLoopState::Plant(i) => PLANT[i].to_string(),
         ClosedLoopState::Integral(a) => format!("{a}_integral"),
         ClosedLoopState::Filter(a) => format!("{a}_filter"),
+        ClosedLoopState::PreviousRate(a) => format!("{a}_previous_rate"),
     }
 }
 
@@ -248,26 +260,27 @@ impl LoopModel {
         &self.model
     }
 
-    /// L(jw) = C(jw) P(jw) of `axis` at any frequency (an exact solve).
-    pub fn loop_response(&self, gains: &Gains, axis: Axis, w: f64) -> Complex<f64> {
-        pid_response(gains.axis(axis), w) * self.axis_plants[axis.index()].response(w)
+    /// L(jw) = C(jw) P(jw) of `axis` at any frequency (an exact solve), for
+    /// either structure.
+    pub fn loop_response(
+        &self,
+        gains: impl Into<ControlGains>,
+        axis: Axis,
+        w: f64,
+    ) -> Complex<f64> {
+        self.controller_response(&gains.into(), axis, w)
+            * self.axis_plants[axis.index()].response(w)
     }
 
-    /// The margins of one axis's cascaded loop (`docs/cascade.md`), broken
-    /// at the plant input as the PID's are.
-    pub fn cascade_margins(&self, gains: &CascadeGains, axis: Axis) -> Margins {
-        let (g, a) = (gains.axis(axis), self.authority[axis.index()]);
-        let p = &self.axis_plants[axis.index()];
-        let values: Vec<Complex<f64>> = self
-            .grid
-            .w
-            .iter()
-            .zip(&self.plant[axis.index()])
-            .map(|(&w, &pw)| cascade_response(g, a, w) * pw)
-            .collect();
-        margins_on(&self.grid.w, &values, &|w| {
-            cascade_response(g, a, w) * p.response(w)
-        })
+    /// C(jw) of one axis, the loop broken at the plant input: the PID, or
+    /// the cascade as one controller (`docs/cascade.md`).
+    fn controller_response(&self, gains: &ControlGains, axis: Axis, w: f64) -> Complex<f64> {
+        match gains {
+            ControlGains::Pid(g) => pid_response(g.axis(axis), w),
+            ControlGains::Cascade(g) => {
+                cascade_response(g.axis(axis), self.authority[axis.index()], w)
+            }
+        }
     }
 
     /// P(jw) of one axis at hover.
@@ -276,56 +289,109 @@ impl LoopModel {
     }
 
     /// L(jw) of one axis's loop on the grid, from the cached plant response.
-    fn loop_on_grid(&self, gains: &Gains, axis: Axis) -> Vec<Complex<f64>> {
-        let g = gains.axis(axis);
+    fn loop_on_grid(&self, gains: &ControlGains, axis: Axis) -> Vec<Complex<f64>> {
         self.grid
             .w
             .iter()
             .zip(&self.plant[axis.index()])
-            .map(|(&w, &p)| pid_response(g, w) * p)
+            .map(|(&w, &p)| self.controller_response(gains, axis, w) * p)
             .collect()
     }
 
-    /// The margins of one axis's loop.
-    pub fn margins(&self, gains: &Gains, axis: Axis) -> Margins {
-        margins_on(&self.grid.w, &self.loop_on_grid(gains, axis), &|w| {
+    /// The margins of one axis's loop, for either structure.
+    pub fn margins(&self, gains: impl Into<ControlGains>, axis: Axis) -> Margins {
+        let gains = gains.into();
+        margins_on(&self.grid.w, &self.loop_on_grid(&gains, axis), &|w| {
             self.loop_response(gains, axis, w)
         })
     }
 
     /// Ms of one axis's loop: [`Margins::ms`] of [`LoopModel::margins`],
     /// without the crossings (what a search needs, at a fraction of the cost).
-    pub fn ms(&self, gains: &Gains, axis: Axis) -> f64 {
-        sensitivity_peak(&self.grid.w, &self.loop_on_grid(gains, axis), &|w| {
+    pub fn ms(&self, gains: impl Into<ControlGains>, axis: Axis) -> f64 {
+        let gains = gains.into();
+        sensitivity_peak(&self.grid.w, &self.loop_on_grid(&gains, axis), &|w| {
             self.loop_response(gains, axis, w)
         })
         .1
     }
 
     /// Whether `axis`'s continuous closed loop is stable (its own small
-    /// realisation: the axes decouple at hover).
-    pub fn axis_stable(&self, gains: &Gains, axis: Axis) -> bool {
-        let m = self.axis_plants[axis.index()].closed_loop(gains.axis(axis));
-        let (controlled, uncontrolled) = split_uncontrolled(&m);
-        eigenvalues(&submatrix(&m, &controlled))
-            .is_some_and(|ls| ls.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE))
-            && uncontrolled.iter().all(|&(_, l)| l <= CONTINUOUS_TOLERANCE)
+    /// realisation: the axes decouple at hover), for either structure.
+    pub fn axis_stable(&self, gains: impl Into<ControlGains>, axis: Axis) -> bool {
+        let (controlled, uncontrolled) = self.axis_eigenvalues(&gains.into(), axis);
+        controlled.is_some_and(|ls| ls.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE))
+            && uncontrolled.iter().all(|&l| l <= CONTINUOUS_TOLERANCE)
     }
 
-    /// Whether `axis`'s continuous closed loop under the cascade `gains` is
-    /// stable (its own small realisation, as [`LoopModel::axis_stable`]).
-    pub fn cascade_axis_stable(&self, gains: &CascadeGains, axis: Axis) -> bool {
-        let m = self.axis_plants[axis.index()]
-            .cascade_closed_loop(gains.axis(axis), self.authority[axis.index()]);
-        let (controlled, uncontrolled) = split_uncontrolled(&m);
-        eigenvalues(&submatrix(&m, &controlled))
-            .is_some_and(|ls| ls.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE))
-            && uncontrolled.iter().all(|&(_, l)| l <= CONTINUOUS_TOLERANCE)
+    /// The slowest and the least damped of `axis`'s controlled modes (its
+    /// own realisation, as [`LoopModel::axis_stable`]).
+    pub fn axis_modes(&self, gains: impl Into<ControlGains>, axis: Axis) -> AxisModes {
+        let (controlled, _) = self.axis_eigenvalues(&gains.into(), axis);
+        let Some(ls) = controlled.filter(|ls| !ls.is_empty()) else {
+            return AxisModes {
+                slowest_time_constant_s: f64::INFINITY,
+                least_damping_ratio: f64::NEG_INFINITY,
+            };
+        };
+        let largest = ls.iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max);
+        AxisModes {
+            slowest_time_constant_s: if largest < 0.0 {
+                -1.0 / largest
+            } else {
+                f64::INFINITY
+            },
+            least_damping_ratio: ls
+                .iter()
+                .map(|l| {
+                    if l.norm() > 0.0 {
+                        -l.re / l.norm()
+                    } else {
+                        0.0
+                    }
+                })
+                .fold(f64::INFINITY, f64::min),
+        }
     }
 
-    /// Eigenvalues, verdicts, modes and margins of `gains`.
-    pub fn assess(&self, gains: &Gains) -> Assessment {
-        let continuous = mixer_coordinates(&self.model.closed_loop(gains));
+    /// The eigenvalues of `axis`'s closed loop: those of the states in the
+    /// loop (`None` if the iteration fails), and the real ones of the
+    /// states that feed nothing back.
+    fn axis_eigenvalues(
+        &self,
+        gains: &ControlGains,
+        axis: Axis,
+    ) -> (Option<Vec<Complex<f64>>>, Vec<f64>) {
+        let plant = &self.axis_plants[axis.index()];
+        let m = match gains {
+            ControlGains::Pid(g) => plant.closed_loop(g.axis(axis)),
+            ControlGains::Cascade(g) => {
+                plant.cascade_closed_loop(g.axis(axis), self.authority[axis.index()])
+            }
+        };
+        let (controlled, uncontrolled) = split_uncontrolled(&m);
+        (
+            eigenvalues(&submatrix(&m, &controlled)),
+            uncontrolled.into_iter().map(|(_, l)| l).collect(),
+        )
+    }
+
+    /// Eigenvalues, verdicts, modes and margins of `gains`, of either
+    /// structure.
+    pub fn assess(&self, gains: impl Into<ControlGains>) -> Assessment {
+        let gains = gains.into();
+        let (continuous, sampled) = match &gains {
+            ControlGains::Pid(g) => (
+                self.model.closed_loop(g),
+                self.model.sampled_closed_loop(g, self.ts),
+            ),
+            ControlGains::Cascade(g) => (
+                self.model.cascade_closed_loop(g, &self.authority),
+                self.model
+                    .sampled_cascade_closed_loop(g, &self.authority, self.ts),
+            ),
+        };
+        let continuous = mixer_coordinates(&continuous);
         let (controlled, uncontrolled) = split_uncontrolled(&continuous);
         // A QR iteration that does not converge counts as unstable: NaN poles.
         let nan = Complex::new(f64::NAN, f64::NAN);
@@ -360,7 +426,7 @@ impl LoopModel {
         eigenvalues.extend(uncontrolled.iter().map(|&(_, l)| l));
         eigenvalues.sort_by(|a, b| b.re.total_cmp(&a.re).then(b.im.total_cmp(&a.im)));
 
-        let sampled = mixer_coordinates(&self.model.sampled_closed_loop(gains, self.ts));
+        let sampled = mixer_coordinates(&sampled);
         let (d_controlled, d_uncontrolled) = split_uncontrolled(&sampled);
         let d_lambdas: Vec<Complex<f64>> = eigenvalues_by_component(&sampled, &d_controlled)
             .map(|t| t.into_iter().map(|x| x.0).collect())
@@ -496,7 +562,9 @@ fn eigenvalues_by_component(
 /// The axis a closed-loop state belongs to (motor states in mixer coordinates).
 fn axis_of(s: ClosedLoopState) -> Option<Axis> {
     match s {
-        ClosedLoopState::Integral(a) | ClosedLoopState::Filter(a) => Some(a),
+        ClosedLoopState::Integral(a)
+        | ClosedLoopState::Filter(a)
+        | ClosedLoopState::PreviousRate(a) => Some(a),
         ClosedLoopState::Plant(i) => match i {
             idx::PHI | idx::PHI_RATE => Some(Axis::Roll),
             idx::THETA | idx::THETA_RATE => Some(Axis::Pitch),

@@ -1,14 +1,17 @@
 //! Gain files (spec sections 5-6, schema `quadtune.gains/1`): the four loops'
 //! gains that quadtune writes and other tools read, with what quadtune
 //! records beside them (provenance, score, assessment, convergence), all
-//! typed and written and read by serde. A reader checks `schema` and `axes`
-//! strictly; an information block that is absent, or not in quadtune's
-//! shape (another tool's file), reads as `None` rather than an error.
+//! typed and written and read by serde. `structure` says which controller
+//! `axes` holds: `pid` (the default, so files written before the cascade
+//! read as they did) or `cascade`. A reader checks `schema`, `structure`
+//! and `axes` strictly; an information block that is absent, or not in
+//! quadtune's shape (another tool's file), reads as `None` rather than an
+//! error.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use quadtune_sim::{Axis, Error, Gains};
+use quadtune_sim::{Axis, CascadeGains, ControlGains, Error, Gains, Structure};
 use quadtune_sim::{parse_json, read_text, validated};
 use serde::{Deserialize, Deserializer, Serialize};
 use serde_json::Value;
@@ -21,14 +24,24 @@ use crate::search::convex::ConvexReport;
 /// The gain-file schema this version reads and writes.
 pub const GAINS_SCHEMA: &str = "quadtune.gains/1";
 
-/// A gain file, whole.
+/// A gain file, whole: `A` is what `axes` holds, read as the gains of
+/// `structure` ([`GainFile::from_json`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct GainFile {
+#[schemars(rename = "GainFile")]
+#[schemars(extend(
+    "if" = {"properties": {"structure": {"const": "cascade"}}, "required": ["structure"]},
+    "then" = {"properties": {"axes": {"$ref": "#/$defs/CascadeGains"}}},
+    "else" = {"properties": {"axes": {"$ref": "#/$defs/Gains"}}}
+))]
+pub struct GainFile<A = ControlGains> {
     /// Must be `quadtune.gains/1` ([`GAINS_SCHEMA`]).
     #[schemars(extend("const" = "quadtune.gains/1"))]
     pub schema: String,
-    /// All four loops; unknown fields refused.
-    pub axes: Gains,
+    /// The controller `axes` is for (default `pid`).
+    #[serde(default)]
+    pub structure: Structure,
+    /// All four loops, of `structure`; unknown fields refused.
+    pub axes: A,
     /// The axes this file's producer tuned (the others keep their seed gains).
     #[serde(default)]
     pub tuned: Vec<Axis>,
@@ -214,8 +227,18 @@ impl GainFile {
     }
 
     /// Parses and validates gain-file JSON; `origin` names it in errors.
+    /// `axes` is read as the gains of `structure`, so that an error names
+    /// the field of the structure the file says it holds.
     pub fn from_json(text: &str, origin: &Path) -> Result<GainFile, Error> {
-        let file: GainFile = parse_json(text, origin, GAINS_SCHEMA)?;
+        let structure = serde_json::from_str::<StructureOnly>(text)
+            .map(|s| s.structure)
+            .unwrap_or_default();
+        let file: GainFile = match structure {
+            Structure::Pid => parse_json::<GainFile<Gains>>(text, origin, GAINS_SCHEMA)?
+                .with_axes(ControlGains::Pid),
+            Structure::Cascade => parse_json::<GainFile<CascadeGains>>(text, origin, GAINS_SCHEMA)?
+                .with_axes(ControlGains::Cascade),
+        };
         let mut problems = quadtune_sim::Problems::default();
         file.axes.validate("axes", &mut problems);
         validated(file, origin, problems)
@@ -225,6 +248,29 @@ impl GainFile {
     pub fn to_text(&self) -> String {
         serde_json::to_string_pretty(self).expect("a gain file serialises") + "\n"
     }
+}
+
+impl<A> GainFile<A> {
+    fn with_axes<B>(self, f: impl FnOnce(A) -> B) -> GainFile<B> {
+        GainFile {
+            schema: self.schema,
+            structure: self.structure,
+            axes: f(self.axes),
+            tuned: self.tuned,
+            provenance: self.provenance,
+            score: self.score,
+            assessment: self.assessment,
+            convergence: self.convergence,
+        }
+    }
+}
+
+/// The one field [`GainFile::from_json`] reads first (a malformed one is
+/// left for the full parse to name).
+#[derive(Deserialize)]
+struct StructureOnly {
+    #[serde(default)]
+    structure: Structure,
 }
 
 /// An information block in quadtune's shape, or `None`.
@@ -290,7 +336,8 @@ mod tests {
     #[test]
     fn the_spec_example_reads_as_table_2() {
         let f = GainFile::from_json(PAPER, Path::new("g.json")).unwrap();
-        assert_eq!(f.axes, Gains::PAPER);
+        assert_eq!(f.axes, ControlGains::Pid(Gains::PAPER));
+        assert_eq!(f.structure, Structure::Pid);
         assert_eq!(f.tuned, vec![Axis::Roll]);
         // Another tool's information blocks: read as absent, not refused.
         assert!(f.provenance.is_none() && f.score.is_none());
@@ -322,6 +369,58 @@ mod tests {
         assert!(
             err.contains("schema: expected \"quadtune.gains/1\""),
             "{err}"
+        );
+    }
+
+    /// A cascade file reads as the cascade's gains, is written back the
+    /// same, and is read strictly as what its `structure` says: PID fields
+    /// in a cascade file, or cascade fields in a file without `structure`
+    /// (a PID file), are refused with their path.
+    #[test]
+    fn a_cascade_file_reads_by_its_structure() {
+        let cascade =
+            quadtune_sim::CascadeGains::mapped_pid(&Gains::PAPER, &quadtune_sim::Vehicle::PAPER);
+        let file = GainFile {
+            schema: GAINS_SCHEMA.into(),
+            structure: Structure::Cascade,
+            axes: ControlGains::Cascade(cascade),
+            tuned: vec![],
+            provenance: None,
+            score: None,
+            assessment: None,
+            convergence: None,
+        };
+        let text = file.to_text();
+        assert!(text.contains("\"structure\": \"cascade\""), "{text}");
+        let read = GainFile::from_json(&text, Path::new("c.json")).unwrap();
+        assert_eq!(read, file);
+        let err = |text: &str| {
+            GainFile::from_json(text, Path::new("c.json"))
+                .unwrap_err()
+                .to_string()
+        };
+        let as_pid = text.replace("\"structure\": \"cascade\",", "");
+        assert!(
+            err(&as_pid).starts_with("c.json: axes.roll.outer_p: unknown field `outer_p`"),
+            "{}",
+            err(&as_pid)
+        );
+        let pid_in_cascade = PAPER.replace("\"axes\"", "\"structure\": \"cascade\", \"axes\"");
+        assert!(
+            err(&pid_in_cascade).starts_with("c.json: axes.roll.kp: unknown field `kp`"),
+            "{}",
+            err(&pid_in_cascade)
+        );
+        let unknown = PAPER.replace("\"axes\"", "\"structure\": \"lqr\", \"axes\"");
+        assert!(
+            err(&unknown).starts_with("c.json: structure: unknown variant `lqr`"),
+            "{}",
+            err(&unknown)
+        );
+        let negative = text.replacen("\"int_lim\": 0.3", "\"int_lim\": -0.3", 1);
+        assert_eq!(
+            err(&negative),
+            "c.json: axes.roll.int_lim: must be >= 0, got -0.3"
         );
     }
 }

@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use quadtune_sim::{Axis, Draw, Gains, Scenario, Trajectory, Vehicle};
+use quadtune_sim::{Axis, ControlGains, Draw, LoopGains, Scenario, Trajectory, Vehicle};
 
 use crate::error::Result;
 use crate::evaluate::{
@@ -66,8 +66,8 @@ pub struct Comparison {
 pub fn compare(
     scenario: &Arc<Scenario>,
     settings: TuningSettings,
-    reference: &Gains,
-    candidate: &Gains,
+    reference: &ControlGains,
+    candidate: &ControlGains,
     tuned: &[Axis],
 ) -> Comparison {
     let suite = Suite::for_tuning(scenario.clone(), settings);
@@ -338,13 +338,13 @@ pub fn pictures(
     stem: &str,
     scenario: &Scenario,
     settings: &TuningSettings,
-    reference: &Gains,
-    candidate: &Gains,
+    reference: &ControlGains,
+    candidate: &ControlGains,
     axis: Axis,
     convergence: Option<&[Phase]>,
 ) -> Result<Vec<(PathBuf, String)>> {
     let seed = scenario.monte_carlo.seed;
-    let fly = |case: usize, g: &Gains, draw: Draw| {
+    let fly = |case: usize, g: &ControlGains, draw: Draw| {
         let mut t = Trajectory::default();
         evaluate_case(
             scenario,
@@ -471,15 +471,10 @@ pub fn front_pictures(front: &Front) -> Result<Vec<(PathBuf, String)>> {
 /// against the loosest.
 pub fn front_table(front: &Front) -> String {
     let mut s = String::from(
-        "| axis | Ms limit | Ms | J_step | J_reg | J_step + J_reg | penalty | kp / ki / kd, b, c |\n\
+        "| axis | Ms limit | Ms | J_step | J_reg | J_step + J_reg | penalty | gains |\n\
          |---|---|---|---|---|---|---|---|\n",
     );
-    let gains = |g: &quadtune_sim::PidGains| {
-        format!(
-            "{:.4} / {:.4} / {:.4}, {:.3}, {:.3}",
-            g.kp, g.ki, g.kd, g.b, g.c
-        )
-    };
+    let gains = loop_gains_text;
     let mut costs = String::new();
     for axis in front.axes() {
         if let Some(p) = front.paper(axis) {
@@ -602,7 +597,7 @@ impl PerturbationRow {
 pub fn perturbation_check(
     scenario: &Scenario,
     settings: &TuningSettings,
-    gains: &Gains,
+    gains: &ControlGains,
     c: &Comparison,
 ) -> Vec<PerturbationRow> {
     use rayon::prelude::*;
@@ -693,10 +688,25 @@ pub fn perturbation_table(rows: &[PerturbationRow]) -> String {
     s
 }
 
+/// One loop's gains in a table cell: `kp / ki / kd, b, c` for a PID,
+/// `P_att; P / I / D, FF` for a cascaded loop.
+pub fn loop_gains_text(g: &LoopGains) -> String {
+    match g {
+        LoopGains::Pid(g) => format!(
+            "{:.4} / {:.4} / {:.4}, {:.3}, {:.3}",
+            g.kp, g.ki, g.kd, g.b, g.c
+        ),
+        LoopGains::Cascade(g) => format!(
+            "{:.4}; {:.4} / {:.4} / {:.5}, {:.4}",
+            g.outer_p, g.p, g.i, g.d, g.ff
+        ),
+    }
+}
+
 /// The nominal J_step of `gains` on the paper suite's steps and J_reg on the
 /// flight suite's gust cases, per axis: how each file flies the paper's
 /// experiment and the gusts, whatever it was tuned on.
-pub fn steps_and_gusts(gains: &Gains) -> Vec<(Axis, Option<f64>, Option<f64>)> {
+pub fn steps_and_gusts(gains: &ControlGains) -> Vec<(Axis, Option<f64>, Option<f64>)> {
     let (paper, flight) = (
         quadtune_sim::paper_scenario(),
         quadtune_sim::flight_scenario(),

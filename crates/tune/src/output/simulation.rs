@@ -3,7 +3,7 @@
 //! suite's per-axis costs beside the nominal loops' margins, as a table or
 //! as the JSON document of spec section 6. [`fly`] flies the cases.
 
-use quadtune_sim::{Axis, Draw, Gains, RolloutStatus, Scenario, Trajectory};
+use quadtune_sim::{Axis, ControlGains, Draw, RolloutStatus, Scenario, Trajectory};
 use serde_json::{Map, Value, json};
 
 use crate::analysis::assess::LoopModel;
@@ -22,7 +22,7 @@ pub type Recorder<'a, E> = &'a mut dyn FnMut(usize, &Trajectory) -> Result<(), E
 /// each; returns the outcomes case-major, and the nominal loops' margins.
 pub fn fly<E>(
     scenario: &Scenario,
-    gains: &Gains,
+    gains: &ControlGains,
     cases: &[usize],
     samples: Option<usize>,
     seed: u64,

@@ -11,7 +11,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use quadtune_sim::{Axis, PidGains};
+use quadtune_sim::{Axis, LoopGains};
 
 use super::{
     AxisTuning, Method, Progress, SearchSettings, StageEnd, TuningStatus, append, combined, draws,
@@ -63,8 +63,8 @@ impl BlockCoordinate {
             if widened.draws.len() > suite.draws.len() {
                 o.settings.aggregate = Aggregate::MeanPlusWorst;
             }
-            if self.hold_loops {
-                o.space = super::convex_tuning::setpoint_space(request, &t.gains);
+            if let (true, LoopGains::Pid(g)) = (self.hold_loops, &t.gains) {
+                o.space = super::convex_tuning::setpoint_space(request, g);
             }
             o.space.start = t.gains;
             let search = SearchSettings::new(Method::NelderMead, self.seed, self.budget);
@@ -75,7 +75,8 @@ impl BlockCoordinate {
                 p.seed_objective
             );
             let on_suite = request.objective(t.axis, &current, suite);
-            let penalty = |g: &PidGains| on_suite.breakdown_of(&on_suite.with_loop(g), 0.0).penalty;
+            let penalty =
+                |g: &LoopGains| on_suite.breakdown_of(&on_suite.with_loop(g), 0.0).penalty;
             if penalty(&p.gains) > penalty(&t.gains) {
                 let kept = t.gains;
                 let objective = t.objective;

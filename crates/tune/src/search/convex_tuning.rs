@@ -8,7 +8,7 @@
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use quadtune_sim::{Axis, PidGains};
+use quadtune_sim::{Axis, LoopGains, PidGains};
 
 use super::convex::{ConvexError, ConvexLimits, ConvexProblem, default_mks};
 use super::{
@@ -45,7 +45,12 @@ pub fn tune_convex(
     progress: Arc<dyn Progress>,
     stop: Arc<AtomicBool>,
 ) -> Result<AxisTuning> {
-    let seed = *request.seed_gains.axis(axis);
+    // `TuningRequest::problems` refuses a convex search of the cascade.
+    let pid_seed = *request
+        .seed_gains
+        .pid()
+        .expect("convex searches tune one-loop PIDs");
+    let seed = *pid_seed.axis(axis);
     let asked = request.plan.search.convex().copied().unwrap_or_default();
     let then_nm = matches!(request.plan.search, Search::ConvexThenNelderMead(_));
     let limits = ConvexLimits {
@@ -56,9 +61,9 @@ pub fn tune_convex(
             .unwrap_or_else(|| default_mks(&request.scenario.vehicle, axis)),
     };
     let stable = |g: &PidGains| {
-        let mut gains = request.seed_gains;
+        let mut gains = pid_seed;
         *gains.axis_mut(axis) = *g;
-        suite.nominal.axis_stable(&gains, axis)
+        suite.nominal.axis_stable(gains, axis)
     };
     let plant = |w: f64| suite.nominal.plant_response(axis, w);
     let tightened = ConvexLimits {
@@ -135,7 +140,12 @@ fn no_feasible_start(
     limits: ConvexLimits,
 ) -> AxisTuning {
     let o = request.objective(axis, &request.seed_gains, suite);
-    let seed = *request.seed_gains.axis(axis);
+    // `TuningRequest::problems` refuses a convex search of the cascade.
+    let pid_seed = *request
+        .seed_gains
+        .pid()
+        .expect("convex searches tune one-loop PIDs");
+    let seed = LoopGains::Pid(*pid_seed.axis(axis));
     let objective = o.breakdown_of(&o.with_loop(&seed), 0.0).total();
     AxisTuning {
         axis,

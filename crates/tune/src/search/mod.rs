@@ -24,7 +24,7 @@ use argmin::core::{
 use argmin::solver::neldermead::NelderMead;
 use argmin::solver::particleswarm::{Particle, ParticleSwarm};
 use quadtune_sim::mix_seed;
-use quadtune_sim::{Axis, Gains, PidGains};
+use quadtune_sim::{Axis, ControlGains, LoopGains};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
@@ -208,7 +208,7 @@ pub struct AxisTuning {
     pub axis: Axis,
     /// The best gains found (the seed's if nothing beat them).
     #[serde(skip)]
-    pub gains: PidGains,
+    pub gains: LoopGains,
     /// Their objective value (step cost + penalties).
     pub objective: f64,
     /// The seed gains' objective value.
@@ -785,10 +785,12 @@ pub fn tune_axes(
 }
 
 /// `base` with each tuned axis's gains put in.
-pub fn combined(base: &Gains, tuned: &[AxisTuning]) -> Gains {
+pub fn combined(base: &ControlGains, tuned: &[AxisTuning]) -> ControlGains {
     let mut g = *base;
     for t in tuned {
-        *g.axis_mut(t.axis) = t.gains;
+        g = g
+            .with_axis(t.axis, t.gains)
+            .expect("an axis is tuned in its base's structure");
     }
     g
 }

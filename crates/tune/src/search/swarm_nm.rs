@@ -6,7 +6,7 @@
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use quadtune_sim::{Draw, PidGains};
+use quadtune_sim::{Draw, LoopGains};
 
 use super::{
     AxisTuning, Method, Progress, SearchSettings, append, draws, name_first_stage, tune_axes,
@@ -129,8 +129,8 @@ impl SwarmThenNelderMead {
             .iter()
             .map(|t| {
                 let mut o = request.objective(t.axis, &request.seed_gains, suite);
-                let total = |g: &PidGains| o.breakdown_of(&o.with_loop(g), 0.0).total();
-                let seed = *request.seed_gains.axis(t.axis);
+                let total = |g: &LoopGains| o.breakdown_of(&o.with_loop(g), 0.0).total();
+                let seed = request.seed_gains.axis(t.axis);
                 o.space.start = if total(&seed) < total(&t.gains) {
                     seed
                 } else {
