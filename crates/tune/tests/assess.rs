@@ -389,3 +389,65 @@ fn the_cascade_closed_loop_has_the_mapped_pds_modes() {
         );
     }
 }
+
+/// The slowest and least damped modes the new limits read are those of the
+/// roots of each axis's characteristic polynomial (the paper's gains: a
+/// 100-s-scale integral on roll, pitch and yaw), and each limit costs a
+/// penalty exactly when it is broken.
+#[test]
+fn the_mode_limits_read_the_characteristic_roots_and_penalise_when_broken() {
+    use quadtune_tune::objective::{SearchSpace, TuningSettings};
+    let s = paper_scenario();
+    let model = LoopModel::new(&s);
+    for axis in Axis::ALL {
+        let g = s.gains.axis(axis);
+        let r = roots(&characteristic(
+            s.vehicle.axis_inertia(axis),
+            s.vehicle.tau_m_s,
+            g,
+        ));
+        // The filter's -N and the motors' -1/tau_m are roots of the
+        // polynomial and modes of the loop alike.
+        let slowest = r.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
+        let damping = r
+            .iter()
+            .map(|z| -z.re / z.norm())
+            .fold(f64::INFINITY, f64::min);
+        let m = model.axis_modes(s.gains, axis);
+        assert!(
+            (m.slowest_time_constant_s * -slowest - 1.0).abs() < 1e-6,
+            "{axis}: {} vs {}",
+            m.slowest_time_constant_s,
+            -1.0 / slowest
+        );
+        assert!((m.least_damping_ratio - damping).abs() < 1e-6, "{axis}");
+    }
+    let roll = model.axis_modes(s.gains, Axis::Roll);
+    assert!(roll.slowest_time_constant_s > 50.0, "{roll:?}");
+    let suite = |settings: TuningSettings| {
+        let suite =
+            quadtune_tune::suite::Suite::for_tuning(std::sync::Arc::new(s.clone()), settings);
+        let space = SearchSpace::new(*s.gains.axis(Axis::Roll), &[], 2.0);
+        let o = suite.objective(Axis::Roll, &s.gains.into(), space);
+        o.breakdown_of(&s.gains.into(), 0.0).penalty
+    };
+    let free = TuningSettings {
+        max_ms: None,
+        neighbourhood: None,
+        ..TuningSettings::default()
+    };
+    assert_eq!(suite(free), 0.0);
+    let held = |t: Option<f64>, z: Option<f64>| TuningSettings {
+        max_time_constant_s: t,
+        min_damping_ratio: z,
+        ..free
+    };
+    let (tau, zeta) = (roll.slowest_time_constant_s, roll.least_damping_ratio);
+    assert_eq!(suite(held(Some(1.01 * tau), Some(0.99 * zeta))), 0.0);
+    // Broken by half: 100 x 1 + 100 for the time constant, 100 x 0.5 + 100
+    // for the damping.
+    let p = suite(held(Some(0.5 * tau), None));
+    assert!((p - 200.0).abs() < 1e-6, "{p}");
+    let p = suite(held(None, Some(2.0 * zeta)));
+    assert!((p - 150.0).abs() < 1e-6, "{p}");
+}
