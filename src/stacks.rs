@@ -93,8 +93,7 @@ pub fn export_text(
         }
         _ => {
             let e = quadtune_ardupilot::export(&gains, vehicle).map_err(refused)?;
-            let named: Vec<(&str, f64)> = e.params.iter().map(|(n, v)| (n.as_str(), *v)).collect();
-            let text = quadtune_ardupilot::ParmFile::of(&named).to_text(&comment);
+            let text = quadtune_ardupilot::ParmFile::of(&e.params).to_text(&comment);
             (text, e.warnings)
         }
     })

@@ -216,6 +216,68 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
     quadtune_params::range_warnings(&PARAMS, "ArduPilot", params)
 }
 
+/// The ArduPilot parameters of one attitude axis: its angle P, acceleration
+/// and rate limits, and its rate PID's terms and filters.
+struct AxisNames {
+    angle_p: &'static str,
+    accel_max: &'static str,
+    rate_max: &'static str,
+    p: &'static str,
+    i: &'static str,
+    d: &'static str,
+    ff: &'static str,
+    imax: &'static str,
+    fltt: &'static str,
+    flte: &'static str,
+    fltd: &'static str,
+}
+
+/// Roll, pitch and yaw: the one table [`export`] and [`import`] read.
+const ATTITUDE: [AxisNames; 3] = [
+    AxisNames {
+        angle_p: "ATC_ANG_RLL_P",
+        accel_max: "ATC_ACCEL_R_MAX",
+        rate_max: "ATC_RATE_R_MAX",
+        p: "ATC_RAT_RLL_P",
+        i: "ATC_RAT_RLL_I",
+        d: "ATC_RAT_RLL_D",
+        ff: "ATC_RAT_RLL_FF",
+        imax: "ATC_RAT_RLL_IMAX",
+        fltt: "ATC_RAT_RLL_FLTT",
+        flte: "ATC_RAT_RLL_FLTE",
+        fltd: "ATC_RAT_RLL_FLTD",
+    },
+    AxisNames {
+        angle_p: "ATC_ANG_PIT_P",
+        accel_max: "ATC_ACCEL_P_MAX",
+        rate_max: "ATC_RATE_P_MAX",
+        p: "ATC_RAT_PIT_P",
+        i: "ATC_RAT_PIT_I",
+        d: "ATC_RAT_PIT_D",
+        ff: "ATC_RAT_PIT_FF",
+        imax: "ATC_RAT_PIT_IMAX",
+        fltt: "ATC_RAT_PIT_FLTT",
+        flte: "ATC_RAT_PIT_FLTE",
+        fltd: "ATC_RAT_PIT_FLTD",
+    },
+    AxisNames {
+        angle_p: "ATC_ANG_YAW_P",
+        accel_max: "ATC_ACCEL_Y_MAX",
+        rate_max: "ATC_RATE_Y_MAX",
+        p: "ATC_RAT_YAW_P",
+        i: "ATC_RAT_YAW_I",
+        d: "ATC_RAT_YAW_D",
+        ff: "ATC_RAT_YAW_FF",
+        imax: "ATC_RAT_YAW_IMAX",
+        fltt: "ATC_RAT_YAW_FLTT",
+        flte: "ATC_RAT_YAW_FLTE",
+        fltd: "ATC_RAT_YAW_FLTD",
+    },
+];
+
+/// Centimetres per metre: ArduPilot's altitude loop works in cm.
+const CM: f64 = 100.0;
+
 /// The ArduPilot parameters of cascade gains flown by `vehicle`, with a
 /// warning for each value outside ArduPilot's documented range. The map
 /// (`docs/cascade.md`):
@@ -236,7 +298,7 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
 pub fn export(
     gains: &quadtune_sim::CascadeGains,
     vehicle: &quadtune_sim::Vehicle,
-) -> Result<Export<String>, String> {
+) -> Result<Export<&'static str>, String> {
     let z = &gains.altitude;
     if z.k != 1.0 || z.ff != 0.0 {
         return Err(format!(
@@ -247,52 +309,36 @@ pub fn export(
     let hover = quadtune_sim::hover_thrust(vehicle);
     let deg = f64::to_degrees;
     let mut params = Vec::new();
-    for (axis, angle, accel, rate_max) in [
-        ("RLL", "ATC_ANG_RLL_P", "ATC_ACCEL_R_MAX", "ATC_RATE_R_MAX"),
-        ("PIT", "ATC_ANG_PIT_P", "ATC_ACCEL_P_MAX", "ATC_RATE_P_MAX"),
-        ("YAW", "ATC_ANG_YAW_P", "ATC_ACCEL_Y_MAX", "ATC_RATE_Y_MAX"),
-    ] {
-        let g = match axis {
-            "RLL" => &gains.roll,
-            "PIT" => &gains.pitch,
-            _ => &gains.yaw,
-        };
-        params.push((angle.to_string(), g.outer_p));
-        params.push((accel.to_string(), 0.0));
-        params.push((rate_max.to_string(), deg(g.rate_max)));
-        for (term, v) in [
-            ("P", g.k * g.p),
-            ("I", g.k * g.i),
-            ("D", g.k * g.d),
-            ("FF", g.ff),
-            ("IMAX", g.int_lim),
-            ("FLTT", 0.0),
-            ("FLTE", 0.0),
-            ("FLTD", g.d_cutoff_hz),
-        ] {
-            params.push((format!("ATC_RAT_{axis}_{term}"), v));
-        }
+    for (n, g) in ATTITUDE.iter().zip([&gains.roll, &gains.pitch, &gains.yaw]) {
+        params.extend([
+            (n.angle_p, g.outer_p),
+            (n.accel_max, 0.0),
+            (n.rate_max, deg(g.rate_max)),
+            (n.p, g.k * g.p),
+            (n.i, g.k * g.i),
+            (n.d, g.k * g.d),
+            (n.ff, g.ff),
+            (n.imax, g.int_lim),
+            (n.fltt, 0.0),
+            (n.flte, 0.0),
+            (n.fltd, g.d_cutoff_hz),
+        ]);
     }
-    let cm = 100.0;
-    params.extend(
-        [
-            ("PSC_POSZ_P", z.outer_p),
-            ("PSC_VELZ_P", z.p),
-            ("PSC_VELZ_I", z.i),
-            ("PSC_VELZ_D", z.d),
-            ("PSC_VELZ_IMAX", z.int_lim * cm),
-            ("PSC_VELZ_FLTD", z.d_cutoff_hz),
-            ("PSC_ACCZ_P", 0.0),
-            ("PSC_ACCZ_I", 0.0),
-            ("PSC_ACCZ_D", 0.0),
-            ("PSC_ACCZ_FF", 1000.0 * hover / (cm * vehicle.gravity_m_s2)),
-            ("MOT_THST_HOVER", hover),
-            ("PILOT_SPEED_UP", z.rate_max * cm),
-        ]
-        .map(|(n, v)| (n.to_string(), v)),
-    );
-    let named: Vec<(&str, f64)> = params.iter().map(|(n, v)| (n.as_str(), *v)).collect();
-    let warnings = range_warnings(&named);
+    params.extend([
+        ("PSC_POSZ_P", z.outer_p),
+        ("PSC_VELZ_P", z.p),
+        ("PSC_VELZ_I", z.i),
+        ("PSC_VELZ_D", z.d),
+        ("PSC_VELZ_IMAX", z.int_lim * CM),
+        ("PSC_VELZ_FLTD", z.d_cutoff_hz),
+        ("PSC_ACCZ_P", 0.0),
+        ("PSC_ACCZ_I", 0.0),
+        ("PSC_ACCZ_D", 0.0),
+        ("PSC_ACCZ_FF", 1000.0 * hover / (CM * vehicle.gravity_m_s2)),
+        ("MOT_THST_HOVER", hover),
+        ("PILOT_SPEED_UP", z.rate_max * CM),
+    ]);
+    let warnings = range_warnings(&params);
     Ok(Export { params, warnings })
 }
 
@@ -303,60 +349,33 @@ pub fn export(
 /// PILOT_SPEED_UP, the one AltHold flies.
 pub fn import(file: &ParmFile, origin: &Path) -> Result<quadtune_sim::CascadeGains, Error> {
     let v = |name: &'static str| file.require(name, origin);
-    let rad = f64::to_radians;
-    let attitude = |names: [&'static str; 8]| -> Result<quadtune_sim::CascadeLoopGains, Error> {
+    let attitude = |n: &AxisNames| -> Result<quadtune_sim::CascadeLoopGains, Error> {
         Ok(quadtune_sim::CascadeLoopGains {
-            outer_p: v(names[0])?,
-            rate_max: rad(v(names[1])?),
-            p: v(names[2])?,
-            i: v(names[3])?,
-            d: v(names[4])?,
+            outer_p: v(n.angle_p)?,
+            rate_max: v(n.rate_max)?.to_radians(),
+            p: v(n.p)?,
+            i: v(n.i)?,
+            d: v(n.d)?,
             k: 1.0,
-            ff: v(names[5])?,
-            int_lim: v(names[6])?,
-            d_cutoff_hz: v(names[7])?,
+            ff: v(n.ff)?,
+            int_lim: v(n.imax)?,
+            d_cutoff_hz: v(n.fltd)?,
         })
     };
+    let [roll, pitch, yaw] = &ATTITUDE;
     Ok(quadtune_sim::CascadeGains {
-        roll: attitude([
-            "ATC_ANG_RLL_P",
-            "ATC_RATE_R_MAX",
-            "ATC_RAT_RLL_P",
-            "ATC_RAT_RLL_I",
-            "ATC_RAT_RLL_D",
-            "ATC_RAT_RLL_FF",
-            "ATC_RAT_RLL_IMAX",
-            "ATC_RAT_RLL_FLTD",
-        ])?,
-        pitch: attitude([
-            "ATC_ANG_PIT_P",
-            "ATC_RATE_P_MAX",
-            "ATC_RAT_PIT_P",
-            "ATC_RAT_PIT_I",
-            "ATC_RAT_PIT_D",
-            "ATC_RAT_PIT_FF",
-            "ATC_RAT_PIT_IMAX",
-            "ATC_RAT_PIT_FLTD",
-        ])?,
-        yaw: attitude([
-            "ATC_ANG_YAW_P",
-            "ATC_RATE_Y_MAX",
-            "ATC_RAT_YAW_P",
-            "ATC_RAT_YAW_I",
-            "ATC_RAT_YAW_D",
-            "ATC_RAT_YAW_FF",
-            "ATC_RAT_YAW_IMAX",
-            "ATC_RAT_YAW_FLTD",
-        ])?,
+        roll: attitude(roll)?,
+        pitch: attitude(pitch)?,
+        yaw: attitude(yaw)?,
         altitude: quadtune_sim::CascadeLoopGains {
             outer_p: v("PSC_POSZ_P")?,
-            rate_max: v("PILOT_SPEED_UP")? / 100.0,
+            rate_max: v("PILOT_SPEED_UP")? / CM,
             p: v("PSC_VELZ_P")?,
             i: v("PSC_VELZ_I")?,
             d: v("PSC_VELZ_D")?,
             k: 1.0,
             ff: 0.0,
-            int_lim: v("PSC_VELZ_IMAX")? / 100.0,
+            int_lim: v("PSC_VELZ_IMAX")? / CM,
             d_cutoff_hz: v("PSC_VELZ_FLTD")?,
         },
     })
@@ -455,9 +474,7 @@ mod tests {
         for k in [1.0, 1.25] {
             let gains = a_cascade(k);
             let out = export(&gains, &v).unwrap();
-            let named: Vec<(&str, f64)> =
-                out.params.iter().map(|(n, x)| (n.as_str(), *x)).collect();
-            let text = ParmFile::of(&named).to_text("quadtune export");
+            let text = ParmFile::of(&out.params).to_text("quadtune export");
             let back = import(
                 &ParmFile::parse(&text, Path::new("v.parm")).unwrap(),
                 Path::new("v.parm"),
@@ -494,7 +511,7 @@ mod tests {
     fn the_hover_throttle_and_the_acceleration_stage_are_named_when_out_of_range() {
         let v = quadtune_sim::Vehicle::PAPER;
         let out = export(&a_cascade(1.0), &v).unwrap();
-        let get = |n: &str| out.params.iter().find(|(m, _)| m == n).unwrap().1;
+        let get = |n: &str| out.params.iter().find(|(m, _)| *m == n).unwrap().1;
         let hover = get("MOT_THST_HOVER");
         assert!((hover - 0.16214).abs() < 1e-5);
         assert!((0.001 * get("PSC_ACCZ_FF") * 100.0 - hover / v.gravity_m_s2).abs() < 1e-15);

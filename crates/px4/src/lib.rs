@@ -94,45 +94,79 @@ pub fn param(name: &str) -> Option<&'static ParamDef> {
     quadtune_params::find(&PARAMS, name)
 }
 
+/// The PX4 parameters of one cascaded loop's gains, by
+/// [`quadtune_sim::CascadeLoopGains`] field; `None` where PX4 has none
+/// (altitude's K, FF and integrator limit, fixed by PX4's velocity loop).
+struct LoopNames {
+    outer_p: &'static str,
+    p: &'static str,
+    i: &'static str,
+    d: &'static str,
+    k: Option<&'static str>,
+    ff: Option<&'static str>,
+    int_lim: Option<&'static str>,
+    rate_max: &'static str,
+}
+
+/// Roll, pitch, yaw and altitude, by [`quadtune_sim::Axis::index`]: the
+/// one table [`export`], [`import`] and [`gain_param`] read.
+const LOOPS: [LoopNames; 4] = [
+    LoopNames {
+        outer_p: "MC_ROLL_P",
+        p: "MC_ROLLRATE_P",
+        i: "MC_ROLLRATE_I",
+        d: "MC_ROLLRATE_D",
+        k: Some("MC_ROLLRATE_K"),
+        ff: Some("MC_ROLLRATE_FF"),
+        int_lim: Some("MC_RR_INT_LIM"),
+        rate_max: "MC_ROLLRATE_MAX",
+    },
+    LoopNames {
+        outer_p: "MC_PITCH_P",
+        p: "MC_PITCHRATE_P",
+        i: "MC_PITCHRATE_I",
+        d: "MC_PITCHRATE_D",
+        k: Some("MC_PITCHRATE_K"),
+        ff: Some("MC_PITCHRATE_FF"),
+        int_lim: Some("MC_PR_INT_LIM"),
+        rate_max: "MC_PITCHRATE_MAX",
+    },
+    LoopNames {
+        outer_p: "MC_YAW_P",
+        p: "MC_YAWRATE_P",
+        i: "MC_YAWRATE_I",
+        d: "MC_YAWRATE_D",
+        k: Some("MC_YAWRATE_K"),
+        ff: Some("MC_YAWRATE_FF"),
+        int_lim: Some("MC_YR_INT_LIM"),
+        rate_max: "MC_YAWRATE_MAX",
+    },
+    LoopNames {
+        outer_p: "MPC_Z_P",
+        p: "MPC_Z_VEL_P_ACC",
+        i: "MPC_Z_VEL_I_ACC",
+        d: "MPC_Z_VEL_D_ACC",
+        k: None,
+        ff: None,
+        int_lim: None,
+        rate_max: "MPC_Z_VEL_MAX_UP",
+    },
+];
+
 /// The PX4 parameter that carries one searched gain of a cascaded loop:
 /// `field` is a [`quadtune_sim::CascadeLoopGains`] field (`outer_p`, `p`,
 /// `i`, `d`, `ff`); `None` where PX4 has none (the altitude feed-forward).
 pub fn gain_param(axis: quadtune_sim::Axis, field: &str) -> Option<&'static ParamDef> {
-    use quadtune_sim::Axis;
-    let names: [&str; 5] = match axis {
-        Axis::Roll => [
-            "MC_ROLL_P",
-            "MC_ROLLRATE_P",
-            "MC_ROLLRATE_I",
-            "MC_ROLLRATE_D",
-            "MC_ROLLRATE_FF",
-        ],
-        Axis::Pitch => [
-            "MC_PITCH_P",
-            "MC_PITCHRATE_P",
-            "MC_PITCHRATE_I",
-            "MC_PITCHRATE_D",
-            "MC_PITCHRATE_FF",
-        ],
-        Axis::Yaw => [
-            "MC_YAW_P",
-            "MC_YAWRATE_P",
-            "MC_YAWRATE_I",
-            "MC_YAWRATE_D",
-            "MC_YAWRATE_FF",
-        ],
-        Axis::Altitude => [
-            "MPC_Z_P",
-            "MPC_Z_VEL_P_ACC",
-            "MPC_Z_VEL_I_ACC",
-            "MPC_Z_VEL_D_ACC",
-            "",
-        ],
+    let names = &LOOPS[axis.index()];
+    let name = match field {
+        "outer_p" => names.outer_p,
+        "p" => names.p,
+        "i" => names.i,
+        "d" => names.d,
+        "ff" => names.ff?,
+        _ => return None,
     };
-    let at = ["outer_p", "p", "i", "d", "ff"]
-        .iter()
-        .position(|f| *f == field)?;
-    param(names[at])
+    param(name)
 }
 
 /// MAVLink's `MAV_PARAM_TYPE` of a value: PX4's gains are REAL32 (9),
@@ -368,41 +402,41 @@ pub fn export(
         ));
     }
     let deg = f64::to_degrees;
-    let params = vec![
-        ("MC_ROLL_P", r.outer_p),
-        ("MC_PITCH_P", p.outer_p),
-        ("MC_YAW_P", y.outer_p),
-        ("MC_ROLLRATE_P", r.p),
-        ("MC_ROLLRATE_I", r.i),
-        ("MC_ROLLRATE_D", r.d),
-        ("MC_ROLLRATE_K", r.k),
-        ("MC_ROLLRATE_FF", r.ff),
-        ("MC_RR_INT_LIM", r.int_lim),
-        ("MC_PITCHRATE_P", p.p),
-        ("MC_PITCHRATE_I", p.i),
-        ("MC_PITCHRATE_D", p.d),
-        ("MC_PITCHRATE_K", p.k),
-        ("MC_PITCHRATE_FF", p.ff),
-        ("MC_PR_INT_LIM", p.int_lim),
-        ("MC_YAWRATE_P", y.p),
-        ("MC_YAWRATE_I", y.i),
-        ("MC_YAWRATE_D", y.d),
-        ("MC_YAWRATE_K", y.k),
-        ("MC_YAWRATE_FF", y.ff),
-        ("MC_YR_INT_LIM", y.int_lim),
-        ("MC_YAW_TQ_CUTOFF", 0.0),
-        ("MC_ROLLRATE_MAX", deg(r.rate_max)),
-        ("MC_PITCHRATE_MAX", deg(p.rate_max)),
-        ("MC_YAWRATE_MAX", deg(y.rate_max)),
+    let attitude = [r, p, y];
+    let (names, z_names) = (&LOOPS[..3], &LOOPS[3]);
+    let mut params: Vec<(&'static str, f64)> = names
+        .iter()
+        .zip(attitude)
+        .map(|(n, g)| (n.outer_p, g.outer_p))
+        .collect();
+    for (n, g) in names.iter().zip(attitude) {
+        let fixed = |name: Option<&'static str>| name.expect("an attitude loop has it");
+        params.extend([
+            (n.p, g.p),
+            (n.i, g.i),
+            (n.d, g.d),
+            (fixed(n.k), g.k),
+            (fixed(n.ff), g.ff),
+            (fixed(n.int_lim), g.int_lim),
+        ]);
+    }
+    params.push(("MC_YAW_TQ_CUTOFF", 0.0));
+    params.extend(
+        names
+            .iter()
+            .zip(attitude)
+            .map(|(n, g)| (n.rate_max, deg(g.rate_max))),
+    );
+    params.extend([
         ("IMU_DGYRO_CUTOFF", r.d_cutoff_hz),
-        ("MPC_Z_P", z.outer_p),
-        ("MPC_Z_VEL_P_ACC", z.p),
-        ("MPC_Z_VEL_I_ACC", z.i),
-        ("MPC_Z_VEL_D_ACC", z.d),
-        ("MPC_Z_VEL_MAX_UP", z.rate_max),
+        (z_names.outer_p, z.outer_p),
+        (z_names.p, z.p),
+        (z_names.i, z.i),
+        (z_names.d, z.d),
+        (z_names.rate_max, z.rate_max),
         ("MPC_Z_VEL_MAX_DN", z.rate_max),
         ("MPC_THR_HOVER", quadtune_sim::hover_thrust(vehicle)),
-    ];
+    ]);
     let warnings = range_warnings(&params);
     Ok(Export { params, warnings })
 }
@@ -431,73 +465,32 @@ pub fn import(
     g: f64,
 ) -> Result<quadtune_sim::CascadeGains, Error> {
     let v = |name: &'static str| file.require(name, origin);
-    let rad = f64::to_radians;
     let cutoff = v("IMU_DGYRO_CUTOFF")?;
-    let attitude = |outer: &'static str,
-                    rate: [&'static str; 5],
-                    int_lim: &'static str,
-                    max: &'static str|
-     -> Result<quadtune_sim::CascadeLoopGains, Error> {
+    let read = |axis: quadtune_sim::Axis| -> Result<quadtune_sim::CascadeLoopGains, Error> {
+        let n = &LOOPS[axis.index()];
+        let or = |name: Option<&'static str>, fixed: f64| name.map_or(Ok(fixed), v);
         Ok(quadtune_sim::CascadeLoopGains {
-            outer_p: v(outer)?,
-            rate_max: rad(v(max)?),
-            p: v(rate[0])?,
-            i: v(rate[1])?,
-            d: v(rate[2])?,
-            k: v(rate[3])?,
-            ff: v(rate[4])?,
-            int_lim: v(int_lim)?,
+            outer_p: v(n.outer_p)?,
+            // Attitude limits are in deg/s, the climb rate in m/s.
+            rate_max: match axis {
+                quadtune_sim::Axis::Altitude => v(n.rate_max)?,
+                _ => v(n.rate_max)?.to_radians(),
+            },
+            p: v(n.p)?,
+            i: v(n.i)?,
+            d: v(n.d)?,
+            k: or(n.k, 1.0)?,
+            ff: or(n.ff, 0.0)?,
+            int_lim: or(n.int_lim, g)?,
             d_cutoff_hz: cutoff,
         })
     };
+    use quadtune_sim::Axis;
     Ok(quadtune_sim::CascadeGains {
-        roll: attitude(
-            "MC_ROLL_P",
-            [
-                "MC_ROLLRATE_P",
-                "MC_ROLLRATE_I",
-                "MC_ROLLRATE_D",
-                "MC_ROLLRATE_K",
-                "MC_ROLLRATE_FF",
-            ],
-            "MC_RR_INT_LIM",
-            "MC_ROLLRATE_MAX",
-        )?,
-        pitch: attitude(
-            "MC_PITCH_P",
-            [
-                "MC_PITCHRATE_P",
-                "MC_PITCHRATE_I",
-                "MC_PITCHRATE_D",
-                "MC_PITCHRATE_K",
-                "MC_PITCHRATE_FF",
-            ],
-            "MC_PR_INT_LIM",
-            "MC_PITCHRATE_MAX",
-        )?,
-        yaw: attitude(
-            "MC_YAW_P",
-            [
-                "MC_YAWRATE_P",
-                "MC_YAWRATE_I",
-                "MC_YAWRATE_D",
-                "MC_YAWRATE_K",
-                "MC_YAWRATE_FF",
-            ],
-            "MC_YR_INT_LIM",
-            "MC_YAWRATE_MAX",
-        )?,
-        altitude: quadtune_sim::CascadeLoopGains {
-            outer_p: v("MPC_Z_P")?,
-            rate_max: v("MPC_Z_VEL_MAX_UP")?,
-            p: v("MPC_Z_VEL_P_ACC")?,
-            i: v("MPC_Z_VEL_I_ACC")?,
-            d: v("MPC_Z_VEL_D_ACC")?,
-            k: 1.0,
-            ff: 0.0,
-            int_lim: g,
-            d_cutoff_hz: cutoff,
-        },
+        roll: read(Axis::Roll)?,
+        pitch: read(Axis::Pitch)?,
+        yaw: read(Axis::Yaw)?,
+        altitude: read(Axis::Altitude)?,
     })
 }
 
