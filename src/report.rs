@@ -64,7 +64,7 @@ fn load(path: &Path) -> Result<Loaded> {
 /// The suite a file names (`named`, the built-in paper suite where it names
 /// none): a built-in suite, or a scenario file found as written or relative
 /// to the parent of the file's directory.
-pub(crate) fn scenario_named(file: &Path, named: Option<&str>) -> Result<(Arc<Scenario>, PathBuf)> {
+fn scenario_named(file: &Path, named: Option<&str>) -> Result<(Arc<Scenario>, PathBuf)> {
     let named = named.unwrap_or("built-in paper suite");
     if let Some(built_in) = crate::inputs::BuiltIn::named(named) {
         return Ok((
@@ -89,8 +89,20 @@ pub(crate) fn scenario_named(file: &Path, named: Option<&str>) -> Result<(Arc<Sc
 }
 
 fn scenario_of(file: &Loaded) -> Result<(Arc<Scenario>, PathBuf)> {
-    let named = file.gains.provenance.as_ref().map(|p| p.scenario.as_str());
-    scenario_named(&file.path, named)
+    gain_file_scenario(&file.path, &file.gains, crate::inputs::BuiltIn::Paper)
+}
+
+/// The scenario the gain file `gains` (read from `path`) names in its
+/// provenance, else the built-in suite `default`: what `report` and
+/// `compare` score it on (the paper suite) and `export` converts it for
+/// (the flight suite).
+pub(crate) fn gain_file_scenario(
+    path: &Path,
+    gains: &GainFile,
+    default: crate::inputs::BuiltIn,
+) -> Result<(Arc<Scenario>, PathBuf)> {
+    let named = gains.provenance.as_ref().map(|p| p.scenario.as_str());
+    scenario_named(path, Some(named.unwrap_or(default.source())))
 }
 
 /// The pictures of `axes` into `dir`, written atomically; returns their names.
@@ -326,7 +338,7 @@ fn cascade_sections(
                 ));
             }
         }
-        let scenario = crate::stacks::scenario_of(&cascade.path, &cascade.gains)?;
+        let (scenario, _) = scenario_of(cascade)?;
         let stem = cascade
             .path
             .file_stem()

@@ -99,20 +99,16 @@ pub fn export_text(
     })
 }
 
-/// The scenario a gain file was tuned on (its provenance), else the
-/// built-in flight suite.
-pub fn scenario_of(path: &Path, file: &GainFile) -> Result<Scenario> {
-    let named = file.provenance.as_ref().map(|p| p.scenario.as_str());
-    let named = named.unwrap_or(inputs::BuiltIn::Flight.source());
-    Ok((*crate::report::scenario_named(path, Some(named))?.0).clone())
-}
-
 pub fn run_export(args: &ExportArgs) -> Result<ExitCode> {
     let file = GainFile::from_file(&args.gains)?;
     cascade_of(&args.gains, &file)?;
     let scenario = match &args.scenario {
         Some(p) => Scenario::from_file(p)?,
-        None => scenario_of(&args.gains, &file)?,
+        None => {
+            let named =
+                crate::report::gain_file_scenario(&args.gains, &file, inputs::BuiltIn::Flight);
+            (*named?.0).clone()
+        }
     };
     let (text, warnings) = export_text(&args.gains, &file, &scenario, &args.format)?;
     for w in &warnings {
