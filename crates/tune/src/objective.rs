@@ -727,14 +727,10 @@ impl AxisObjective {
             } else {
                 ms.max(this_ms)
             };
-            stable &= l.axis_stable(gains, self.axis);
-            if self.settings.max_time_constant_s.is_some()
-                || self.settings.min_damping_ratio.is_some()
-            {
-                let modes = l.axis_modes(gains, self.axis);
-                slowest = slowest.max(modes.slowest_time_constant_s);
-                damping = damping.min(modes.least_damping_ratio);
-            }
+            let modes = l.axis_modes(gains, self.axis);
+            stable &= modes.stable;
+            slowest = slowest.max(modes.slowest_time_constant_s);
+            damping = damping.min(modes.least_damping_ratio);
         }
         let phase_margin_deg = phase_margin.filter(|p| p.is_finite());
         let mut penalty = 0.0;

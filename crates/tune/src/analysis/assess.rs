@@ -38,9 +38,12 @@ pub struct LoopModel {
     authority: [f64; 4],
 }
 
-/// What [`LoopModel::axis_modes`] reads off an axis's controlled modes.
+/// What [`LoopModel::axis_modes`] reads off an axis's modes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisModes {
+    /// The closed loop is stable: every controlled eigenvalue in the open
+    /// left half-plane, none of the others in the right.
+    pub stable: bool,
     /// -1/Re of the slowest [s]; infinite if any is not stable (or the
     /// eigenvalues do not converge).
     pub slowest_time_constant_s: f64,
@@ -319,23 +322,27 @@ impl LoopModel {
     /// Whether `axis`'s continuous closed loop is stable (its own small
     /// realisation: the axes decouple at hover), for either structure.
     pub fn axis_stable(&self, gains: impl Into<ControlGains>, axis: Axis) -> bool {
-        let (controlled, uncontrolled) = self.axis_eigenvalues(&gains.into(), axis);
-        controlled.is_some_and(|ls| ls.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE))
-            && uncontrolled.iter().all(|&l| l <= CONTINUOUS_TOLERANCE)
+        self.axis_modes(gains, axis).stable
     }
 
-    /// The slowest and the least damped of `axis`'s controlled modes (its
-    /// own realisation, as [`LoopModel::axis_stable`]).
+    /// The verdict, the slowest and the least damped of `axis`'s controlled
+    /// modes, from one eigenvalue solve of its own realisation.
     pub fn axis_modes(&self, gains: impl Into<ControlGains>, axis: Axis) -> AxisModes {
-        let (controlled, _) = self.axis_eigenvalues(&gains.into(), axis);
+        let (controlled, uncontrolled) = self.axis_eigenvalues(&gains.into(), axis);
+        let stable = controlled
+            .as_ref()
+            .is_some_and(|ls| ls.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE))
+            && uncontrolled.iter().all(|&l| l <= CONTINUOUS_TOLERANCE);
         let Some(ls) = controlled.filter(|ls| !ls.is_empty()) else {
             return AxisModes {
+                stable,
                 slowest_time_constant_s: f64::INFINITY,
                 least_damping_ratio: f64::NEG_INFINITY,
             };
         };
         let largest = ls.iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max);
         AxisModes {
+            stable,
             slowest_time_constant_s: if largest < 0.0 {
                 -1.0 / largest
             } else {
