@@ -150,18 +150,21 @@ pub fn run_import(args: &ImportArgs) -> Result<ExitCode> {
             path.display()
         );
     }
+    // The checks a gain file's reader makes, naming the parameter file.
+    let axes = ControlGains::Cascade(gains);
+    let mut problems = quadtune_sim::Problems::default();
+    axes.validate("axes", &mut problems);
+    let axes = quadtune_sim::validated(axes, path, problems)?;
     let file = GainFile {
         schema: GAINS_SCHEMA.into(),
         structure: Structure::Cascade,
-        axes: ControlGains::Cascade(gains),
+        axes,
         tuned: Vec::new(),
         provenance: None,
         score: None,
         assessment: None,
         convergence: None,
     };
-    // What a gain file reader accepts: the imported values validated as one.
-    let file = GainFile::from_json(&file.to_text(), path)?;
     let text = file.to_text();
     output::write_atomically(&args.out, |w| w.write_all(text.as_bytes()))
         .with_context(|| "writing the gain file")?;

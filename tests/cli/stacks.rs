@@ -248,7 +248,7 @@ fn a_whole_dump_imports_and_bad_files_name_file_line_and_parameter() {
     };
     let roll_p = line_of(&px4, "MC_ROLLRATE_P");
     let ang_p = line_of(&parm, "ATC_ANG_RLL_P");
-    let bad: [(&str, &str, String, Vec<String>); 8] = [
+    let bad: [(&str, &str, String, Vec<String>); 9] = [
         (
             "px4",
             "missing.params",
@@ -300,6 +300,12 @@ fn a_whole_dump_imports_and_bad_files_name_file_line_and_parameter() {
             "three.parm",
             parm.replacen("ATC_ANG_RLL_P,", "ATC_ANG_RLL_P,1,", 1),
             vec![format!("three.parm:{ang_p}:")],
+        ),
+        (
+            "ardupilot",
+            "negative.parm",
+            parm.replacen("ATC_RAT_RLL_P,", "ATC_RAT_RLL_P,-", 1),
+            vec!["negative.parm: axes.roll.p: must be >= 0, got -0.".into()],
         ),
         (
             "ardupilot",
