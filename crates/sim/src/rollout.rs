@@ -75,6 +75,12 @@ pub enum RolloutStatus {
         /// What gave out.
         reason: Divergence,
     },
+    /// Stopped at sample time `t_s` by the batch's [`Cutoff`]: what it
+    /// measures was already known to be worse than its caller needs.
+    CutShort {
+        /// Simulation time of the last observed sample [s].
+        t_s: f64,
+    },
 }
 
 /// Why a rollout was declared diverged (spec section 3).
@@ -215,10 +221,46 @@ impl Stepper for Straightforward {
     }
 }
 
+/// Decides, every [`Cutoff::EVERY`] samples, which lanes of a batch need
+/// fly no further (a tuner's candidate already known to be worse than the
+/// point it is compared with). A cut lane ends [`RolloutStatus::CutShort`]
+/// and costs the others nothing; the other lanes fly on bit for bit.
+pub trait Cutoff<O, const L: usize> {
+    /// Whether this cutoff ever cuts (a batch without one checks nothing).
+    const ACTIVE: bool = true;
+    /// Samples between two checks.
+    const EVERY: usize = 25;
+    /// Lane i may stop (it is still flying if `flying[i]`): its observer has
+    /// seen samples 0..=k.
+    fn cut(&mut self, k: usize, observers: &[O; L], flying: &[bool; L]) -> [bool; L];
+}
+
+/// The cutoff that never cuts.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoCutoff;
+
+impl<O, const L: usize> Cutoff<O, L> for NoCutoff {
+    const ACTIVE: bool = false;
+    #[inline(always)]
+    fn cut(&mut self, _: usize, _: &[O; L], _: &[bool; L]) -> [bool; L] {
+        [false; L]
+    }
+}
+
 /// Flies `spec`, feeding every sample to `observer`.
 pub fn run(spec: &RolloutSpec<'_>, observer: &mut impl Observer) -> RolloutReport {
     let [report] = run_batch_with::<Fast, 1, _>(&[*spec], &mut [observer]);
     report
+}
+
+/// [`run_batch`] with lanes stopped early where `cutoff` says so; the
+/// lanes it does not cut are bit for bit those of [`run_batch`].
+pub fn run_batch_cut<const L: usize, O: Observer, C: Cutoff<O, L>>(
+    specs: &[RolloutSpec<'_>; L],
+    observers: &mut [O; L],
+    cutoff: &mut C,
+) -> [RolloutReport; L] {
+    dispatch::<Fast, L, O, C>(specs, observers, cutoff)
 }
 
 /// Flies `L` rollouts in lock-step, lane i `specs[i]` observed by
@@ -246,17 +288,26 @@ pub fn run_batch_with<S: Stepper, const L: usize, O: Observer>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
 ) -> [RolloutReport; L] {
+    dispatch::<S, L, O, NoCutoff>(specs, observers, &mut NoCutoff)
+}
+
+#[inline(always)]
+fn dispatch<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
+    specs: &[RolloutSpec<'_>; L],
+    observers: &mut [O; L],
+    cutoff: &mut C,
+) -> [RolloutReport; L] {
     #[cfg(target_arch = "x86_64")]
     if L >= 8 && std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F, checked just above.
-        return unsafe { fly_avx512::<S, L, O>(specs, observers) };
+        return unsafe { fly_avx512::<S, L, O, C>(specs, observers, cutoff) };
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { fly_avx2::<S, L, O>(specs, observers) };
+        return unsafe { fly_avx2::<S, L, O, C>(specs, observers, cutoff) };
     }
-    fly::<S, L, O>(specs, observers)
+    fly::<S, L, O, C>(specs, observers, cutoff)
 }
 
 /// [`run_batch_with`] compiled for the baseline instruction set only, with
@@ -265,31 +316,34 @@ pub fn run_batch_portable<S: Stepper, const L: usize, O: Observer>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
 ) -> [RolloutReport; L] {
-    fly::<S, L, O>(specs, observers)
+    fly::<S, L, O, NoCutoff>(specs, observers, &mut NoCutoff)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn fly_avx2<S: Stepper, const L: usize, O: Observer>(
+fn fly_avx2<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
+    cutoff: &mut C,
 ) -> [RolloutReport; L] {
-    fly::<S, L, O>(specs, observers)
+    fly::<S, L, O, C>(specs, observers, cutoff)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn fly_avx512<S: Stepper, const L: usize, O: Observer>(
+fn fly_avx512<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
+    cutoff: &mut C,
 ) -> [RolloutReport; L] {
-    fly::<S, L, O>(specs, observers)
+    fly::<S, L, O, C>(specs, observers, cutoff)
 }
 
 #[inline(always)]
-fn fly<S: Stepper, const L: usize, O: Observer>(
+fn fly<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
+    cutoff: &mut C,
 ) -> [RolloutReport; L] {
     let first = &specs[0];
     assert!(
@@ -345,16 +399,9 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
             if ended[l].is_none()
                 && let Some(reason) = divergence(state)
             {
-                ended[l] = Some(RolloutReport {
-                    status: RolloutStatus::Diverged { t_s: t, reason },
-                    samples: k,
-                    saturated_samples: saturated_samples[l],
-                });
-                flying -= 1;
-                // Park the lane at hover so that it costs the others nothing.
-                for i in 0..STATE_LEN {
-                    x[i].0[l] = hover[i];
-                }
+                let status = RolloutStatus::Diverged { t_s: t, reason };
+                let end = (status, k, saturated_samples[l]);
+                end_lane(&mut x, &hover, l, end, &mut ended, &mut flying);
             }
         }
         if flying == 0 {
@@ -406,6 +453,21 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
                 },
             });
         }
+        if C::ACTIVE && k % C::EVERY == 0 && k < periods {
+            let flying_lanes = ended.map(|e| e.is_none());
+            let cut = cutoff.cut(k, observers, &flying_lanes);
+            for l in (0..L).filter(|&l| cut[l] && flying_lanes[l]) {
+                let end = (
+                    RolloutStatus::CutShort { t_s: t },
+                    k + 1,
+                    saturated_samples[l],
+                );
+                end_lane(&mut x, &hover, l, end, &mut ended, &mut flying);
+            }
+            if flying == 0 {
+                break;
+            }
+        }
         if k == periods {
             break;
         }
@@ -423,6 +485,28 @@ fn fly<S: Stepper, const L: usize, O: Observer>(
             saturated_samples: saturated_samples[l],
         })
     })
+}
+
+/// Ends lane `l` with (status, samples, saturated samples) and parks it at
+/// hover, so that it costs the lanes still flying nothing.
+#[inline(always)]
+fn end_lane<const L: usize>(
+    x: &mut StateLanes<L>,
+    hover: &State,
+    l: usize,
+    (status, samples, saturated_samples): (RolloutStatus, usize, usize),
+    ended: &mut [Option<RolloutReport>; L],
+    flying: &mut usize,
+) {
+    ended[l] = Some(RolloutReport {
+        status,
+        samples,
+        saturated_samples,
+    });
+    *flying -= 1;
+    for i in 0..STATE_LEN {
+        x[i].0[l] = hover[i];
+    }
 }
 
 /// Why the vehicle in state `x` counts as diverged, if it does (spec section 3).

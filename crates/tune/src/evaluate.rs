@@ -6,12 +6,14 @@
 //! result does not depend on the batching or the number of threads.
 
 use quadtune_sim::{
-    Axis, Case, ControlGains, Draw, Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample,
-    Scenario, SimSettings, Trajectory, run, run_batch,
+    Axis, Case, ControlGains, Cutoff, Draw, Observer, RolloutReport, RolloutSpec, RolloutStatus,
+    Sample, Scenario, SimSettings, Trajectory, run, run_batch, run_batch_cut,
 };
 use rayon::prelude::*;
 
-use crate::metrics::cost::{CostWeights, regulation_cost, step_cost};
+use crate::metrics::cost::{
+    CostWeights, regulation_cost, regulation_cost_floor, step_cost, step_cost_floor,
+};
 use crate::metrics::{Metric, RegulationMetrics, StepAccumulator, StepMetrics, StepSpec};
 
 /// What an axis outcome measures.
@@ -29,6 +31,8 @@ pub enum Response {
 pub struct CaseObserver {
     accumulators: [Option<StepAccumulator>; 4],
     response: Response,
+    /// Samples at which the mixer clamped a rotor, so far.
+    saturated: usize,
 }
 
 impl CaseObserver {
@@ -47,6 +51,7 @@ impl CaseObserver {
             return Self {
                 accumulators,
                 response: Response::Regulation,
+                saturated: 0,
             };
         }
         for step in &case.steps {
@@ -61,7 +66,29 @@ impl CaseObserver {
         Self {
             accumulators,
             response: Response::Step,
+            saturated: 0,
         }
+    }
+
+    /// Whether the case measures steps or a regulation.
+    pub fn response(&self) -> Response {
+        self.response
+    }
+
+    /// A floor of the cost `axis` will have (its step or regulation cost,
+    /// as [`scored`] gives it) whatever the rest of the rollout does, plus
+    /// `per_saturated` for each sample the mixer clamped so far; 0 if this
+    /// case does not measure `axis`.
+    pub fn cost_floor(&self, axis: Axis, weights: &CostWeights, per_saturated: f64) -> f64 {
+        let Some(acc) = &self.accumulators[axis.index()] else {
+            return 0.0;
+        };
+        let floor = acc.floor();
+        let cost = match self.response {
+            Response::Step => step_cost_floor(&floor, weights),
+            Response::Regulation => regulation_cost_floor(&floor, weights),
+        };
+        cost + per_saturated * self.saturated as f64
     }
 
     /// The metrics of each stepped axis, given how the rollout ended.
@@ -69,7 +96,7 @@ impl CaseObserver {
         Axis::ALL.into_iter().filter_map(move |axis| {
             let acc = self.accumulators[axis.index()].as_ref()?;
             let metrics = match status {
-                RolloutStatus::Completed => acc.finish(),
+                RolloutStatus::Completed | RolloutStatus::CutShort { .. } => acc.finish(),
                 RolloutStatus::Diverged { t_s, .. } => acc.finish_diverged(t_s),
             };
             Some((axis, metrics))
@@ -80,6 +107,7 @@ impl CaseObserver {
 impl Observer for CaseObserver {
     #[inline]
     fn observe(&mut self, s: &Sample<'_>) {
+        self.saturated += usize::from(s.control.saturated);
         for axis in Axis::ALL {
             if let Some(acc) = &mut self.accumulators[axis.index()] {
                 acc.push(s.t, s.output(axis), s.control.loop_output[axis.index()]);
@@ -275,6 +303,49 @@ pub fn evaluate_jobs(
     seed: u64,
     weights: &CostWeights,
 ) -> Vec<CaseOutcome> {
+    evaluate(scenario, jobs, None, seed, weights)
+}
+
+/// Gives up on a candidate part-way through its rollouts: jobs of one
+/// candidate share a group, and once the cost floors of some of them
+/// ([`CaseObserver::cost_floor`]) settle that its objective is worse than
+/// its caller needs, the others of its batch stop too
+/// ([`RolloutStatus::CutShort`]).
+pub trait GiveUp: Sync {
+    /// The axis whose cost the floors bound.
+    fn axis(&self) -> Axis;
+    /// What each sample the mixer clamps adds to a rollout's cost.
+    fn per_saturated(&self) -> f64;
+    /// Whether `group`'s objective is known to be too high from `floors`,
+    /// the cost floors of some of its rollouts of one `response` (its other
+    /// rollouts may cost anything from 0 up).
+    fn hopeless(&self, group: usize, response: Response, floors: &[f64]) -> bool;
+}
+
+/// [`evaluate_jobs`] where job i belongs to candidate `groups[i]` and
+/// `give_up` may cut a candidate's rollouts short. The outcomes of a
+/// candidate it never cut are those of [`evaluate_jobs`], bit for bit.
+pub fn evaluate_jobs_cut(
+    scenario: &Scenario,
+    jobs: &[Job],
+    groups: &[usize],
+    give_up: &dyn GiveUp,
+    seed: u64,
+    weights: &CostWeights,
+) -> Vec<CaseOutcome> {
+    assert_eq!(jobs.len(), groups.len(), "a group for every job");
+    evaluate(scenario, jobs, Some((groups, give_up)), seed, weights)
+}
+
+type Groups<'a> = Option<(&'a [usize], &'a dyn GiveUp)>;
+
+fn evaluate(
+    scenario: &Scenario,
+    jobs: &[Job],
+    groups: Groups<'_>,
+    seed: u64,
+    weights: &CostWeights,
+) -> Vec<CaseOutcome> {
     let mut order: Vec<usize> = (0..jobs.len()).collect();
     let key = |j: usize| (jobs[j].case_index, jobs[j].gains.structure() as u8);
     order.sort_by_key(|&j| key(j));
@@ -284,11 +355,21 @@ pub fn evaluate_jobs(
         .collect();
     let flown: Vec<Vec<(usize, CaseOutcome)>> = batches
         .par_iter()
-        .map(|batch| match batch.len() {
-            1 => fly_batch::<1>(scenario, jobs, batch, seed, weights),
-            2 => fly_batch::<2>(scenario, jobs, batch, seed, weights),
-            3 | 4 => fly_batch::<4>(scenario, jobs, batch, seed, weights),
-            _ => fly_batch::<LANES>(scenario, jobs, batch, seed, weights),
+        .map(|batch| {
+            let fly = Batch {
+                scenario,
+                jobs,
+                batch,
+                groups,
+                seed,
+                weights,
+            };
+            match batch.len() {
+                1 => fly.fly::<1>(),
+                2 => fly.fly::<2>(),
+                3 | 4 => fly.fly::<4>(),
+                _ => fly.fly::<LANES>(),
+            }
         })
         .collect();
     let mut outcomes: Vec<Option<CaseOutcome>> = vec![None; jobs.len()];
@@ -333,37 +414,98 @@ pub fn evaluate_suite(
     evaluate_jobs(scenario, &jobs, seed, weights)
 }
 
-/// Flies the jobs `batch` (at most `L`, all of one case) in one batch of `L`
-/// lanes, padded with copies of the last job.
-fn fly_batch<const L: usize>(
-    scenario: &Scenario,
-    jobs: &[Job],
-    batch: &[usize],
+/// The jobs `batch` (at most `L`, all of one case), to fly in one batch of
+/// `L` lanes, padded with copies of the last job.
+struct Batch<'a> {
+    scenario: &'a Scenario,
+    jobs: &'a [Job],
+    batch: &'a [usize],
+    groups: Groups<'a>,
     seed: u64,
-    weights: &CostWeights,
-) -> Vec<(usize, CaseOutcome)> {
-    let job = |l: usize| &jobs[batch[l.min(batch.len() - 1)]];
-    let specs: [RolloutSpec<'_>; L] = std::array::from_fn(|l| {
-        let j = job(l);
-        RolloutSpec::new(scenario, j.case_index, j.gains, j.draw, seed)
-    });
-    let mut observers: [CaseObserver; L] =
-        std::array::from_fn(|l| CaseObserver::new(specs[l].case, &specs[l].sim));
-    let reports = run_batch(&specs, &mut observers);
-    batch
-        .iter()
-        .enumerate()
-        .map(|(l, &j)| {
-            let outcome = scored(
-                jobs[j].case_index,
-                jobs[j].draw,
-                reports[l],
-                &observers[l],
-                weights,
-            );
-            (j, outcome)
-        })
-        .collect()
+    weights: &'a CostWeights,
+}
+
+impl Batch<'_> {
+    fn fly<const L: usize>(&self) -> Vec<(usize, CaseOutcome)> {
+        let (jobs, batch) = (self.jobs, self.batch);
+        let job = |l: usize| &jobs[batch[l.min(batch.len() - 1)]];
+        let specs: [RolloutSpec<'_>; L] = std::array::from_fn(|l| {
+            let j = job(l);
+            RolloutSpec::new(self.scenario, j.case_index, j.gains, j.draw, self.seed)
+        });
+        let mut observers: [CaseObserver; L] =
+            std::array::from_fn(|l| CaseObserver::new(specs[l].case, &specs[l].sim));
+        let reports = match self.groups {
+            None => run_batch(&specs, &mut observers),
+            Some((groups, give_up)) => {
+                let mut cut = GroupCut {
+                    groups: std::array::from_fn(|l| groups[batch[l.min(batch.len() - 1)]]),
+                    real: batch.len(),
+                    give_up,
+                    weights: self.weights,
+                    per_saturated: give_up.per_saturated(),
+                };
+                run_batch_cut(&specs, &mut observers, &mut cut)
+            }
+        };
+        batch
+            .iter()
+            .enumerate()
+            .map(|(l, &j)| {
+                let outcome = scored(
+                    jobs[j].case_index,
+                    jobs[j].draw,
+                    reports[l],
+                    &observers[l],
+                    self.weights,
+                );
+                (j, outcome)
+            })
+            .collect()
+    }
+}
+
+/// The [`Cutoff`] of a batch whose lanes belong to candidates (`groups`):
+/// a candidate [`GiveUp::hopeless`] on its lanes' floors has all of them
+/// cut. Lanes from `real` on pad the batch (copies of lane `real - 1`):
+/// they follow it and their floors are not counted again.
+struct GroupCut<'a, const L: usize> {
+    groups: [usize; L],
+    real: usize,
+    give_up: &'a dyn GiveUp,
+    weights: &'a CostWeights,
+    per_saturated: f64,
+}
+
+impl<const L: usize> Cutoff<CaseObserver, L> for GroupCut<'_, L> {
+    fn cut(&mut self, _: usize, observers: &[CaseObserver; L], flying: &[bool; L]) -> [bool; L] {
+        let mut cut = [false; L];
+        let mut decided = [false; L];
+        let axis = self.give_up.axis();
+        for l in 0..self.real {
+            if decided[l] || !flying[l] {
+                continue;
+            }
+            let group = self.groups[l];
+            let mut floors = [0.0; L];
+            let mut n = 0;
+            for m in (l..self.real).filter(|&m| self.groups[m] == group) {
+                decided[m] = true;
+                floors[n] = observers[m].cost_floor(axis, self.weights, self.per_saturated);
+                n += 1;
+            }
+            let response = observers[l].response;
+            if self.give_up.hopeless(group, response, &floors[..n]) {
+                for m in (l..self.real).filter(|&m| self.groups[m] == group) {
+                    cut[m] = true;
+                }
+            }
+        }
+        for l in self.real..L {
+            cut[l] = cut[self.real - 1];
+        }
+        cut
+    }
 }
 
 /// An axis's step cost on a suite: the mean over the outcomes that step it

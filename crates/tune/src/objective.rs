@@ -15,12 +15,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use argmin::core::{CostFunction, Error as ArgminError};
-use quadtune_sim::{Axis, ControlGains, Draw, LoopGains, Scenario, Structure};
+use quadtune_sim::{Axis, ControlGains, Draw, LoopGains, RolloutStatus, Scenario, Structure};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::assess::LoopModel;
-use crate::evaluate::{AxisOutcome, CaseOutcome, Job, Response, evaluate_jobs};
+use crate::evaluate::{
+    AxisOutcome, CaseOutcome, GiveUp, Job, Response, evaluate_jobs, evaluate_jobs_cut,
+};
 use crate::metrics::cost::CostWeights;
 
 /// How the costs of an axis's rollouts (cases x draws) combine.
@@ -51,6 +53,29 @@ impl Aggregate {
                 v.sort_by(|a, b| b.total_cmp(a));
                 let tail = ((1.0 - level) * v.len() as f64).ceil().max(1.0) as usize;
                 v[..tail].iter().sum::<f64>() / tail as f64
+            }
+        }
+    }
+}
+
+impl Aggregate {
+    /// A floor of [`Self::apply`] on `n` non-negative costs of which
+    /// `known` are floors of some (at most 64) and the others are unknown.
+    pub fn floor(&self, known: &[f64], n: usize) -> f64 {
+        let n = n.max(known.len()).max(1);
+        let sum: f64 = known.iter().sum();
+        let worst = known.iter().copied().fold(0.0, f64::max);
+        match *self {
+            Aggregate::Mean => sum / n as f64,
+            Aggregate::Worst => worst,
+            Aggregate::MeanPlusWorst => sum / n as f64 + worst,
+            Aggregate::Cvar(level) => {
+                let tail = ((1.0 - level) * n as f64).ceil().max(1.0) as usize;
+                let mut top = [0.0f64; 64];
+                let k = known.len().min(64);
+                top[..k].copy_from_slice(&known[..k]);
+                top[..k].sort_by(|a, b| b.total_cmp(a));
+                top[..k.min(tail)].iter().sum::<f64>() / tail as f64
             }
         }
     }
@@ -657,8 +682,11 @@ pub struct AxisObjective {
     /// The linear model of each draw's own vehicle: the margins and
     /// stability are the worst over them.
     pub loops: Arc<Vec<LoopModel>>,
-    /// Rollouts flown so far.
+    /// Rollouts asked for so far (the budget's count).
     pub rollouts: Arc<AtomicUsize>,
+    /// Of those, rollouts cut short or never flown because their candidate
+    /// was already known to be worse than its cap.
+    pub spared: Arc<AtomicUsize>,
 }
 
 impl AxisObjective {
@@ -706,7 +734,7 @@ impl AxisObjective {
     /// and phase margin worst over the draws' loops, stability on all.
     /// With `full` false and no phase-margin limit, only Ms is computed (the
     /// same number; the phase margin is then `None`): what a search needs.
-    fn robustness(&self, gains: &ControlGains, full: bool) -> (f64, f64, Option<f64>, bool) {
+    fn robustness(&self, gains: &ControlGains, full: bool) -> Robustness {
         let mut ms = f64::NEG_INFINITY;
         let mut phase_margin: Option<f64> = Some(f64::INFINITY);
         let mut stable = true;
@@ -766,7 +794,7 @@ impl AxisObjective {
     /// rollouts against the budget.
     pub fn breakdown_of(&self, gains: &ControlGains, outside: f64) -> Breakdown {
         let outcomes = self.fly(&[*gains]);
-        let mut b = self.summarise(gains, outside, &outcomes, true);
+        let mut b = self.summarise(self.robustness(gains, true), outside, &outcomes);
         b.outcomes = outcomes;
         b
     }
@@ -799,13 +827,13 @@ impl AxisObjective {
         )
     }
 
-    /// The objective of `gains` from its rollouts (`outcomes` left empty).
+    /// The objective of a candidate from its robustness and rollouts
+    /// (`outcomes` left empty).
     fn summarise(
         &self,
-        gains: &ControlGains,
+        (robust_penalty, ms, phase_margin_deg, stable): Robustness,
         outside: f64,
         outcomes: &[CaseOutcome],
-        full: bool,
     ) -> Breakdown {
         let aggregate = |response: Response| {
             let costs: Vec<f64> = outcomes
@@ -820,8 +848,7 @@ impl AxisObjective {
                 if c.is_finite() { c } else { 2000.0 }
             })
         };
-        let (mut penalty, ms, phase_margin_deg, stable) = self.robustness(gains, full);
-        penalty += OUTSIDE_PENALTY * outside;
+        let mut penalty = robust_penalty + OUTSIDE_PENALTY * outside;
         if self.settings.max_overshoot_pct.is_some() {
             let overshoot: Vec<f64> = outcomes
                 .iter()
@@ -845,16 +872,162 @@ impl AxisObjective {
     /// Objective values of many candidates: every rollout of the batch in one
     /// parallel map, then each candidate's margins, all in a fixed order.
     pub fn evaluate_batch(&self, us: &[&Vec<f64>]) -> Vec<f64> {
+        let us: Vec<&[f64]> = us.iter().map(|u| u.as_slice()).collect();
+        self.evaluate_capped(&us, &vec![f64::INFINITY; us.len()])
+    }
+
+    /// Objective values of many candidates, candidate i's reported as
+    /// `+inf` where it exceeds `caps[i]` (a search's comparison point, above
+    /// which the value changes nothing): exactly the values of
+    /// [`Self::evaluate_batch`] otherwise. A candidate whose penalties
+    /// alone exceed its cap flies no rollout, and one whose rollouts'
+    /// cost floors do stops them there ([`GiveUp`]). The budget counts
+    /// every rollout asked for, flown or not, so that a search's course does
+    /// not depend on the caps; [`Self::spared`] counts those not flown.
+    pub fn evaluate_capped(&self, us: &[&[f64]], caps: &[f64]) -> Vec<f64> {
+        assert_eq!(us.len(), caps.len(), "a cap for every candidate");
         let candidates: Vec<(ControlGains, f64)> = us.iter().map(|u| self.candidate(u)).collect();
-        let per = self.jobs().len();
-        let gains: Vec<ControlGains> = candidates.iter().map(|c| c.0).collect();
-        let outcomes = self.fly(&gains);
-        self.rollouts.fetch_add(outcomes.len(), Ordering::Relaxed);
-        candidates
+        let robust: Vec<Robustness> = candidates
             .par_iter()
-            .zip(outcomes.par_chunks(per))
-            .map(|((g, outside), mine)| self.summarise(g, *outside, mine, false).total())
-            .collect()
+            .map(|(g, _)| self.robustness(g, false))
+            .collect();
+        // The penalty a candidate has at least whatever its rollouts do (the
+        // overshoot limit's only adds to it; 1e6 stands in for a non-finite one).
+        let penalty_floor: Vec<f64> = robust
+            .iter()
+            .zip(&candidates)
+            .map(|(r, (_, outside))| {
+                let p = r.0 + OUTSIDE_PENALTY * outside;
+                if p.is_finite() { p.min(1e6) } else { 1e6 }
+            })
+            .collect();
+        let flies: Vec<usize> = (0..us.len())
+            .filter(|&c| !above(penalty_floor[c], caps[c]))
+            .collect();
+        let each = self.jobs();
+        let per = each.len();
+        let mut jobs = Vec::with_capacity(flies.len() * per);
+        let mut groups = Vec::with_capacity(flies.len() * per);
+        for &c in &flies {
+            for &(case_index, draw) in &each {
+                jobs.push(Job {
+                    case_index,
+                    gains: candidates[c].0,
+                    draw,
+                });
+                groups.push(c);
+            }
+        }
+        let counts = self.rollouts_by_response();
+        let give_up = Caps {
+            objective: self,
+            caps,
+            penalty_floor: &penalty_floor,
+            counts,
+        };
+        let outcomes = if caps.iter().all(|c| *c == f64::INFINITY) {
+            evaluate_jobs(
+                &self.scenario,
+                &jobs,
+                self.draw_seed,
+                &self.settings.weights,
+            )
+        } else {
+            evaluate_jobs_cut(
+                &self.scenario,
+                &jobs,
+                &groups,
+                &give_up,
+                self.draw_seed,
+                &self.settings.weights,
+            )
+        };
+        self.rollouts.fetch_add(us.len() * per, Ordering::Relaxed);
+        let cut_short = outcomes
+            .iter()
+            .filter(|o| matches!(o.report.status, RolloutStatus::CutShort { .. }))
+            .count();
+        self.spared.fetch_add(
+            (us.len() - flies.len()) * per + cut_short,
+            Ordering::Relaxed,
+        );
+        let mut values = vec![f64::INFINITY; us.len()];
+        let flown: Vec<(usize, f64)> = flies
+            .par_iter()
+            .zip(outcomes.par_chunks(per.max(1)))
+            .map(|(&c, mine)| {
+                if mine
+                    .iter()
+                    .any(|o| matches!(o.report.status, RolloutStatus::CutShort { .. }))
+                {
+                    return (c, f64::INFINITY);
+                }
+                let total = self.summarise(robust[c], candidates[c].1, mine).total();
+                (
+                    c,
+                    if above(total, caps[c]) {
+                        f64::INFINITY
+                    } else {
+                        total
+                    },
+                )
+            })
+            .collect();
+        for (c, v) in flown {
+            values[c] = v;
+        }
+        values
+    }
+
+    /// Rollouts of each candidate that measure this axis's step, and its
+    /// regulation.
+    fn rollouts_by_response(&self) -> [usize; 2] {
+        let mut counts = [0, 0];
+        for &c in &self.cases {
+            let regulation = self.scenario.cases[c]
+                .regulation
+                .as_ref()
+                .is_some_and(|r| r.axis == self.axis);
+            counts[usize::from(regulation)] += self.draws.len();
+        }
+        counts
+    }
+}
+
+/// Whether `value` is above `cap` by more than rounding could account for
+/// (floors are summed in another order than the objective).
+fn above(value: f64, cap: f64) -> bool {
+    value > cap + 1e-9 * cap.abs()
+}
+
+/// The robustness penalty and what it was computed from: Ms and phase
+/// margin worst over the draws' loops, stability on all.
+type Robustness = (f64, f64, Option<f64>, bool);
+
+/// [`GiveUp`] for [`AxisObjective::evaluate_capped`]: candidate `group`'s
+/// objective is at least its penalty floor plus each response's aggregate
+/// of the floors known, the unknown rollouts taken at 0.
+struct Caps<'a> {
+    objective: &'a AxisObjective,
+    caps: &'a [f64],
+    penalty_floor: &'a [f64],
+    counts: [usize; 2],
+}
+
+impl GiveUp for Caps<'_> {
+    fn axis(&self) -> Axis {
+        self.objective.axis
+    }
+
+    fn per_saturated(&self) -> f64 {
+        self.objective.settings.saturation_weight_per_s
+            * self.objective.scenario.simulation.control_period_s()
+    }
+
+    fn hopeless(&self, group: usize, response: Response, floors: &[f64]) -> bool {
+        let n = self.counts[usize::from(response == Response::Regulation)];
+        let floor = self.objective.settings.aggregate.floor(floors, n);
+        above(self.penalty_floor[group] + floor, self.caps[group])
     }
 }
 

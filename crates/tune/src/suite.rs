@@ -99,6 +99,7 @@ impl Suite {
             space,
             loops: self.loops.clone(),
             rollouts: Arc::new(AtomicUsize::new(0)),
+            spared: Arc::new(AtomicUsize::new(0)),
         }
     }
 

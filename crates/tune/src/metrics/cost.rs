@@ -4,7 +4,7 @@
 //! deviation and ITAE, each with finite fallbacks for missing metrics and a
 //! penalty for diverged rollouts, so that every rollout has a finite cost.
 
-use crate::metrics::{BAND, Missing, RegulationMetrics, StepMetrics};
+use crate::metrics::{BAND, MetricFloor, Missing, RegulationMetrics, StepMetrics};
 
 /// Base of the diverged penalty: J = DIVERGED_BASE + DIVERGED_BASE (1 - f).
 const DIVERGED_BASE: f64 = 1000.0;
@@ -116,6 +116,40 @@ pub fn regulation_cost(m: &RegulationMetrics, w: &CostWeights) -> f64 {
         (w.itae, value(&m.itae) / m.scale),
     ];
     weighted_sum(&terms)
+}
+
+/// A floor of [`step_cost`] for a rollout still flying, from its metric
+/// floors: its terms are the cost's, each at its floor and summed in the
+/// same order (so rounding cannot lift it past the final cost), and never
+/// above the diverged penalty's least value, for a rollout that may yet
+/// diverge.
+pub fn step_cost_floor(f: &MetricFloor, w: &CostWeights) -> f64 {
+    if f.diverged {
+        return DIVERGED_BASE;
+    }
+    let terms = [
+        (w.rise, f.rise_s),
+        (w.settling, f.settling_s),
+        (w.overshoot, f.overshoot_pct),
+        (w.itae, f.itae / f.amplitude.abs()),
+        (w.effort, f.effort),
+    ];
+    weighted_sum(&terms).min(DIVERGED_BASE)
+}
+
+/// A floor of [`regulation_cost`] for a rollout still flying, as
+/// [`step_cost_floor`] is of the step cost.
+pub fn regulation_cost_floor(f: &MetricFloor, w: &CostWeights) -> f64 {
+    if f.diverged {
+        return DIVERGED_BASE;
+    }
+    let scale = f.amplitude.abs();
+    let terms = [
+        (w.settling, f.settling_s),
+        (w.overshoot, 100.0 * f.peak / scale),
+        (w.itae, f.itae / scale),
+    ];
+    weighted_sum(&terms).min(DIVERGED_BASE)
 }
 
 /// The sum of the weighted terms with a non-zero weight; the largest

@@ -322,6 +322,43 @@ impl StepAccumulator {
         self.prev.map_or(1.0, |p| p.d.abs())
     }
 
+    /// Floors of the metrics the costs weigh, from the samples so far: however
+    /// the rollout goes on, each final value (or the cost's fallback for it)
+    /// is at least its floor ([`cost::step_cost_floor`] and
+    /// [`cost::regulation_cost_floor`] turn them into cost floors).
+    pub fn floor(&self) -> MetricFloor {
+        let t0 = self.spec.t0;
+        let Some(last) = self.prev.filter(|_| self.diverged_at.is_none()) else {
+            return MetricFloor {
+                diverged: self.diverged_at.is_some(),
+                amplitude: self.amp,
+                ..MetricFloor::default()
+            };
+        };
+        // A threshold not yet crossed is crossed at or after the last
+        // sample, or never (and its fallback is at least the window).
+        let rise_s = match (self.t_lo, self.t_hi) {
+            (Some(lo), Some(hi)) => hi - lo,
+            (Some(lo), None) => (last.t - lo).max(0.0),
+            _ => 0.0,
+        };
+        let settling_s = if last.d.abs() > BAND {
+            last.t - t0
+        } else {
+            self.settle_t.map_or(0.0, |ts| ts - t0)
+        };
+        MetricFloor {
+            diverged: false,
+            amplitude: self.amp,
+            rise_s,
+            settling_s,
+            overshoot_pct: 100.0 * self.max_d.max(0.0),
+            peak: self.peak,
+            itae: self.itae,
+            effort: self.effort,
+        }
+    }
+
     /// Metrics of a rollout that ran to its end (the last pushed sample is y(T)).
     ///
     /// If a non-finite sample was pushed this is [`Self::finish_diverged`] at
@@ -401,6 +438,28 @@ impl StepAccumulator {
             final_error: self.final_error(),
         }
     }
+}
+
+/// What [`StepAccumulator::floor`] knows of a rollout still flying: each
+/// field at most the final metric it bounds (`diverged`: it already has).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MetricFloor {
+    /// A non-finite sample was pushed: the rollout's cost is the diverged one.
+    pub diverged: bool,
+    /// |A|, or the regulation's scale.
+    pub amplitude: f64,
+    /// Floor of the 10-90 % rise time [s].
+    pub rise_s: f64,
+    /// Floor of the settling (recovery) time [s].
+    pub settling_s: f64,
+    /// Overshoot so far [% of |A|].
+    pub overshoot_pct: f64,
+    /// Largest |y - y0| so far.
+    pub peak: f64,
+    /// ITAE so far.
+    pub itae: f64,
+    /// Effort so far.
+    pub effort: f64,
 }
 
 /// Time at which the linear interpolation between (ta, va) and (tb, vb)

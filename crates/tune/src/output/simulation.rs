@@ -283,6 +283,7 @@ impl Report<'_> {
                     let status = match group[0].report.status {
                         RolloutStatus::Completed => "completed".to_string(),
                         RolloutStatus::Diverged { t_s, .. } => format!("div@{t_s:.3}s"),
+                        RolloutStatus::CutShort { t_s } => format!("cut@{t_s:.3}s"),
                     };
                     s += &format!("{name:<16} {:<9} {status:<10}", axis.name());
                     for (_, key) in cols {
@@ -357,6 +358,7 @@ fn status_json(status: &RolloutStatus) -> &'static str {
     match status {
         RolloutStatus::Completed => "completed",
         RolloutStatus::Diverged { .. } => "diverged",
+        RolloutStatus::CutShort { .. } => "cut_short",
     }
 }
 
