@@ -11,18 +11,14 @@
 pub mod block;
 pub mod convex;
 pub mod convex_tuning;
+pub mod lockstep;
 pub mod swarm_nm;
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
 
-use argmin::core::observers::{Observe, ObserverMode};
-use argmin::core::{
-    CostFunction, Error as ArgminError, Executor, KV, Problem, Solver, State, TerminationReason,
-    TerminationStatus,
-};
-use argmin::solver::neldermead::NelderMead;
-use argmin::solver::particleswarm::{Particle, ParticleSwarm};
+use argmin::core::{CostFunction, Error as ArgminError, TerminationReason};
+use argmin::solver::particleswarm::Particle;
 use quadtune_sim::mix_seed;
 use quadtune_sim::{Axis, ControlGains, LoopGains};
 use rand::{Rng, SeedableRng};
@@ -125,19 +121,6 @@ pub enum StopReason {
     Interrupted,
     /// Another reason argmin gave, in its words.
     Other(String),
-}
-
-impl StopReason {
-    fn of(r: Option<&TerminationReason>) -> Self {
-        match r {
-            Some(TerminationReason::SolverExit(s)) if s == BUDGET_SPENT => StopReason::Budget,
-            Some(TerminationReason::SolverConverged) => StopReason::Converged,
-            Some(TerminationReason::Interrupt) => StopReason::Interrupted,
-            Some(TerminationReason::SolverExit(s)) => StopReason::Other(s.clone()),
-            Some(r) => StopReason::Other(r.text().to_string()),
-            None => StopReason::Other("not terminated".into()),
-        }
-    }
 }
 
 impl std::fmt::Display for StopReason {
@@ -291,72 +274,6 @@ impl TuningStatus {
     }
 }
 
-/// Stops the inner solver at the rollout budget or on request.
-struct Budgeted<S> {
-    inner: S,
-    rollouts: Arc<AtomicUsize>,
-    /// Stop before an iteration that could fly more than this.
-    limit: usize,
-    /// Rollouts one iteration may fly at most.
-    per_iteration: usize,
-    stop: Arc<AtomicBool>,
-}
-
-impl<O, I: State, S: Solver<O, I>> Solver<O, I> for Budgeted<S> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-
-    fn init(&mut self, problem: &mut Problem<O>, state: I) -> Result<(I, Option<KV>), ArgminError> {
-        self.inner.init(problem, state)
-    }
-
-    fn next_iter(
-        &mut self,
-        problem: &mut Problem<O>,
-        state: I,
-    ) -> Result<(I, Option<KV>), ArgminError> {
-        self.inner.next_iter(problem, state)
-    }
-
-    fn terminate(&mut self, state: &I) -> TerminationStatus {
-        if self.stop.load(Ordering::Relaxed) {
-            return TerminationStatus::Terminated(TerminationReason::Interrupt);
-        }
-        if self.rollouts.load(Ordering::Relaxed) + self.per_iteration > self.limit {
-            return TerminationStatus::Terminated(TerminationReason::SolverExit(
-                BUDGET_SPENT.into(),
-            ));
-        }
-        self.inner.terminate(state)
-    }
-}
-
-/// Records (rollouts, best) after every iteration and reports it.
-struct Recorder {
-    axis: Axis,
-    rollouts: Arc<AtomicUsize>,
-    log: Arc<Mutex<Vec<(usize, f64)>>>,
-    progress: Arc<dyn Progress>,
-}
-
-impl Recorder {
-    fn record(&self, best: f64) {
-        let n = self.rollouts.load(Ordering::Relaxed);
-        let mut log = self.log.lock().unwrap_or_else(|e| e.into_inner());
-        let best = log.last().map_or(best, |&(_, b)| b.min(best));
-        log.push((n, best));
-        self.progress.update(self.axis, n, best);
-    }
-}
-
-impl<I: State<Float = f64>> Observe<I> for Recorder {
-    fn observe_iter(&mut self, state: &I, _kv: &KV) -> Result<(), ArgminError> {
-        self.record(state.get_best_cost());
-        Ok(())
-    }
-}
-
 /// Tunes one axis.
 pub fn tune_axis(
     objective: AxisObjective,
@@ -395,6 +312,15 @@ pub trait SearchProblem:
     fn evaluations_per_candidate(&self) -> usize;
     /// The running count of evaluations.
     fn evaluations(&self) -> Arc<AtomicUsize>;
+
+    /// The costs of many candidates, candidate i's `+inf` where it is
+    /// above `caps[i]` (the search's comparison point for it); exact where
+    /// the cap is `+inf`. By default every cost is exact.
+    fn costs_capped(&self, us: &[&[f64]], caps: &[f64]) -> Result<Vec<f64>, ArgminError> {
+        let _ = caps;
+        let owned: Vec<Vec<f64>> = us.iter().map(|u| u.to_vec()).collect();
+        self.bulk_cost(&owned)
+    }
 }
 
 impl SearchProblem for AxisObjective {
@@ -412,6 +338,10 @@ impl SearchProblem for AxisObjective {
 
     fn evaluations(&self) -> Arc<AtomicUsize> {
         self.rollouts.clone()
+    }
+
+    fn costs_capped(&self, us: &[&[f64]], caps: &[f64]) -> Result<Vec<f64>, ArgminError> {
+        Ok(self.evaluate_capped(us, caps))
     }
 }
 
@@ -463,24 +393,39 @@ pub fn minimise<P: SearchProblem>(
     Ok(run.finish())
 }
 
-/// One search's state across its runs: the problem (lent to each argmin
-/// run in turn), the best point so far, the log, how each run ended.
+/// One search's state across its runs: the problem, the best point so
+/// far, the log, how each run ended. Runs that do not depend on each other
+/// (the swarms, the polishes) advance in lock-step, and are then taken in
+/// order as if each had run after the one before: the budget, the log and
+/// the result are those of running them one after another.
 struct Run<'s, P> {
-    problem: Option<P>,
+    problem: P,
     axis: Axis,
     search: &'s SearchSettings,
     progress: Arc<dyn Progress>,
     stop: Arc<AtomicBool>,
     rollouts: Arc<AtomicUsize>,
+    /// Rollouts used so far by the runs taken in order (the budget's count).
+    used: usize,
     per: usize,
     dim: usize,
     seed_u: Vec<f64>,
     seed_objective: f64,
     seed_rollouts: usize,
     budget_end: usize,
-    log: Arc<Mutex<Vec<(usize, f64)>>>,
+    log: Vec<(usize, f64)>,
     best: (Vec<f64>, f64),
     termination: Vec<StageEnd>,
+    interrupted: bool,
+}
+
+/// A Nelder-Mead run's course, one point per iteration boundary (the first
+/// after its simplex is scored): the rollouts it had used, its best, and
+/// whether its simplex had collapsed.
+#[derive(Debug, Default)]
+struct Course {
+    boundaries: Vec<(usize, (Vec<f64>, f64), bool)>,
+    /// Stopped by a request at its last boundary.
     interrupted: bool,
 }
 
@@ -500,83 +445,143 @@ impl<'s, P: SearchProblem> Run<'s, P> {
         Ok(Self {
             per: problem.evaluations_per_candidate(),
             dim: problem.dim(),
-            problem: Some(problem),
+            problem,
             axis,
             search,
             progress,
             stop,
             budget_end: seed_rollouts + search.budget,
+            used: seed_rollouts,
             rollouts,
             best: (seed_u.clone(), seed_objective),
             seed_u,
             seed_objective,
             seed_rollouts,
-            log: Arc::new(Mutex::new(vec![(0, seed_objective)])),
+            log: vec![(0, seed_objective)],
             termination: Vec::new(),
             interrupted: false,
         })
     }
 
-    fn recorder(&self) -> Recorder {
-        Recorder {
-            axis: self.axis,
-            rollouts: self.rollouts.clone(),
-            log: self.log.clone(),
-            progress: self.progress.clone(),
-        }
+    /// Logs (rollouts, best so far) after an iteration.
+    fn record(&mut self, n: usize, best: f64) {
+        let best = self.log.last().map_or(best, |&(_, b)| b.min(best));
+        self.log.push((n, best));
     }
 
-    fn budgeted<S>(&self, inner: S, limit: usize, per_iteration: usize) -> Budgeted<S> {
-        Budgeted {
-            inner,
-            rollouts: self.rollouts.clone(),
-            limit,
-            per_iteration,
-            stop: self.stop.clone(),
-        }
+    /// Tells the progress reporter how far the lock-step rounds are.
+    fn report(&self, best: f64) {
+        let n = self.rollouts.load(Ordering::Relaxed);
+        self.progress.update(self.axis, n, best.min(self.best.1));
     }
 
     /// Independent swarms sharing `budget`, each with its own random stream
     /// and the start as one particle: one swarm often settles in one basin
-    /// of this rugged cost, several rarely all pick a poor one. Returns the
-    /// other swarms' bests, best first, as starts for Nelder-Mead.
+    /// of this rugged cost, several rarely all pick a poor one. Swarm k
+    /// stops where the rollouts of swarms 1..=k would pass k/n of the
+    /// budget, so each one's iterations are known before any flies and
+    /// all of them fly in lock-step. Returns the other swarms' bests, best
+    /// first, as starts for Nelder-Mead.
     fn swarms(&mut self, budget: usize) -> Result<Vec<Vec<f64>>, ArgminError> {
         let search = self.search;
         let swarms = if budget > 0 { search.swarms.max(1) } else { 0 };
-        let mut bests: Vec<(Vec<f64>, f64)> = Vec::new();
+        if swarms == 0 || self.interrupted {
+            return Ok(Vec::new());
+        }
+        let particles = search.particles.max(2);
+        let (dim, per) = (self.dim, self.per);
+        let mut starts = Vec::with_capacity(swarms);
         for k in 0..swarms {
-            if self.interrupted {
-                break;
-            }
-            let p = self.problem.take().expect("problem present");
-            let particles = search.particles.max(2);
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(mix_seed(
                 search.seed,
                 0x7475_6e65 + self.axis.index() as u64,
                 k as u64,
             ));
-            let init = initial_swarm(&p, &self.seed_u, self.seed_objective, particles, &mut rng)?;
-            let dim = self.dim;
-            let solver = self.budgeted(
-                ParticleSwarm::new((vec![0.0; dim], vec![1.0; dim]), particles)
-                    .with_rng_generator(rng),
-                self.seed_rollouts + budget * (k + 1) / swarms,
-                particles * self.per,
-            );
-            let result = Executor::new(p, solver)
-                .configure(|s| s.population(init).max_iters(u64::MAX))
-                .add_observer(self.recorder(), ObserverMode::Always)
-                .run()?;
-            let state = result.state();
-            if let Some(b) = state.get_best_param() {
-                bests.push((b.position.clone(), state.get_best_cost()));
-                if state.get_best_cost() < self.best.1 {
-                    self.best = (b.position.clone(), state.get_best_cost());
-                }
-            }
-            self.ended(format!("pso {}", k + 1), state.get_termination_reason());
-            self.problem = Some(result.problem.problem.expect("argmin returns the problem"));
+            let (positions, velocities) = initial_swarm(dim, particles, &mut rng);
+            starts.push((rng, positions, velocities));
         }
+        let asks: Vec<Vec<(Vec<f64>, f64)>> = starts
+            .iter()
+            .map(|(_, x, _)| x.iter().map(|x| (x.clone(), f64::INFINITY)).collect())
+            .collect();
+        let costs = lockstep::score_round(&self.problem, &asks)?;
+        // Each swarm's iterations, as if run one after another.
+        let mut iterations = Vec::with_capacity(swarms);
+        let mut used = self.used;
+        for k in 0..swarms {
+            used += (particles - 1) * per;
+            let limit = self.seed_rollouts + budget * (k + 1) / swarms;
+            let n = limit.saturating_sub(used) / (particles * per);
+            used += n * particles * per;
+            iterations.push(n);
+        }
+        let mut runs = Vec::with_capacity(swarms);
+        for ((rng, positions, velocities), costs) in starts.into_iter().zip(costs) {
+            let mut population = vec![Particle::new(
+                self.seed_u.clone(),
+                self.seed_objective,
+                velocities[0].clone(),
+            )];
+            for ((x, c), v) in positions
+                .into_iter()
+                .zip(costs)
+                .zip(velocities.into_iter().skip(1))
+            {
+                population.push(Particle::new(x, c, v));
+            }
+            let bounds = (vec![0.0; dim], vec![1.0; dim]);
+            runs.push(lockstep::Swarm::new(bounds, population, rng)?);
+        }
+        let mut traces: Vec<Vec<f64>> = vec![Vec::new(); swarms];
+        loop {
+            let active: Vec<usize> = (0..swarms)
+                .filter(|&k| traces[k].len() < iterations[k])
+                .collect();
+            if active.is_empty() {
+                break;
+            }
+            if self.stop.load(Ordering::Relaxed) {
+                self.interrupted = true;
+                break;
+            }
+            let asks = active
+                .iter()
+                .map(|&k| runs[k].ask())
+                .collect::<Result<Vec<_>, _>>()?;
+            let costs = lockstep::score_round(&self.problem, &asks)?;
+            let mut best = f64::INFINITY;
+            for (&k, c) in active.iter().zip(costs) {
+                runs[k].tell(c)?;
+                let b = runs[k].best().map_or(f64::INFINITY, |b| b.1);
+                traces[k].push(b);
+                best = best.min(b);
+            }
+            self.report(best);
+        }
+        let mut bests: Vec<(Vec<f64>, f64)> = Vec::new();
+        for (k, run) in runs.iter().enumerate() {
+            self.used += (particles - 1) * per;
+            for &b in &traces[k] {
+                self.used += particles * per;
+                self.record(self.used, b);
+            }
+            if let Some(b) = run.best() {
+                if b.1 < self.best.1 {
+                    self.best = b.clone();
+                }
+                bests.push(b);
+            }
+            let reason = if traces[k].len() < iterations[k] {
+                StopReason::Interrupted
+            } else {
+                StopReason::Budget
+            };
+            self.termination.push(StageEnd::Run {
+                run: format!("pso {}", k + 1),
+                reason,
+            });
+        }
+        self.rollouts.store(self.used, Ordering::Relaxed);
         bests.sort_by(|a, b| a.1.total_cmp(&b.1));
         Ok(bests
             .into_iter()
@@ -589,7 +594,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
     /// then restart around the best while the budget lasts, until two
     /// restarts in a row find nothing: the step cost is rugged (settling
     /// time jumps where a ripple crosses the 2 % band), and a fresh simplex
-    /// escapes the kinks one run stops at.
+    /// escapes the kinks one run stops at. The polishes fly in lock-step.
     fn nelder_mead(
         &mut self,
         swarm_starts: &[Vec<f64>],
@@ -604,116 +609,147 @@ impl<'s, P: SearchProblem> Run<'s, P> {
                 .cloned(),
         );
         let (dim, per) = (self.dim, self.per);
-        let (mut polishes, mut restarts, mut stale_restarts) = (0, 0, 0);
-        while !self.interrupted
-            && self.rollouts.load(Ordering::Relaxed) + (dim + 1) * per <= self.budget_end
-        {
-            // Decided before a start is taken: the last listed start is a
-            // polish, not a restart.
-            let from_restart = starts.is_empty();
-            let start = if from_restart {
-                if stale_restarts >= 2 {
-                    break;
-                }
-                restarts += 1;
-                self.best.0.clone()
-            } else {
-                polishes += 1;
-                starts.remove(0)
-            };
-            let step = if from_restart {
-                search.nm_initial_step
-            } else {
-                polish_step
-            };
-            let p = self.problem.take().expect("problem present");
-            let solver = self.budgeted(
-                NelderMead::new(initial_simplex(&start, step))
-                    .with_sd_tolerance(search.nm_sd_tolerance)?,
-                self.budget_end,
-                // Reflection, then contraction or a shrink of the other d points.
-                (dim + 2) * per,
-            );
-            let result = Executor::new(p, solver)
-                .configure(|s| s.max_iters(u64::MAX))
-                .add_observer(self.recorder(), ObserverMode::Always)
-                .run()?;
-            let state = result.state();
-            let improved = state.get_best_param().is_some() && state.get_best_cost() < self.best.1;
-            if improved {
-                self.best = (
-                    state.get_best_param().cloned().unwrap_or_default(),
-                    state.get_best_cost(),
-                );
+        let fits = |run: &Self| run.used + (dim + 1) * per <= run.budget_end;
+        if self.interrupted || !fits(self) {
+            return Ok(());
+        }
+        let simplices = starts
+            .iter()
+            .map(|s| initial_simplex(s, polish_step))
+            .collect();
+        for (i, course) in self.lockstep(simplices)?.into_iter().enumerate() {
+            if self.interrupted || !fits(self) {
+                return Ok(());
             }
-            if from_restart {
-                stale_restarts = if improved { 0 } else { stale_restarts + 1 };
-            }
-            let run = if from_restart {
-                format!("nm restart {restarts}")
-            } else {
-                format!("nm polish {polishes}")
-            };
-            self.ended(run, state.get_termination_reason());
-            self.problem = Some(result.problem.problem.expect("argmin returns the problem"));
+            self.follow(&course, format!("nm polish {}", i + 1));
+        }
+        let (mut restarts, mut stale_restarts) = (0, 0);
+        while !self.interrupted && fits(self) && stale_restarts < 2 {
+            restarts += 1;
+            let simplex = initial_simplex(&self.best.0, search.nm_initial_step);
+            let course = self.lockstep(vec![simplex])?.remove(0);
+            let improved = self.follow(&course, format!("nm restart {restarts}"));
+            stale_restarts = if improved { 0 } else { stale_restarts + 1 };
         }
         Ok(())
     }
 
-    /// Logs how run `run` ended.
-    fn ended(&mut self, run: String, reason: Option<&TerminationReason>) {
-        self.interrupted |= matches!(reason, Some(TerminationReason::Interrupt));
-        self.termination.push(StageEnd::Run {
-            run,
-            reason: StopReason::of(reason),
-        });
+    /// Runs Nelder-Mead from each simplex in lock-step, run j as if it
+    /// started when runs 0..j had ended. A run stops at its own convergence
+    /// test, or once the budget would have stopped it even had the runs
+    /// before it used no more than they have so far.
+    fn lockstep(&mut self, simplices: Vec<Vec<Vec<f64>>>) -> Result<Vec<Course>, ArgminError> {
+        let (dim, per) = (self.dim, self.per);
+        let tolerance = self.search.nm_sd_tolerance;
+        let mut runs: Vec<lockstep::NelderMead> = simplices
+            .into_iter()
+            .map(|s| lockstep::NelderMead::new(s, tolerance))
+            .collect();
+        let mut courses: Vec<Course> = runs.iter().map(|_| Course::default()).collect();
+        let mut used = vec![0usize; runs.len()];
+        let mut done = vec![false; runs.len()];
+        while done.iter().any(|d| !d) {
+            let active: Vec<usize> = (0..runs.len()).filter(|&j| !done[j]).collect();
+            if self.stop.load(Ordering::Relaxed) {
+                for j in active {
+                    courses[j].interrupted = true;
+                }
+                break;
+            }
+            let asks: Vec<_> = active.iter().map(|&j| runs[j].ask()).collect();
+            let costs = lockstep::score_round(&self.problem, &asks)?;
+            let mut best = f64::INFINITY;
+            for (&j, c) in active.iter().zip(costs) {
+                used[j] += c.len() * per;
+                if !runs[j].tell(&c)? {
+                    continue;
+                }
+                let b = runs[j].best().cloned().expect("scored");
+                best = best.min(b.1);
+                let converged = runs[j].converged();
+                courses[j].boundaries.push((used[j], b, converged));
+                let least_start = self.used + used[..j].iter().sum::<usize>();
+                done[j] = converged || least_start + used[j] + (dim + 2) * per > self.budget_end;
+            }
+            self.report(best);
+        }
+        Ok(courses)
+    }
+
+    /// Takes a run's course as if it had started now: its iterations up to
+    /// where it would have stopped (on request, the budget, or convergence,
+    /// tested in that order), logged and counted. Returns whether it
+    /// improved on the best so far.
+    fn follow(&mut self, course: &Course, run: String) -> bool {
+        let (dim, per) = (self.dim, self.per);
+        let start = self.used;
+        let last = course.boundaries.len().saturating_sub(1);
+        let mut end = None;
+        for (b, (used, best, converged)) in course.boundaries.iter().enumerate() {
+            if b > 0 {
+                self.record(start + used, best.1);
+            }
+            let reason = if course.interrupted && b == last {
+                Some(StopReason::Interrupted)
+            } else if start + used + (dim + 2) * per > self.budget_end {
+                Some(StopReason::Budget)
+            } else if *converged {
+                Some(StopReason::Converged)
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                end = Some((b, reason));
+                break;
+            }
+        }
+        let (b, reason) = end.unwrap_or((last, StopReason::Interrupted));
+        self.interrupted |= reason == StopReason::Interrupted;
+        let improved = match course.boundaries.get(b) {
+            Some((used, best, _)) => {
+                self.used = start + used;
+                let improved = best.1 < self.best.1;
+                if improved {
+                    self.best = best.clone();
+                }
+                improved
+            }
+            None => false,
+        };
+        self.rollouts.store(self.used, Ordering::Relaxed);
+        self.termination.push(StageEnd::Run { run, reason });
+        improved
     }
 
     fn finish(self) -> (Found, P) {
-        let convergence = self.log.lock().unwrap_or_else(|e| e.into_inner()).clone();
         let found = Found {
             objective: self.best.1,
             best: self.best.0,
             seed_objective: self.seed_objective,
-            evaluations: self.rollouts.load(Ordering::Relaxed) - self.seed_rollouts,
+            evaluations: self.used - self.seed_rollouts,
             termination: self.termination,
             interrupted: self.interrupted,
-            convergence,
+            convergence: self.log,
         };
-        (found, self.problem.expect("problem present"))
+        (found, self.problem)
     }
 }
 
-/// The seed point plus `particles - 1` uniform points of the box, with
-/// velocities uniform in [-1/2, 1/2] of the box; all scored in one batch.
-fn initial_swarm<P: SearchProblem>(
-    p: &P,
-    seed_u: &[f64],
-    seed_cost: f64,
+/// A swarm's starting positions (the seed point takes the first particle's
+/// place, so `particles - 1` uniform points of the box) and velocities
+/// (uniform in [-1/2, 1/2] of the box), drawn in that order.
+fn initial_swarm(
+    dim: usize,
     particles: usize,
     rng: &mut impl Rng,
-) -> Result<Vec<Particle<Vec<f64>, f64>>, ArgminError> {
-    let dim = seed_u.len();
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     let positions: Vec<Vec<f64>> = (1..particles)
         .map(|_| (0..dim).map(|_| rng.random_range(0.0..1.0)).collect())
         .collect();
     let velocities: Vec<Vec<f64>> = (0..particles)
         .map(|_| (0..dim).map(|_| rng.random_range(-0.5..0.5)).collect())
         .collect();
-    let costs = p.bulk_cost(&positions)?;
-    let mut swarm = vec![Particle::new(
-        seed_u.to_vec(),
-        seed_cost,
-        velocities[0].clone(),
-    )];
-    for ((x, c), v) in positions
-        .into_iter()
-        .zip(costs)
-        .zip(velocities.into_iter().skip(1))
-    {
-        swarm.push(Particle::new(x, c, v));
-    }
-    Ok(swarm)
+    (positions, velocities)
 }
 
 /// `start` and `start + step e_i` for each coordinate, stepping inward at the box's edge.

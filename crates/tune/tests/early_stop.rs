@@ -1,0 +1,187 @@
+//! Early stopping is exact: a rollout's cost floor never exceeds the cost it
+//! ends with, whatever the gains (stable, ringing, saturating, diverging),
+//! and a search whose hopeless candidates are cut short takes the very
+//! course, and finds the very gains, of one that flies every rollout whole.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use argmin::core::{CostFunction, Error};
+use proptest::prelude::*;
+use quadtune_sim::{
+    Axis, ControlGains, Draw, Observer, PidGains, RolloutSpec, Sample, Scenario, flight_scenario,
+    paper_scenario, run,
+};
+use quadtune_tune::evaluate::{CaseObserver, Response};
+use quadtune_tune::metrics::RegulationMetrics;
+use quadtune_tune::metrics::cost::{CostWeights, regulation_cost, step_cost};
+use quadtune_tune::objective::{AxisObjective, SearchSpace, TuningSettings};
+use quadtune_tune::search::{Method, SearchProblem, SearchSettings, Silent, minimise};
+use quadtune_tune::suite::Suite;
+
+/// A case observer that notes its cost floor after every sample.
+struct Floors {
+    inner: CaseObserver,
+    axis: Axis,
+    floors: Vec<f64>,
+}
+
+impl Observer for Floors {
+    fn observe(&mut self, s: &Sample<'_>) {
+        self.inner.observe(s);
+        let floor = self
+            .inner
+            .cost_floor(self.axis, &CostWeights::default(), 0.0);
+        self.floors.push(floor);
+    }
+}
+
+/// Flies every case of `scenario` that measures `axis` with `gains` on `axis`
+/// and checks each sample's floor against the final cost.
+fn floors_hold(scenario: &Scenario, axis: Axis, gains: PidGains) -> Result<(), TestCaseError> {
+    let mut all = scenario.gains;
+    *all.axis_mut(axis) = gains;
+    for (i, case) in scenario.cases.iter().enumerate() {
+        let spec = RolloutSpec::new(scenario, i, all, Draw::Sample(1), 3);
+        let mut observer = Floors {
+            inner: CaseObserver::new(case, &spec.sim),
+            axis,
+            floors: Vec::new(),
+        };
+        let report = run(&spec, &mut observer);
+        let weights = CostWeights::default();
+        let Some((_, metrics)) = observer
+            .inner
+            .finish(report.status)
+            .find(|(a, _)| *a == axis)
+        else {
+            continue;
+        };
+        let cost = match observer.inner.response() {
+            Response::Step => step_cost(&metrics, &weights),
+            Response::Regulation => regulation_cost(&RegulationMetrics::of(&metrics), &weights),
+        };
+        for (k, floor) in observer.floors.iter().enumerate() {
+            prop_assert!(
+                *floor <= cost,
+                "{} sample {k}: floor {floor} above the cost {cost} ({:?})",
+                case.name,
+                report.status
+            );
+        }
+    }
+    Ok(())
+}
+
+fn short(mut s: Scenario) -> Scenario {
+    for case in &mut s.cases {
+        case.duration_s = case.duration_s.min(3.0);
+    }
+    s
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    /// Gains over six decades each: most ring, saturate or diverge.
+    #[test]
+    fn a_cost_floor_never_exceeds_the_cost(
+        axis in 0usize..4,
+        kp in -3.0f64..3.0,
+        ki in -4.0f64..2.0,
+        kd in -3.0f64..3.0,
+        b in 0.0f64..1.0,
+    ) {
+        let axis = Axis::ALL[axis];
+        let gains = PidGains { kp: 10f64.powf(kp), ki: 10f64.powf(ki), kd: 10f64.powf(kd), b, ..PidGains::new(1.0, 0.0, 0.0) };
+        floors_hold(&short(flight_scenario()), axis, gains)?;
+        floors_hold(&short(paper_scenario()), axis, gains)?;
+    }
+}
+
+/// The floor is worth having: a ringing loop's floor passes its cost's half
+/// well before the end (here the paper's roll loop on the flight suite, Ms
+/// 3.5).
+#[test]
+fn a_poor_loops_floor_rises_toward_its_cost() {
+    let s = flight_scenario();
+    let case = s.cases.iter().position(|c| c.regulation.is_none()).unwrap();
+    let spec = RolloutSpec::new(&s, case, s.gains, Draw::Nominal, 0);
+    let mut observer = Floors {
+        inner: CaseObserver::new(spec.case, &spec.sim),
+        axis: s.cases[case].steps[0].axis,
+        floors: Vec::new(),
+    };
+    let report = run(&spec, &mut observer);
+    let (_, metrics) = observer.inner.finish(report.status).next().unwrap();
+    let cost = step_cost(&metrics, &CostWeights::default());
+    let half = observer.floors.iter().position(|f| *f > 0.5 * cost);
+    assert!(
+        half.is_some_and(|k| k < observer.floors.len() * 3 / 4),
+        "floor passes half of {cost} at {half:?} of {}",
+        observer.floors.len()
+    );
+}
+
+/// The tuner's objective with its caps ignored: every rollout flown whole.
+struct Uncapped(AxisObjective);
+
+impl CostFunction for Uncapped {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, u: &Vec<f64>) -> Result<f64, Error> {
+        self.0.cost(u)
+    }
+    fn bulk_cost<P>(&self, params: &[P]) -> Result<Vec<f64>, Error>
+    where
+        P: std::borrow::Borrow<Vec<f64>> + argmin::core::SyncAlias,
+    {
+        self.0.bulk_cost(params)
+    }
+}
+
+impl SearchProblem for Uncapped {
+    fn dim(&self) -> usize {
+        self.0.dim()
+    }
+    fn start(&self) -> Vec<f64> {
+        self.0.start()
+    }
+    fn evaluations_per_candidate(&self) -> usize {
+        self.0.evaluations_per_candidate()
+    }
+    fn evaluations(&self) -> Arc<AtomicUsize> {
+        self.0.evaluations()
+    }
+}
+
+fn objective(scenario: &Scenario, axis: Axis) -> AxisObjective {
+    let suite = Suite::for_tuning(Arc::new(scenario.clone()), TuningSettings::default());
+    let base = ControlGains::Pid(scenario.gains);
+    let space = SearchSpace::new(*scenario.gains.axis(axis), &[], 2.0);
+    suite.objective(axis, &base, space)
+}
+
+/// Swarms then Nelder-Mead on the flight suite's pitch loop (8 draws, a step
+/// and a gust case): the same gains, log and ends with caps as without, and
+/// the caps spared rollouts.
+#[test]
+fn cutting_hopeless_candidates_short_changes_nothing_a_search_finds() {
+    let s = short(flight_scenario());
+    let mut settings = SearchSettings::new(Method::SwarmThenNelderMead, 5, 1600);
+    settings.swarms = 2;
+    settings.nm_starts = 2;
+    fn go<P: SearchProblem>(p: P, settings: &SearchSettings) -> (quadtune_tune::search::Found, P) {
+        let stop = Arc::new(AtomicBool::new(false));
+        minimise(p, Axis::Pitch, settings, Arc::new(Silent), stop).unwrap()
+    }
+    let (capped, o) = go(objective(&s, Axis::Pitch), &settings);
+    let spared = o.spared.load(Ordering::Relaxed);
+    let (whole, _) = go(Uncapped(objective(&s, Axis::Pitch)), &settings);
+    assert_eq!(capped, whole);
+    assert!(
+        spared > capped.evaluations / 10,
+        "{spared} of {} rollouts spared",
+        capped.evaluations
+    );
+}
