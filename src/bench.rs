@@ -27,6 +27,10 @@ pub struct Args {
     /// Skip the whole tuning run, the longest figure.
     #[arg(long)]
     no_optimize: bool,
+    /// The tuning run's draws for a suite without Monte Carlo draws, as
+    /// optimize's flag: FRACTION:DRAWS or off (default: the scenario's).
+    #[arg(long, value_name = "F:N|off")]
+    neighbourhood: Option<String>,
 }
 
 /// Duration of the long rollout of the memory figure [s].
@@ -37,7 +41,13 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let scenario = &loaded.scenario;
     // The tuning block is read before anything is timed, so that a bad one
     // fails at once.
-    let settings = loaded.tuning_settings()?;
+    let settings = crate::optimize::settings(
+        loaded.tuning_settings()?,
+        None,
+        None,
+        None,
+        args.neighbourhood.as_deref(),
+    )?;
     let threads = match args.threads {
         Some(t) => t as usize,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -136,6 +146,16 @@ fn table(r: &bench::BenchReport) -> String {
             "optimize --axis all (pso+nm, default budget {}): {:.1} s wall, {} rollouts ({:.0}/s), cost {:.4}\n",
             o.budget, o.seconds, o.rollouts, o.rollouts_per_s, o.cost
         );
+        out += "time to quality (best within 1 % of the final objective from then on):\n";
+        for a in &o.axes {
+            out += &format!(
+                "  {:<9} {:6.1} s  ({:6} rollouts into its stage)  objective {:.4}\n",
+                a.axis.name(),
+                a.seconds,
+                a.rollouts,
+                a.objective
+            );
+        }
     }
     out
 }

@@ -8,7 +8,7 @@
 use std::time::{Duration, Instant};
 
 use quadtune_sim::{
-    Draw, Fast, Gains, RolloutSpec, Scenario, Stepper, Straightforward, run_batch_with,
+    Axis, Draw, Fast, Gains, RolloutSpec, Scenario, Stepper, Straightforward, run_batch_with,
 };
 use rayon::ThreadPoolBuilder;
 use serde::Serialize;
@@ -293,6 +293,62 @@ pub struct OptimizeBench {
     pub rollouts_per_s: f64,
     /// The sum of the tuned axes' costs (penalties left out).
     pub cost: f64,
+    /// Each axis's time to quality.
+    pub axes: Vec<AxisQuality>,
+}
+
+/// When an axis's search was as good as it would get: from `seconds` on,
+/// the best objective its search reported stayed within 1 % of the one it
+/// ended with (a stage on another objective, more draws or the joint pass,
+/// starts a new best, so this is in the last stage whose value rose).
+#[derive(Debug, Clone, Serialize)]
+pub struct AxisQuality {
+    /// The axis.
+    pub axis: Axis,
+    /// Wall seconds from the start of the run.
+    pub seconds: f64,
+    /// Rollouts the stage it was then in had asked for (each stage of a
+    /// search, on its own objective, counts from its start).
+    pub rollouts: usize,
+    /// The objective it ended with.
+    pub objective: f64,
+}
+
+/// Every progress report of a run, with its time.
+struct Timeline {
+    start: std::time::Instant,
+    reports: std::sync::Mutex<Vec<(Axis, f64, usize, f64)>>,
+}
+
+impl crate::search::Progress for Timeline {
+    fn update(&self, axis: Axis, rollouts: usize, best: f64) {
+        let t = self.start.elapsed().as_secs_f64();
+        let mut r = self.reports.lock().unwrap_or_else(|e| e.into_inner());
+        r.push((axis, t, rollouts, best));
+    }
+}
+
+impl Timeline {
+    /// Each axis's time to quality (within `tolerance` of its last best).
+    fn quality(&self, tolerance: f64) -> Vec<AxisQuality> {
+        let r = self.reports.lock().unwrap_or_else(|e| e.into_inner());
+        Axis::ALL
+            .into_iter()
+            .filter_map(|axis| {
+                let mine: Vec<_> = r.iter().filter(|x| x.0 == axis).collect();
+                let last = mine.last()?.3;
+                let within = |b: f64| b <= last + tolerance * last.abs();
+                let from = mine.iter().rposition(|x| !within(x.3)).map_or(0, |i| i + 1);
+                let at = mine.get(from).unwrap_or(mine.last()?);
+                Some(AxisQuality {
+                    axis,
+                    seconds: at.1,
+                    rollouts: at.2,
+                    objective: last,
+                })
+            })
+            .collect()
+    }
 }
 
 /// Times `optimize --axis all` with every default on `scenario`.
@@ -307,8 +363,11 @@ pub fn optimize(
         settings,
     );
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let silent = std::sync::Arc::new(crate::search::Silent);
-    let (outcome, took) = timed(|| crate::tuning::run(&request, silent, stop));
+    let timeline = std::sync::Arc::new(Timeline {
+        start: std::time::Instant::now(),
+        reports: std::sync::Mutex::new(Vec::new()),
+    });
+    let (outcome, took) = timed(|| crate::tuning::run(&request, timeline.clone(), stop));
     let outcome = outcome?;
     let rollouts: usize = outcome.tunings.iter().map(|t| t.rollouts).sum();
     let seconds = took.as_secs_f64();
@@ -318,6 +377,7 @@ pub fn optimize(
         seconds,
         rollouts_per_s: rollouts as f64 / seconds,
         cost: outcome.scores.iter().map(|s| s.cost).sum(),
+        axes: timeline.quality(0.01),
     })
 }
 

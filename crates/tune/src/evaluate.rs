@@ -12,7 +12,7 @@ use quadtune_sim::{
 use rayon::prelude::*;
 
 use crate::metrics::cost::{
-    CostWeights, regulation_cost, regulation_cost_floor, step_cost, step_cost_floor,
+    CostWeights, DIVERGED_BASE, regulation_cost, regulation_cost_floor, step_cost, step_cost_floor,
 };
 use crate::metrics::{Metric, RegulationMetrics, StepAccumulator, StepMetrics, StepSpec};
 
@@ -68,6 +68,13 @@ impl CaseObserver {
             response: Response::Step,
             saturated: 0,
         }
+    }
+
+    /// The overshoot of `axis` so far [% of |A|] (0 if not measured).
+    pub fn overshoot_floor_pct(&self, axis: Axis) -> f64 {
+        self.accumulators[axis.index()]
+            .as_ref()
+            .map_or(0.0, |a| a.floor().overshoot_pct)
     }
 
     /// Whether the case measures steps or a regulation.
@@ -316,6 +323,12 @@ pub trait GiveUp: Sync {
     fn axis(&self) -> Axis;
     /// What each sample the mixer clamps adds to a rollout's cost.
     fn per_saturated(&self) -> f64;
+    /// The penalty a step rollout of `overshoot_pct` (its overshoot so far)
+    /// has at least, if it completes (default none).
+    fn overshoot_penalty(&self, overshoot_pct: f64) -> f64 {
+        let _ = overshoot_pct;
+        0.0
+    }
     /// Whether `group`'s objective is known to be too high from `floors`,
     /// the cost floors of some of its rollouts of one `response` (its other
     /// rollouts may cost anything from 0 up).
@@ -491,7 +504,15 @@ impl<const L: usize> Cutoff<CaseObserver, L> for GroupCut<'_, L> {
             let mut n = 0;
             for m in (l..self.real).filter(|&m| self.groups[m] == group) {
                 decided[m] = true;
-                floors[n] = observers[m].cost_floor(axis, self.weights, self.per_saturated);
+                let o = &observers[m];
+                floors[n] = o.cost_floor(axis, self.weights, self.per_saturated);
+                if o.response == Response::Step {
+                    // A rollout that diverges has no overshoot penalty, but
+                    // costs at least the diverged base.
+                    let overshoot = o.overshoot_floor_pct(axis);
+                    floors[n] =
+                        (floors[n] + self.give_up.overshoot_penalty(overshoot)).min(DIVERGED_BASE);
+                }
                 n += 1;
             }
             let response = observers[l].response;

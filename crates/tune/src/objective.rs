@@ -1024,6 +1024,15 @@ impl GiveUp for Caps<'_> {
             * self.objective.scenario.simulation.control_period_s()
     }
 
+    fn overshoot_penalty(&self, overshoot_pct: f64) -> f64 {
+        match self.objective.settings.max_overshoot_pct {
+            Some(limit) if overshoot_pct > limit => {
+                LIMIT_PENALTY * (overshoot_pct / limit - 1.0) + LIMIT_STEP
+            }
+            _ => 0.0,
+        }
+    }
+
     fn hopeless(&self, group: usize, response: Response, floors: &[f64]) -> bool {
         let n = self.counts[usize::from(response == Response::Regulation)];
         let floor = self.objective.settings.aggregate.floor(floors, n);

@@ -156,7 +156,9 @@ impl SearchProblem for Uncapped {
 }
 
 fn objective(scenario: &Scenario, axis: Axis) -> AxisObjective {
-    let suite = Suite::for_tuning(Arc::new(scenario.clone()), TuningSettings::default());
+    // The scenario's own settings: the flight suite's overshoot limit too.
+    let settings = TuningSettings::of(scenario, std::path::Path::new("test")).unwrap();
+    let suite = Suite::for_tuning(Arc::new(scenario.clone()), settings);
     let base = ControlGains::Pid(scenario.gains);
     let space = SearchSpace::new(*scenario.gains.axis(axis), &[], 2.0);
     suite.objective(axis, &base, space)

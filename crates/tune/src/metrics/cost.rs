@@ -7,7 +7,7 @@
 use crate::metrics::{BAND, MetricFloor, Missing, RegulationMetrics, StepMetrics};
 
 /// Base of the diverged penalty: J = DIVERGED_BASE + DIVERGED_BASE (1 - f).
-const DIVERGED_BASE: f64 = 1000.0;
+pub const DIVERGED_BASE: f64 = 1000.0;
 /// Cap of the settling-time fallback's error factor.
 const SETTLE_CAP: f64 = 10.0;
 
