@@ -14,7 +14,7 @@ use crate::cascade::CascadeGains;
 use crate::controller::{ControlOutput, ControllerSettings, FlightController, Gains};
 use crate::dynamics::{External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx};
 use crate::integrator::rk4_step;
-use crate::lanes::Lanes;
+use crate::lanes::{Lanes, Mask};
 use crate::scenario::{Case, Draw, Scenario, SimSettings};
 use crate::structure::ControlGains;
 use crate::vehicle::Vehicle;
@@ -152,6 +152,60 @@ impl<O: Observer + ?Sized> Observer for &mut O {
     }
 }
 
+/// One control sample of a whole batch, as a [`BatchObserver`] sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct BatchSample<'a, const L: usize> {
+    /// Sample number k.
+    pub k: usize,
+    /// t_k = k / control_hz [s].
+    pub t: f64,
+    /// The true plant states, lane by lane (a lane no longer flying holds
+    /// hover).
+    pub state: &'a StateLanes<L>,
+    /// References at t_k, indexed by [`Axis::index`] (common to the lanes).
+    pub reference: &'a [f64; 4],
+    /// The controller's outputs, lane by lane.
+    pub control: &'a ControlOutput<Lanes<L>, Mask<L>>,
+    /// The lanes still flying: only these are observed.
+    pub flying: &'a Mask<L>,
+}
+
+/// Receives every sample of a batch, all lanes at once. Per-lane
+/// [`Observer`]s are one through [`EachLane`].
+pub trait BatchObserver<const L: usize> {
+    /// Called once per control sample, k = 0 ..= K.
+    fn observe(&mut self, sample: &BatchSample<'_, L>);
+}
+
+/// Lane i's samples to observer i, for the lanes still flying.
+#[derive(Debug)]
+pub struct EachLane<'a, O, const L: usize>(pub &'a mut [O; L]);
+
+impl<O: Observer, const L: usize> BatchObserver<L> for EachLane<'_, O, L> {
+    #[inline(always)]
+    fn observe(&mut self, s: &BatchSample<'_, L>) {
+        for (l, observer) in self.0.iter_mut().enumerate() {
+            if !s.flying[l] {
+                continue;
+            }
+            let state: State = std::array::from_fn(|i| s.state[i].0[l]);
+            let lane = |v: &[Lanes<L>; 4]| [v[0].0[l], v[1].0[l], v[2].0[l], v[3].0[l]];
+            observer.observe(&Sample {
+                k: s.k,
+                t: s.t,
+                state: &state,
+                reference: s.reference,
+                control: &ControlOutput {
+                    loop_output: lane(&s.control.loop_output),
+                    commanded: lane(&s.control.commanded),
+                    omega_cmd: lane(&s.control.omega_cmd),
+                    saturated: s.control.saturated[l],
+                },
+            });
+        }
+    }
+}
+
 /// What a rollout reports besides its samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RolloutReport {
@@ -225,24 +279,24 @@ impl Stepper for Straightforward {
 /// fly no further (a tuner's candidate already known to be worse than the
 /// point it is compared with). A cut lane ends [`RolloutStatus::CutShort`]
 /// and costs the others nothing; the other lanes fly on bit for bit.
-pub trait Cutoff<O, const L: usize> {
+pub trait Cutoff<B, const L: usize> {
     /// Whether this cutoff ever cuts (a batch without one checks nothing).
     const ACTIVE: bool = true;
     /// Samples between two checks.
     const EVERY: usize = 25;
-    /// Lane i may stop (it is still flying if `flying[i]`): its observer has
-    /// seen samples 0..=k.
-    fn cut(&mut self, k: usize, observers: &[O; L], flying: &[bool; L]) -> [bool; L];
+    /// Lane i may stop (it is still flying if `flying[i]`): the batch's
+    /// observer has seen samples 0..=k.
+    fn cut(&mut self, k: usize, observer: &B, flying: &[bool; L]) -> [bool; L];
 }
 
 /// The cutoff that never cuts.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct NoCutoff;
 
-impl<O, const L: usize> Cutoff<O, L> for NoCutoff {
+impl<B, const L: usize> Cutoff<B, L> for NoCutoff {
     const ACTIVE: bool = false;
     #[inline(always)]
-    fn cut(&mut self, _: usize, _: &[O; L], _: &[bool; L]) -> [bool; L] {
+    fn cut(&mut self, _: usize, _: &B, _: &[bool; L]) -> [bool; L] {
         [false; L]
     }
 }
@@ -253,14 +307,15 @@ pub fn run(spec: &RolloutSpec<'_>, observer: &mut impl Observer) -> RolloutRepor
     report
 }
 
-/// [`run_batch`] with lanes stopped early where `cutoff` says so; the
-/// lanes it does not cut are bit for bit those of [`run_batch`].
-pub fn run_batch_cut<const L: usize, O: Observer, C: Cutoff<O, L>>(
+/// [`run_batch`] with one observer of the whole batch, and lanes stopped
+/// early where `cutoff` says so; the lanes it does not cut are bit for bit
+/// those of [`run_batch`].
+pub fn run_batch_observed<const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     specs: &[RolloutSpec<'_>; L],
-    observers: &mut [O; L],
+    observer: &mut B,
     cutoff: &mut C,
 ) -> [RolloutReport; L] {
-    dispatch::<Fast, L, O, C>(specs, observers, cutoff)
+    dispatch::<Fast, L, B, C>(specs, observer, cutoff)
 }
 
 /// Flies `L` rollouts in lock-step, lane i `specs[i]` observed by
@@ -288,26 +343,26 @@ pub fn run_batch_with<S: Stepper, const L: usize, O: Observer>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
 ) -> [RolloutReport; L] {
-    dispatch::<S, L, O, NoCutoff>(specs, observers, &mut NoCutoff)
+    dispatch::<S, L, _, NoCutoff>(specs, &mut EachLane(observers), &mut NoCutoff)
 }
 
 #[inline(always)]
-fn dispatch<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
+fn dispatch<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     specs: &[RolloutSpec<'_>; L],
-    observers: &mut [O; L],
+    observer: &mut B,
     cutoff: &mut C,
 ) -> [RolloutReport; L] {
     #[cfg(target_arch = "x86_64")]
     if L >= 8 && std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F, checked just above.
-        return unsafe { fly_avx512::<S, L, O, C>(specs, observers, cutoff) };
+        return unsafe { fly_avx512::<S, L, B, C>(specs, observer, cutoff) };
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { fly_avx2::<S, L, O, C>(specs, observers, cutoff) };
+        return unsafe { fly_avx2::<S, L, B, C>(specs, observer, cutoff) };
     }
-    fly::<S, L, O, C>(specs, observers, cutoff)
+    fly::<S, L, B, C>(specs, observer, cutoff)
 }
 
 /// [`run_batch_with`] compiled for the baseline instruction set only, with
@@ -316,33 +371,33 @@ pub fn run_batch_portable<S: Stepper, const L: usize, O: Observer>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
 ) -> [RolloutReport; L] {
-    fly::<S, L, O, NoCutoff>(specs, observers, &mut NoCutoff)
+    fly::<S, L, _, NoCutoff>(specs, &mut EachLane(observers), &mut NoCutoff)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn fly_avx2<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
+fn fly_avx2<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     specs: &[RolloutSpec<'_>; L],
-    observers: &mut [O; L],
+    observer: &mut B,
     cutoff: &mut C,
 ) -> [RolloutReport; L] {
-    fly::<S, L, O, C>(specs, observers, cutoff)
+    fly::<S, L, B, C>(specs, observer, cutoff)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn fly_avx512<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
+fn fly_avx512<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     specs: &[RolloutSpec<'_>; L],
-    observers: &mut [O; L],
+    observer: &mut B,
     cutoff: &mut C,
 ) -> [RolloutReport; L] {
-    fly::<S, L, O, C>(specs, observers, cutoff)
+    fly::<S, L, B, C>(specs, observer, cutoff)
 }
 
 #[inline(always)]
-fn fly<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
+fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     specs: &[RolloutSpec<'_>; L],
-    observers: &mut [O; L],
+    observer: &mut B,
     cutoff: &mut C,
 ) -> [RolloutReport; L] {
     let first = &specs[0];
@@ -391,14 +446,13 @@ fn fly<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
     let mut flying = L;
     for k in 0..=periods {
         let t = k as f64 / sim.control_hz;
-        let mut states = [[0.0; STATE_LEN]; L];
-        for (l, state) in states.iter_mut().enumerate() {
-            for i in 0..STATE_LEN {
-                state[i] = x[i].0[l];
+        let suspect = diverging(&x);
+        for l in 0..L {
+            if !suspect[l] || ended[l].is_some() {
+                continue;
             }
-            if ended[l].is_none()
-                && let Some(reason) = divergence(state)
-            {
+            let state: State = std::array::from_fn(|i| x[i].0[l]);
+            if let Some(reason) = divergence(&state) {
                 let status = RolloutStatus::Diverged { t_s: t, reason };
                 let end = (status, k, saturated_samples[l]);
                 end_lane(&mut x, &hover, l, end, &mut ended, &mut flying);
@@ -434,28 +488,20 @@ fn fly<S: Stepper, const L: usize, O: Observer, C: Cutoff<O, L>>(
             rates[a.index()] = x[a.rate_state_index()];
         }
         let control = controller.update_lanes(&reference_lanes, &measured, &rates);
-        for (l, observer) in observers.iter_mut().enumerate() {
-            if ended[l].is_some() {
-                continue;
-            }
-            saturated_samples[l] += usize::from(control.saturated[l]);
-            let lane = |v: &[Lanes<L>; 4]| [v[0].0[l], v[1].0[l], v[2].0[l], v[3].0[l]];
-            observer.observe(&Sample {
-                k,
-                t,
-                state: &states[l],
-                reference: &reference,
-                control: &ControlOutput {
-                    loop_output: lane(&control.loop_output),
-                    commanded: lane(&control.commanded),
-                    omega_cmd: lane(&control.omega_cmd),
-                    saturated: control.saturated[l],
-                },
-            });
+        let flying_lanes = ended.map(|e| e.is_none());
+        for l in 0..L {
+            saturated_samples[l] += usize::from(control.saturated[l] & flying_lanes[l]);
         }
+        observer.observe(&BatchSample {
+            k,
+            t,
+            state: &x,
+            reference: &reference,
+            control: &control,
+            flying: &flying_lanes,
+        });
         if C::ACTIVE && k % C::EVERY == 0 && k < periods {
-            let flying_lanes = ended.map(|e| e.is_none());
-            let cut = cutoff.cut(k, observers, &flying_lanes);
+            let cut = cutoff.cut(k, observer, &flying_lanes);
             for l in (0..L).filter(|&l| cut[l] && flying_lanes[l]) {
                 let end = (
                     RolloutStatus::CutShort { t_s: t },
@@ -507,6 +553,25 @@ fn end_lane<const L: usize>(
     for i in 0..STATE_LEN {
         x[i].0[l] = hover[i];
     }
+}
+
+/// The lanes [`divergence`] may find diverged: a mask of the same three
+/// tests, computed lane-wise (the reason is then found lane by lane).
+#[inline(always)]
+fn diverging<const L: usize>(x: &StateLanes<L>) -> Mask<L> {
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    std::array::from_fn(|l| {
+        let mut finite = true;
+        for v in x {
+            finite &= v.0[l].is_finite();
+        }
+        let (px, py, pz) = (x[idx::X].0[l], x[idx::Y].0[l], x[idx::Z].0[l]);
+        let distance = (px.powi(2) + py.powi(2) + pz.powi(2)).sqrt();
+        !finite
+            | (x[idx::PHI].0[l].abs() > half_pi)
+            | (x[idx::THETA].0[l].abs() > half_pi)
+            | (distance > DIVERGED_DISTANCE_M)
+    })
 }
 
 /// Why the vehicle in state `x` counts as diverged, if it does (spec section 3).

@@ -8,12 +8,13 @@
 use std::time::{Duration, Instant};
 
 use quadtune_sim::{
-    Axis, Draw, Fast, Gains, RolloutSpec, Scenario, Stepper, Straightforward, run_batch_with,
+    Axis, Draw, Fast, Gains, NoCutoff, RolloutSpec, Scenario, Stepper, Straightforward,
+    run_batch_observed, run_batch_with,
 };
 use rayon::ThreadPoolBuilder;
 use serde::Serialize;
 
-use crate::evaluate::{CaseObserver, Job, LANES, evaluate_jobs};
+use crate::evaluate::{CaseLanes, CaseObserver, Job, LANES, evaluate_jobs};
 use crate::metrics::cost::CostWeights;
 
 /// Single-rollout timings of one case, all in one run so they compare.
@@ -55,7 +56,7 @@ pub fn rollout(
         best[0] = best[0].min(per_rollout(n, || fly::<Straightforward, 1>(&spec)));
         best[1] = best[1].min(per_rollout(n, || fly::<Fast, 1>(&spec)));
         best[2] = best[2]
-            .min(per_rollout(n.div_ceil(LANES), || fly::<Fast, LANES>(&spec)) / LANES as f64);
+            .min(per_rollout(n.div_ceil(LANES), || fly_scored::<LANES>(&spec)) / LANES as f64);
     }
     let steps = spec.sim.periods(spec.case.duration_s) + 1;
     RolloutBench {
@@ -77,6 +78,14 @@ pub fn fly<S: Stepper, const L: usize>(spec: &RolloutSpec<'_>) -> usize {
     let mut observers: [CaseObserver; L] =
         std::array::from_fn(|_| CaseObserver::new(spec.case, &spec.sim));
     let reports = run_batch_with::<S, L, _>(&[*spec; L], &mut observers);
+    reports.iter().map(|r| r.samples).sum()
+}
+
+/// Flies `L` copies of `spec` in one batch as the tuner does (the fast
+/// step, the metrics read straight from the lanes); returns the samples.
+pub fn fly_scored<const L: usize>(spec: &RolloutSpec<'_>) -> usize {
+    let mut observer = CaseLanes::<L>::new(spec.case, &spec.sim);
+    let reports = run_batch_observed(&[*spec; L], &mut observer, &mut NoCutoff);
     reports.iter().map(|r| r.samples).sum()
 }
 

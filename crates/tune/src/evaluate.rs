@@ -6,8 +6,9 @@
 //! result does not depend on the batching or the number of threads.
 
 use quadtune_sim::{
-    Axis, Case, ControlGains, Cutoff, Draw, Observer, RolloutReport, RolloutSpec, RolloutStatus,
-    Sample, Scenario, SimSettings, Trajectory, run, run_batch, run_batch_cut,
+    Axis, BatchObserver, BatchSample, Case, ControlGains, Cutoff, Draw, NoCutoff, Observer,
+    RolloutReport, RolloutSpec, RolloutStatus, Sample, Scenario, SimSettings, Trajectory, run,
+    run_batch_observed,
 };
 use rayon::prelude::*;
 
@@ -118,6 +119,63 @@ impl Observer for CaseObserver {
         for axis in Axis::ALL {
             if let Some(acc) = &mut self.accumulators[axis.index()] {
                 acc.push(s.t, s.output(axis), s.control.loop_output[axis.index()]);
+            }
+        }
+    }
+}
+
+/// The [`CaseObserver`]s of a lock-step batch's lanes, each fed its lane's
+/// output and loop output straight from the batch's lanes.
+#[derive(Debug, Clone)]
+pub struct CaseLanes<const L: usize> {
+    lanes: [CaseObserver; L],
+    /// The axes the case measures.
+    measured: [Option<Axis>; 4],
+}
+
+impl<const L: usize> CaseLanes<L> {
+    /// [`CaseObserver::new`] for every lane.
+    pub fn new(case: &Case, sim: &SimSettings) -> Self {
+        let one = CaseObserver::new(case, sim);
+        let mut measured = [None; 4];
+        for (slot, axis) in measured.iter_mut().zip(
+            Axis::ALL
+                .into_iter()
+                .filter(|a| one.accumulators[a.index()].is_some()),
+        ) {
+            *slot = Some(axis);
+        }
+        Self {
+            lanes: std::array::from_fn(|_| one.clone()),
+            measured,
+        }
+    }
+
+    /// Lane `l`'s observer.
+    pub fn lane(&self, l: usize) -> &CaseObserver {
+        &self.lanes[l]
+    }
+
+    /// Whether the case measures steps or a regulation.
+    fn response(&self) -> Response {
+        self.lanes[0].response
+    }
+}
+
+impl<const L: usize> BatchObserver<L> for CaseLanes<L> {
+    #[inline(always)]
+    fn observe(&mut self, s: &BatchSample<'_, L>) {
+        for (l, o) in self.lanes.iter_mut().enumerate() {
+            if !s.flying[l] {
+                continue;
+            }
+            o.saturated += usize::from(s.control.saturated[l]);
+            for axis in self.measured.iter().flatten() {
+                let y = s.state[axis.state_index()].0[l];
+                let u = s.control.loop_output[axis.index()].0[l];
+                if let Some(acc) = &mut o.accumulators[axis.index()] {
+                    acc.push(s.t, y, u);
+                }
             }
         }
     }
@@ -446,10 +504,9 @@ impl Batch<'_> {
             let j = job(l);
             RolloutSpec::new(self.scenario, j.case_index, j.gains, j.draw, self.seed)
         });
-        let mut observers: [CaseObserver; L] =
-            std::array::from_fn(|l| CaseObserver::new(specs[l].case, &specs[l].sim));
+        let mut observer = CaseLanes::<L>::new(specs[0].case, &specs[0].sim);
         let reports = match self.groups {
-            None => run_batch(&specs, &mut observers),
+            None => run_batch_observed(&specs, &mut observer, &mut NoCutoff),
             Some((groups, give_up)) => {
                 let mut cut = GroupCut {
                     groups: std::array::from_fn(|l| groups[batch[l.min(batch.len() - 1)]]),
@@ -458,7 +515,7 @@ impl Batch<'_> {
                     weights: self.weights,
                     per_saturated: give_up.per_saturated(),
                 };
-                run_batch_cut(&specs, &mut observers, &mut cut)
+                run_batch_observed(&specs, &mut observer, &mut cut)
             }
         };
         batch
@@ -469,7 +526,7 @@ impl Batch<'_> {
                     jobs[j].case_index,
                     jobs[j].draw,
                     reports[l],
-                    &observers[l],
+                    observer.lane(l),
                     self.weights,
                 );
                 (j, outcome)
@@ -490,8 +547,8 @@ struct GroupCut<'a, const L: usize> {
     per_saturated: f64,
 }
 
-impl<const L: usize> Cutoff<CaseObserver, L> for GroupCut<'_, L> {
-    fn cut(&mut self, _: usize, observers: &[CaseObserver; L], flying: &[bool; L]) -> [bool; L] {
+impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
+    fn cut(&mut self, _: usize, observer: &CaseLanes<L>, flying: &[bool; L]) -> [bool; L] {
         let mut cut = [false; L];
         let mut decided = [false; L];
         let axis = self.give_up.axis();
@@ -504,18 +561,19 @@ impl<const L: usize> Cutoff<CaseObserver, L> for GroupCut<'_, L> {
             let mut n = 0;
             for m in (l..self.real).filter(|&m| self.groups[m] == group) {
                 decided[m] = true;
-                let o = &observers[m];
-                floors[n] = o.cost_floor(axis, self.weights, self.per_saturated);
-                if o.response == Response::Step {
+                let lane = observer.lane(m);
+                let cost = lane.cost_floor(axis, self.weights, self.per_saturated);
+                floors[n] = cost;
+                if lane.response == Response::Step {
+                    let overshoot = lane.overshoot_floor_pct(axis);
                     // A rollout that diverges has no overshoot penalty, but
                     // costs at least the diverged base.
-                    let overshoot = o.overshoot_floor_pct(axis);
                     floors[n] =
-                        (floors[n] + self.give_up.overshoot_penalty(overshoot)).min(DIVERGED_BASE);
+                        (cost + self.give_up.overshoot_penalty(overshoot)).min(DIVERGED_BASE);
                 }
                 n += 1;
             }
-            let response = observers[l].response;
+            let response = observer.response();
             if self.give_up.hopeless(group, response, &floors[..n]) {
                 for m in (l..self.real).filter(|&m| self.groups[m] == group) {
                     cut[m] = true;
