@@ -1,7 +1,9 @@
-//! Early stopping is exact: a rollout's cost floor never exceeds the cost it
-//! ends with, whatever the gains (stable, ringing, saturating, diverging),
-//! and a search whose hopeless candidates are cut short takes the very
-//! course, and finds the very gains, of one that flies every rollout whole.
+//! The tuner's fast path changes no result: a rollout's cost floor never
+//! exceeds the cost it ends with, whatever the gains (stable, ringing,
+//! saturating, diverging); a search whose hopeless candidates are cut short
+//! takes the very course, and finds the very gains, of one that flies every
+//! rollout whole; and a lane of the tuner's batches scores as the rollout
+//! flown alone.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -186,4 +188,43 @@ fn cutting_hopeless_candidates_short_changes_nothing_a_search_finds() {
         "{spared} of {} rollouts spared",
         capped.evaluations
     );
+}
+
+/// The tuner's batch observer ([`quadtune_tune::evaluate::CaseLanes`], 8
+/// lanes, what `evaluate_jobs` flies) scores each lane bit for bit as the
+/// rollout flown and scored alone, diverging and saturating lanes among
+/// them.
+#[test]
+fn a_batched_lane_scores_as_the_rollout_flown_alone() {
+    use quadtune_tune::evaluate::{Job, evaluate_case, evaluate_jobs};
+    let s = short(flight_scenario());
+    let weights = CostWeights::default();
+    let mut jobs = Vec::new();
+    for (case_index, case) in s.cases.iter().enumerate().step_by(3) {
+        let axis = case
+            .steps
+            .first()
+            .map_or_else(|| case.regulation.as_ref().unwrap().axis, |st| st.axis);
+        for k in 0..11 {
+            let mut g = s.gains;
+            let scale = 10f64.powf(k as f64 / 3.0 - 1.5);
+            g.axis_mut(axis).kp *= scale;
+            g.axis_mut(axis).kd /= scale;
+            jobs.push(Job {
+                case_index,
+                gains: ControlGains::Pid(g),
+                draw: Draw::Sample(k % 8),
+            });
+        }
+    }
+    let batched = evaluate_jobs(&s, &jobs, 9, &weights);
+    assert!(
+        batched
+            .iter()
+            .any(|o| o.report.status != quadtune_sim::RolloutStatus::Completed)
+    );
+    for (job, outcome) in jobs.iter().zip(&batched) {
+        let alone = evaluate_case(&s, job.case_index, job.gains, job.draw, 9, &weights, None);
+        assert_eq!(*outcome, alone, "{job:?}");
+    }
 }
