@@ -58,6 +58,20 @@ pub struct External {
     pub torque_n_m: [f64; 3],
 }
 
+/// An RK4 stage's state: `x + c k`, component by component.
+#[inline(always)]
+fn offset<const L: usize, const N: usize>(
+    x: &[Lanes<L>; N],
+    k: &[Lanes<L>; N],
+    c: f64,
+) -> [Lanes<L>; N] {
+    let mut s = *x;
+    for i in 0..N {
+        s[i] = x[i] + c * k[i];
+    }
+    s
+}
+
 /// The vehicle's equations of motion with its constants folded in: the
 /// one-lane case of [`PlantLanes`], so that the scalar derivative (the
 /// reference stepper, the linearisation) and the fast batch step share one
@@ -190,19 +204,12 @@ impl<const L: usize> PlantLanes<L> {
         let half = 0.5 * h;
         let mut att = [Lanes::splat(0.0); ATTITUDE_LEN];
         att.copy_from_slice(&x[idx::PHI..]);
-        let stage = |k: &Attitude<L>, c: f64| -> Attitude<L> {
-            let mut s = att;
-            for i in 0..ATTITUDE_LEN {
-                s[i] = att[i] + c * k[i];
-            }
-            s
-        };
         let (k1, t1) = self.attitude_derivative(&att, omega_cmd, ext);
-        let s2 = stage(&k1, half);
+        let s2 = offset(&att, &k1, half);
         let (k2, t2) = self.attitude_derivative(&s2, omega_cmd, ext);
-        let s3 = stage(&k2, half);
+        let s3 = offset(&att, &k2, half);
         let (k3, t3) = self.attitude_derivative(&s3, omega_cmd, ext);
-        let s4 = stage(&k3, h);
+        let s4 = offset(&att, &k3, h);
         let (k4, t4) = self.attitude_derivative(&s4, omega_cmd, ext);
 
         // The Euler angles of the four stages, then their sines and cosines.
@@ -218,21 +225,12 @@ impl<const L: usize> PlantLanes<L> {
         // Translation: (position, velocity), stage derivatives (velocity, acceleration).
         let mut tr = [Lanes::splat(0.0); 6];
         tr.copy_from_slice(&x[..idx::PHI]);
-        let derivative = |t: &[Lanes<L>; 6], j: usize, thrust_acc: Lanes<L>| {
-            let a = self.acceleration(&sin[3 * j..], &cos[3 * j..], thrust_acc, ext);
-            [t[3], t[4], t[5], a[0], a[1], a[2]]
-        };
-        let offset = |k: &[Lanes<L>; 6], c: f64| -> [Lanes<L>; 6] {
-            let mut s = tr;
-            for i in 0..6 {
-                s[i] = tr[i] + c * k[i];
-            }
-            s
-        };
-        let l1 = derivative(&tr, 0, t1);
-        let l2 = derivative(&offset(&l1, half), 1, t2);
-        let l3 = derivative(&offset(&l2, half), 2, t3);
-        let l4 = derivative(&offset(&l3, h), 3, t4);
+        let l1 = self.translation_derivative(&tr, &sin[..3], &cos[..3], t1, ext);
+        let l2 =
+            self.translation_derivative(&offset(&tr, &l1, half), &sin[3..6], &cos[3..6], t2, ext);
+        let l3 =
+            self.translation_derivative(&offset(&tr, &l2, half), &sin[6..9], &cos[6..9], t3, ext);
+        let l4 = self.translation_derivative(&offset(&tr, &l3, h), &sin[9..], &cos[9..], t4, ext);
 
         let sixth = h / 6.0;
         for i in 0..idx::PHI {
@@ -241,6 +239,21 @@ impl<const L: usize> PlantLanes<L> {
         for i in 0..ATTITUDE_LEN {
             x[idx::PHI + i] += sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
         }
+    }
+
+    /// The translation's derivative (velocity, acceleration) at `t`, from
+    /// its stage's sines and cosines and U1 / m.
+    #[inline(always)]
+    fn translation_derivative(
+        &self,
+        t: &[Lanes<L>; 6],
+        sin: &[[f64; L]],
+        cos: &[[f64; L]],
+        thrust_acc: Lanes<L>,
+        ext: &External,
+    ) -> [Lanes<L>; 6] {
+        let a = self.acceleration(sin, cos, thrust_acc, ext);
+        [t[3], t[4], t[5], a[0], a[1], a[2]]
     }
 
     /// The derivative of the attitude block (angles, rates, rotor speeds;

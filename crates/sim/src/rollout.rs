@@ -461,13 +461,14 @@ fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
         if flying == 0 {
             break;
         }
-        let reference: [f64; 4] = std::array::from_fn(|i| {
+        let mut reference = [0.0; 4];
+        let mut reference_lanes = [Lanes::splat(0.0); 4];
+        for i in 0..4 {
             if k >= schedule[i].0 {
-                schedule[i].1
-            } else {
-                0.0
+                reference[i] = schedule[i].1;
+                reference_lanes[i] = Lanes::splat(schedule[i].1);
             }
-        });
+        }
         let mut measured = [Lanes::splat(0.0); 4];
         for a in Axis::ALL {
             measured[a.index()] = x[a.state_index()];
@@ -480,7 +481,6 @@ fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
                 }
             }
         }
-        let reference_lanes = [0, 1, 2, 3].map(|i| Lanes::splat(reference[i]));
         // Rates are read without noise: the gyro and climb-rate channels are
         // not modelled (a measured-rate derivative and the cascade read them).
         let mut rates = [Lanes::splat(0.0); 4];
@@ -488,8 +488,9 @@ fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             rates[a.index()] = x[a.rate_state_index()];
         }
         let control = controller.update_lanes(&reference_lanes, &measured, &rates);
-        let flying_lanes = ended.map(|e| e.is_none());
+        let mut flying_lanes = [false; L];
         for l in 0..L {
+            flying_lanes[l] = ended[l].is_none();
             saturated_samples[l] += usize::from(control.saturated[l] & flying_lanes[l]);
         }
         observer.observe(&BatchSample {
@@ -559,19 +560,23 @@ fn end_lane<const L: usize>(
 /// tests, computed lane-wise (the reason is then found lane by lane).
 #[inline(always)]
 fn diverging<const L: usize>(x: &StateLanes<L>) -> Mask<L> {
+    // Plain loops: `array::from_fn`'s closure is not always inlined, and
+    // outside this function it would not be compiled for the vector unit.
     let half_pi = std::f64::consts::FRAC_PI_2;
-    std::array::from_fn(|l| {
-        let mut finite = true;
-        for v in x {
-            finite &= v.0[l].is_finite();
+    let mut bad = [false; L];
+    for v in x {
+        for (b, v) in bad.iter_mut().zip(v.0) {
+            *b |= !v.is_finite();
         }
+    }
+    for (l, b) in bad.iter_mut().enumerate() {
         let (px, py, pz) = (x[idx::X].0[l], x[idx::Y].0[l], x[idx::Z].0[l]);
         let distance = (px.powi(2) + py.powi(2) + pz.powi(2)).sqrt();
-        !finite
-            | (x[idx::PHI].0[l].abs() > half_pi)
+        *b |= (x[idx::PHI].0[l].abs() > half_pi)
             | (x[idx::THETA].0[l].abs() > half_pi)
-            | (distance > DIVERGED_DISTANCE_M)
-    })
+            | (distance > DIVERGED_DISTANCE_M);
+    }
+    bad
 }
 
 /// Why the vehicle in state `x` counts as diverged, if it does (spec section 3).
