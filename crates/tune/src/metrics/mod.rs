@@ -206,6 +206,7 @@ impl StepAccumulator {
     /// running quantity non-finite, marks the rollout diverged at t (at the
     /// latest finite time pushed if t itself is not finite); later samples
     /// only extend the window.
+    #[inline(always)]
     pub fn push(&mut self, t: f64, y: f64, u: f64) {
         if !t.is_finite() {
             self.diverge(self.latest_t.unwrap_or(self.spec.t0));
@@ -249,6 +250,7 @@ impl StepAccumulator {
     /// Folds `cur` into the running quantities; false (and nothing changed)
     /// if any of them would become non-finite.
     /// `dev` = |y - y0|.
+    #[inline(always)]
     fn accept(&mut self, cur: Sample, dev: f64) -> bool {
         let t0 = self.spec.t0;
         let e = cur.e;
