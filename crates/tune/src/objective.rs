@@ -5,10 +5,11 @@
 //! mean, worst case or CVaR, plus the optional extra terms (time in
 //! saturation, an overshoot limit) and the robustness limits (Ms and phase
 //! margin worst over the draws' own loops, closed-loop stability) as
-//! penalties. It implements argmin's
-//! `CostFunction` with a parallel `bulk_cost`, so that every rollout of a
-//! swarm's batch runs on rayon's pool; the result never depends on the number
-//! of threads, and is always finite.
+//! penalties. It implements argmin's `CostFunction` with a parallel
+//! `bulk_cost`, and [`AxisObjective::evaluate_capped`], which stops a
+//! candidate's rollouts once they are known to cost more than its cap; every
+//! rollout of a batch runs on rayon's pool, and the result never depends on
+//! the number of threads, and is always finite.
 
 use std::str::FromStr;
 use std::sync::Arc;

@@ -1,7 +1,9 @@
 //! The searches. [`minimise`] runs Nelder-Mead, particle swarms, or swarms
-//! then Nelder-Mead through argmin's `Executor` on an [`AxisObjective`]; a
-//! thin solver wrapper stops each run at its rollout budget or when asked to
-//! (Ctrl-C), and observers record the convergence log and report progress.
+//! then Nelder-Mead on an [`AxisObjective`]: runs that do not depend on each
+//! other advance in lock-step ([`lockstep`]), their candidates scored in
+//! one capped batch a round, and are then taken in order as if run one
+//! after another, each stopped at its rollout budget, its own test, or on
+//! request (Ctrl-C); the convergence log and progress come from the rounds.
 //! The strategies built on it are one file each: [`swarm_nm`] (the default,
 //! `pso+nm`, and its swarm-count heuristic), [`block`] (the joint
 //! block-coordinate pass over the loops), [`convex_tuning`] (the
