@@ -3,7 +3,10 @@
 //! [`Observer`] (a metric accumulator, a [`Trajectory`] recorder, or both), so
 //! a rollout keeps only what its observer asks for. The step loop allocates
 //! nothing. Rollouts that share a case fly in batches, lane by lane in
-//! lock-step ([`run_batch`]), so that the arithmetic vectorises across them.
+//! lock-step ([`run_batch`]), so that the arithmetic vectorises across them;
+//! a batch may have one [`BatchObserver`] for all its lanes and a
+//! [`Cutoff`] that stops lanes whose outcome is already settled
+//! ([`run_batch_observed`]).
 
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
