@@ -449,13 +449,9 @@ fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     let mut flying = L;
     for k in 0..=periods {
         let t = k as f64 / sim.control_hz;
-        let suspect = diverging(&x);
+        let diverged = divergence(&x);
         for l in 0..L {
-            if !suspect[l] || ended[l].is_some() {
-                continue;
-            }
-            let state: State = std::array::from_fn(|i| x[i].0[l]);
-            if let Some(reason) = divergence(&state) {
+            if let (Some(reason), None) = (diverged[l], ended[l]) {
                 let status = RolloutStatus::Diverged { t_s: t, reason };
                 let end = (status, k, saturated_samples[l]);
                 end_lane(&mut x, &hover, l, end, &mut ended, &mut flying);
@@ -559,41 +555,38 @@ fn end_lane<const L: usize>(
     }
 }
 
-/// The lanes [`divergence`] may find diverged: a mask of the same three
-/// tests, computed lane-wise (the reason is then found lane by lane).
+/// Why the vehicle of each lane of `x` counts as diverged, if it does (spec
+/// section 3): a state non-finite, else roll or pitch past 90 deg, else
+/// beyond the 10 km sphere. Plain loops over the lanes, so that they stay
+/// in the vector unit's code (`array::from_fn`'s closure is not always
+/// inlined).
 #[inline(always)]
-fn diverging<const L: usize>(x: &StateLanes<L>) -> Mask<L> {
-    // Plain loops: `array::from_fn`'s closure is not always inlined, and
-    // outside this function it would not be compiled for the vector unit.
+fn divergence<const L: usize>(x: &StateLanes<L>) -> [Option<Divergence>; L] {
     let half_pi = std::f64::consts::FRAC_PI_2;
-    let mut bad = [false; L];
+    let (mut non_finite, mut flipped, mut flew) = ([false; L], [false; L], [false; L]);
     for v in x {
-        for (b, v) in bad.iter_mut().zip(v.0) {
-            *b |= !v.is_finite();
+        for (n, v) in non_finite.iter_mut().zip(v.0) {
+            *n |= !v.is_finite();
         }
     }
-    for (l, b) in bad.iter_mut().enumerate() {
+    for l in 0..L {
         let (px, py, pz) = (x[idx::X].0[l], x[idx::Y].0[l], x[idx::Z].0[l]);
-        let distance = (px.powi(2) + py.powi(2) + pz.powi(2)).sqrt();
-        *b |= (x[idx::PHI].0[l].abs() > half_pi)
-            | (x[idx::THETA].0[l].abs() > half_pi)
-            | (distance > DIVERGED_DISTANCE_M);
+        flipped[l] = (x[idx::PHI].0[l].abs() > half_pi) | (x[idx::THETA].0[l].abs() > half_pi);
+        flew[l] = (px.powi(2) + py.powi(2) + pz.powi(2)).sqrt() > DIVERGED_DISTANCE_M;
     }
-    bad
-}
-
-/// Why the vehicle in state `x` counts as diverged, if it does (spec section 3).
-#[inline]
-fn divergence(x: &State) -> Option<Divergence> {
-    if x.iter().any(|v| !v.is_finite()) {
-        return Some(Divergence::NonFinite);
+    let mut reasons = [None; L];
+    if (0..L).any(|l| non_finite[l] | flipped[l] | flew[l]) {
+        for (l, reason) in reasons.iter_mut().enumerate() {
+            *reason = [
+                (non_finite[l], Divergence::NonFinite),
+                (flipped[l], Divergence::Flipped),
+                (flew[l], Divergence::FlewAway),
+            ]
+            .into_iter()
+            .find_map(|(hit, why)| hit.then_some(why));
+        }
     }
-    let half_pi = std::f64::consts::FRAC_PI_2;
-    if x[idx::PHI].abs() > half_pi || x[idx::THETA].abs() > half_pi {
-        return Some(Divergence::Flipped);
-    }
-    let distance = (x[idx::X].powi(2) + x[idx::Y].powi(2) + x[idx::Z].powi(2)).sqrt();
-    (distance > DIVERGED_DISTANCE_M).then_some(Divergence::FlewAway)
+    reasons
 }
 
 /// One recorded sample.
