@@ -71,11 +71,17 @@ impl CaseObserver {
         }
     }
 
-    /// The overshoot of `axis` so far [% of |A|] (0 if not measured).
-    pub fn overshoot_floor_pct(&self, axis: Axis) -> f64 {
-        self.accumulators[axis.index()]
-            .as_ref()
-            .map_or(0.0, |a| a.floor().overshoot_pct)
+    /// One sample at time `t`: whether the mixer clamped, and `sample(axis)`
+    /// = (output, loop output) of each measured axis.
+    #[inline(always)]
+    fn record(&mut self, t: f64, saturated: bool, sample: impl Fn(Axis) -> (f64, f64)) {
+        self.saturated += usize::from(saturated);
+        for axis in Axis::ALL {
+            if let Some(acc) = &mut self.accumulators[axis.index()] {
+                let (y, u) = sample(axis);
+                acc.push(t, y, u);
+            }
+        }
     }
 
     /// Whether the case measures steps or a regulation.
@@ -85,18 +91,30 @@ impl CaseObserver {
 
     /// A floor of the cost `axis` will have (its step or regulation cost,
     /// as [`scored`] gives it) whatever the rest of the rollout does, plus
-    /// `per_saturated` for each sample the mixer clamped so far; 0 if this
-    /// case does not measure `axis`.
-    pub fn cost_floor(&self, axis: Axis, weights: &CostWeights, per_saturated: f64) -> f64 {
+    /// `per_saturated` for each sample the mixer clamped so far and, for a
+    /// step, `overshoot_penalty` of its overshoot so far [% of |A|]; 0 if
+    /// this case does not measure `axis`.
+    pub fn cost_floor(
+        &self,
+        axis: Axis,
+        weights: &CostWeights,
+        per_saturated: f64,
+        overshoot_penalty: impl Fn(f64) -> f64,
+    ) -> f64 {
         let Some(acc) = &self.accumulators[axis.index()] else {
             return 0.0;
         };
         let floor = acc.floor();
-        let cost = match self.response {
-            Response::Step => step_cost_floor(&floor, weights),
-            Response::Regulation => regulation_cost_floor(&floor, weights),
-        };
-        cost + per_saturated * self.saturated as f64
+        let saturated = per_saturated * self.saturated as f64;
+        match self.response {
+            // A rollout that diverges has no overshoot penalty, but costs at
+            // least the diverged base.
+            Response::Step => (step_cost_floor(&floor, weights)
+                + saturated
+                + overshoot_penalty(floor.overshoot_pct))
+            .min(DIVERGED_BASE),
+            Response::Regulation => regulation_cost_floor(&floor, weights) + saturated,
+        }
     }
 
     /// The metrics of each stepped axis, given how the rollout ended.
@@ -115,12 +133,9 @@ impl CaseObserver {
 impl Observer for CaseObserver {
     #[inline]
     fn observe(&mut self, s: &Sample<'_>) {
-        self.saturated += usize::from(s.control.saturated);
-        for axis in Axis::ALL {
-            if let Some(acc) = &mut self.accumulators[axis.index()] {
-                acc.push(s.t, s.output(axis), s.control.loop_output[axis.index()]);
-            }
-        }
+        self.record(s.t, s.control.saturated, |axis| {
+            (s.output(axis), s.control.loop_output[axis.index()])
+        });
     }
 }
 
@@ -129,25 +144,14 @@ impl Observer for CaseObserver {
 #[derive(Debug, Clone)]
 pub struct CaseLanes<const L: usize> {
     lanes: [CaseObserver; L],
-    /// The axes the case measures.
-    measured: [Option<Axis>; 4],
 }
 
 impl<const L: usize> CaseLanes<L> {
     /// [`CaseObserver::new`] for every lane.
     pub fn new(case: &Case, sim: &SimSettings) -> Self {
         let one = CaseObserver::new(case, sim);
-        let mut measured = [None; 4];
-        for (slot, axis) in measured.iter_mut().zip(
-            Axis::ALL
-                .into_iter()
-                .filter(|a| one.accumulators[a.index()].is_some()),
-        ) {
-            *slot = Some(axis);
-        }
         Self {
             lanes: std::array::from_fn(|_| one.clone()),
-            measured,
         }
     }
 
@@ -169,14 +173,10 @@ impl<const L: usize> BatchObserver<L> for CaseLanes<L> {
             if !s.flying[l] {
                 continue;
             }
-            o.saturated += usize::from(s.control.saturated[l]);
-            for axis in self.measured.iter().flatten() {
+            o.record(s.t, s.control.saturated[l], |axis| {
                 let y = s.state[axis.state_index()].0[l];
-                let u = s.control.loop_output[axis.index()].0[l];
-                if let Some(acc) = &mut o.accumulators[axis.index()] {
-                    acc.push(s.t, y, u);
-                }
-            }
+                (y, s.control.loop_output[axis.index()].0[l])
+            });
         }
     }
 }
@@ -513,7 +513,6 @@ impl Batch<'_> {
                     real: batch.len(),
                     give_up,
                     weights: self.weights,
-                    per_saturated: give_up.per_saturated(),
                 };
                 run_batch_observed(&specs, &mut observer, &mut cut)
             }
@@ -544,7 +543,6 @@ struct GroupCut<'a, const L: usize> {
     real: usize,
     give_up: &'a dyn GiveUp,
     weights: &'a CostWeights,
-    per_saturated: f64,
 }
 
 impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
@@ -552,6 +550,7 @@ impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
         let mut cut = [false; L];
         let mut decided = [false; L];
         let axis = self.give_up.axis();
+        let per_saturated = self.give_up.per_saturated();
         for l in 0..self.real {
             if decided[l] || !flying[l] {
                 continue;
@@ -561,16 +560,11 @@ impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
             let mut n = 0;
             for m in (l..self.real).filter(|&m| self.groups[m] == group) {
                 decided[m] = true;
-                let lane = observer.lane(m);
-                let cost = lane.cost_floor(axis, self.weights, self.per_saturated);
-                floors[n] = cost;
-                if lane.response == Response::Step {
-                    let overshoot = lane.overshoot_floor_pct(axis);
-                    // A rollout that diverges has no overshoot penalty, but
-                    // costs at least the diverged base.
-                    floors[n] =
-                        (cost + self.give_up.overshoot_penalty(overshoot)).min(DIVERGED_BASE);
-                }
+                floors[n] = observer
+                    .lane(m)
+                    .cost_floor(axis, self.weights, per_saturated, |os| {
+                        self.give_up.overshoot_penalty(os)
+                    });
                 n += 1;
             }
             let response = observer.response();

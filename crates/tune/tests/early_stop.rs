@@ -33,7 +33,7 @@ impl Observer for Floors {
         self.inner.observe(s);
         let floor = self
             .inner
-            .cost_floor(self.axis, &CostWeights::default(), 0.0);
+            .cost_floor(self.axis, &CostWeights::default(), 0.0, |_| 0.0);
         self.floors.push(floor);
     }
 }
