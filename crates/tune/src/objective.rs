@@ -57,9 +57,7 @@ impl Aggregate {
             }
         }
     }
-}
 
-impl Aggregate {
     /// A floor of [`Self::apply`] on `n` non-negative costs of which
     /// `known` are floors of some (at most 64) and the others are unknown.
     pub fn floor(&self, known: &[f64], n: usize) -> f64 {
@@ -719,14 +717,16 @@ impl AxisObjective {
 
     /// The overshoot limit's penalty on one step rollout (0 for a regulation).
     fn overshoot_penalty(&self, axis: &AxisOutcome) -> f64 {
-        match (
-            self.settings.max_overshoot_pct,
-            axis.metrics.overshoot_pct,
-            axis.response,
-        ) {
-            (Some(limit), Ok(os), Response::Step) if os > limit => {
-                LIMIT_PENALTY * (os / limit - 1.0) + LIMIT_STEP
-            }
+        match (axis.metrics.overshoot_pct, axis.response) {
+            (Ok(os), Response::Step) => self.overshoot_limit_penalty(os),
+            _ => 0.0,
+        }
+    }
+
+    /// The overshoot limit's penalty on an overshoot of `os` [%].
+    fn overshoot_limit_penalty(&self, os: f64) -> f64 {
+        match self.settings.max_overshoot_pct {
+            Some(limit) if os > limit => LIMIT_PENALTY * (os / limit - 1.0) + LIMIT_STEP,
             _ => 0.0,
         }
     }
@@ -809,9 +809,19 @@ impl AxisObjective {
 
     /// Every rollout of each of `candidates`, candidate-major.
     fn fly(&self, candidates: &[ControlGains]) -> Vec<CaseOutcome> {
+        evaluate_jobs(
+            &self.scenario,
+            &self.jobs_of(candidates),
+            self.draw_seed,
+            &self.settings.weights,
+        )
+    }
+
+    /// The jobs of each of `candidates`, candidate-major.
+    fn jobs_of<'a>(&self, candidates: impl IntoIterator<Item = &'a ControlGains>) -> Vec<Job> {
         let each = self.jobs();
-        let jobs: Vec<Job> = candidates
-            .iter()
+        candidates
+            .into_iter()
             .flat_map(|gains| {
                 each.iter().map(|&(case_index, draw)| Job {
                     case_index,
@@ -819,13 +829,7 @@ impl AxisObjective {
                     draw,
                 })
             })
-            .collect();
-        evaluate_jobs(
-            &self.scenario,
-            &jobs,
-            self.draw_seed,
-            &self.settings.weights,
-        )
+            .collect()
     }
 
     /// The objective of a candidate from its robustness and rollouts
@@ -905,20 +909,12 @@ impl AxisObjective {
         let flies: Vec<usize> = (0..us.len())
             .filter(|&c| !above(penalty_floor[c], caps[c]))
             .collect();
-        let each = self.jobs();
-        let per = each.len();
-        let mut jobs = Vec::with_capacity(flies.len() * per);
-        let mut groups = Vec::with_capacity(flies.len() * per);
-        for &c in &flies {
-            for &(case_index, draw) in &each {
-                jobs.push(Job {
-                    case_index,
-                    gains: candidates[c].0,
-                    draw,
-                });
-                groups.push(c);
-            }
-        }
+        let per = self.rollouts_per_candidate();
+        let jobs = self.jobs_of(flies.iter().map(|&c| &candidates[c].0));
+        let groups: Vec<usize> = flies
+            .iter()
+            .flat_map(|&c| std::iter::repeat_n(c, per))
+            .collect();
         let counts = self.rollouts_by_response();
         let give_up = Caps {
             objective: self,
@@ -1026,12 +1022,7 @@ impl GiveUp for Caps<'_> {
     }
 
     fn overshoot_penalty(&self, overshoot_pct: f64) -> f64 {
-        match self.objective.settings.max_overshoot_pct {
-            Some(limit) if overshoot_pct > limit => {
-                LIMIT_PENALTY * (overshoot_pct / limit - 1.0) + LIMIT_STEP
-            }
-            _ => 0.0,
-        }
+        self.objective.overshoot_limit_penalty(overshoot_pct)
     }
 
     fn hopeless(&self, group: usize, response: Response, floors: &[f64]) -> bool {
