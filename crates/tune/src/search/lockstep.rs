@@ -31,23 +31,25 @@ pub struct NelderMead {
     best: Option<(Vec<f64>, f64)>,
 }
 
-/// Where a run is in its iteration.
+/// Where a run is in its iteration, with the points it asks for next.
 #[derive(Debug, Clone)]
 enum Phase {
     /// The starting vertices are to be scored.
     Init,
-    /// An iteration begins with a reflection.
-    Reflect,
-    /// The reflection `xr` beat the best vertex: try the expansion.
-    Expand { x0: Vec<f64>, xr: (Vec<f64>, f64) },
-    /// The contraction `xc` against the reflection's cost, outside or inside.
+    /// An iteration begins: the worst vertex reflected, `xr`, through the
+    /// centroid `x0` of the others.
+    Reflect { x0: Vec<f64>, xr: Vec<f64> },
+    /// The reflection `xr` beat the best vertex: try the expansion `xe`.
+    Expand { xe: Vec<f64>, xr: (Vec<f64>, f64) },
+    /// The contraction `xc` against `cap`, outside (the reflection's cost)
+    /// or inside (the worst vertex's).
     Contract {
         xc: Vec<f64>,
         cap: f64,
         outside: bool,
     },
-    /// Every vertex but the best moves halfway to it.
-    Shrink,
+    /// Every vertex but the best, moved halfway to it.
+    Shrink { points: Vec<Vec<f64>> },
 }
 
 const ALPHA: f64 = 1.0;
@@ -80,26 +82,20 @@ impl NelderMead {
     }
 
     /// The points to score next, each with its cap (`+inf`: its exact cost).
-    pub fn ask(&mut self) -> Vec<(Vec<f64>, f64)> {
+    pub fn ask(&self) -> Vec<(Vec<f64>, f64)> {
+        let exact = |points: &mut dyn Iterator<Item = &Vec<f64>>| {
+            points.map(|v| (v.clone(), f64::INFINITY)).collect()
+        };
         match &self.phase {
-            Phase::Init => self
-                .vertices
-                .iter()
-                .map(|(v, _)| (v.clone(), f64::INFINITY))
-                .collect(),
-            Phase::Reflect => {
-                // Capped at the worst vertex: past it, a reflection is
-                // contracted from the worst vertex whatever its cost.
-                let (_, xr) = self.reflection();
-                vec![(xr, self.vertices[self.vertices.len() - 1].1)]
+            Phase::Init => exact(&mut self.vertices.iter().map(|(v, _)| v)),
+            // Capped at the worst vertex: past it, a reflection is
+            // contracted from the worst vertex whatever its cost.
+            Phase::Reflect { xr, .. } => {
+                vec![(xr.clone(), self.vertices[self.vertices.len() - 1].1)]
             }
-            Phase::Expand { x0, xr } => vec![(add(x0, &mul(&sub(&xr.0, x0), GAMMA)), xr.1)],
+            Phase::Expand { xe, xr } => vec![(xe.clone(), xr.1)],
             Phase::Contract { xc, cap, .. } => vec![(xc.clone(), *cap)],
-            Phase::Shrink => self
-                .shrunk()
-                .into_iter()
-                .map(|v| (v, f64::INFINITY))
-                .collect(),
+            Phase::Shrink { points } => exact(&mut points.iter()),
         }
     }
 
@@ -133,14 +129,13 @@ impl NelderMead {
     /// start) is complete.
     pub fn tell(&mut self, costs: &[f64]) -> Result<bool, ArgminError> {
         let last = self.vertices.len() - 1;
-        match std::mem::replace(&mut self.phase, Phase::Reflect) {
+        match std::mem::replace(&mut self.phase, Phase::Init) {
             Phase::Init => {
                 for ((_, c), &cost) in self.vertices.iter_mut().zip(costs) {
                     *c = cost;
                 }
             }
-            Phase::Reflect => {
-                let (x0, xr) = self.reflection();
+            Phase::Reflect { x0, xr } => {
                 let xr_cost = costs[0];
                 let best = self.vertices[0].1;
                 let second_worst = self.vertices[last - 1].1;
@@ -149,7 +144,7 @@ impl NelderMead {
                     self.vertices[last] = (xr, xr_cost);
                 } else if xr_cost < best {
                     self.phase = Phase::Expand {
-                        x0,
+                        xe: add(&x0, &mul(&sub(&xr, &x0), GAMMA)),
                         xr: (xr, xr_cost),
                     };
                     return Ok(false);
@@ -172,8 +167,7 @@ impl NelderMead {
                     .into());
                 }
             }
-            Phase::Expand { x0, xr } => {
-                let xe = add(&x0, &mul(&sub(&xr.0, &x0), GAMMA));
+            Phase::Expand { xe, xr } => {
                 self.vertices[last] = if costs[0] < xr.1 { (xe, costs[0]) } else { xr };
             }
             Phase::Contract { xc, cap, outside } => {
@@ -183,16 +177,17 @@ impl NelderMead {
                     costs[0] < cap
                 };
                 if !accept {
-                    self.phase = Phase::Shrink;
+                    self.phase = Phase::Shrink {
+                        points: self.shrunk(),
+                    };
                     return Ok(false);
                 }
                 self.vertices[last] = (xc, costs[0]);
             }
-            Phase::Shrink => {
-                let shrunk = self.shrunk();
+            Phase::Shrink { points } => {
                 for ((v, c), (p, &cost)) in self.vertices[1..]
                     .iter_mut()
-                    .zip(shrunk.into_iter().zip(costs))
+                    .zip(points.into_iter().zip(costs))
                 {
                     *v = p;
                     *c = cost;
@@ -205,6 +200,8 @@ impl NelderMead {
         if self.best.as_ref().is_none_or(|b| *c < b.1) {
             self.best = Some((x.clone(), *c));
         }
+        let (x0, xr) = self.reflection();
+        self.phase = Phase::Reflect { x0, xr };
         Ok(true)
     }
 
@@ -327,23 +324,17 @@ impl Swarm {
 
     /// The positions of the next iteration, each capped at its particle's
     /// best (a cost at or above it changes nothing).
-    pub fn ask(&mut self) -> Result<Vec<(Vec<f64>, f64)>, ArgminError> {
+    pub fn ask(&self) -> Vec<(Vec<f64>, f64)> {
         let mut solver = self.solver.clone();
         let mut problem = Problem::new(Replay::default());
         // The copy fails at its cost call, having noted the positions.
         let _ = solver.next_iter(&mut problem, self.state.clone());
         let replay = problem.take_problem().expect("the problem is returned");
-        let positions = std::mem::take(
-            &mut replay
-                .costs
-                .into_inner()
-                .unwrap_or_else(|e| e.into_inner())
-                .1,
-        );
-        Ok(positions
+        let (_, positions) = replay.costs.into_inner().unwrap_or_else(|e| e.into_inner());
+        positions
             .into_iter()
             .zip(self.personal_best.clone())
-            .collect())
+            .collect()
     }
 
     /// Runs the iteration [`Self::ask`] previewed with `costs`.
@@ -508,7 +499,7 @@ mod tests {
         let mut swarm = Swarm::new(bounds, particles, rng).unwrap();
         let mut ours = Vec::new();
         for _ in 0..40 {
-            let ask = swarm.ask().unwrap();
+            let ask = swarm.ask();
             let costs: Vec<f64> = ask.iter().map(|(u, _)| rosenbrock(u)).collect();
             ours.extend(ask.into_iter().map(|(u, _)| u).zip(costs.iter().copied()));
             swarm.tell(costs).unwrap();

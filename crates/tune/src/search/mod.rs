@@ -121,8 +121,6 @@ pub enum StopReason {
     Converged,
     /// Stopped on request (Ctrl-C).
     Interrupted,
-    /// Another reason argmin gave, in its words.
-    Other(String),
 }
 
 impl std::fmt::Display for StopReason {
@@ -131,12 +129,11 @@ impl std::fmt::Display for StopReason {
             StopReason::Budget => f.write_str(BUDGET_SPENT),
             StopReason::Converged => f.write_str(TerminationReason::SolverConverged.text()),
             StopReason::Interrupted => f.write_str(TerminationReason::Interrupt.text()),
-            StopReason::Other(s) => f.write_str(s),
         }
     }
 }
 
-/// What the budget wrapper tells argmin when the budget is spent.
+/// How a gain file's log says a run stopped at its rollout budget.
 const BUDGET_SPENT: &str = "rollout budget spent";
 
 /// One line of an axis's search log: how each run ended, where a stage on
@@ -546,10 +543,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
                 self.interrupted = true;
                 break;
             }
-            let asks = active
-                .iter()
-                .map(|&k| runs[k].ask())
-                .collect::<Result<Vec<_>, _>>()?;
+            let asks: Vec<_> = active.iter().map(|&k| runs[k].ask()).collect();
             let costs = lockstep::score_round(&self.problem, &asks)?;
             let mut best = f64::INFINITY;
             for (&k, c) in active.iter().zip(costs) {
