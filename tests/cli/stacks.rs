@@ -8,7 +8,7 @@ use std::path::Path;
 use serde_json::Value;
 
 use crate::common::PAPER_GAINS;
-use crate::util::{TestCommand, repo};
+use crate::util::{Ran, TestCommand, repo};
 
 /// Cascade gains with every term on, K = `k` on the attitude loops.
 fn cascade_gains(k: f64) -> String {
@@ -69,6 +69,23 @@ fn assert_close(a: &Value, b: &Value, tol: f64, skip: &[&str], at: &str) {
     }
 }
 
+/// `quadtune export` or `import` (`verb`) of `file` in `format` on the
+/// flight suite, writing `out`, run in `dir`.
+fn convert(dir: &Path, verb: &str, file: &str, format: &str, out: &str) -> Ran {
+    TestCommand::new(&[
+        verb,
+        file,
+        "--format",
+        format,
+        "--scenario",
+        &flight(),
+        "--out",
+        out,
+    ])
+    .current_dir(dir)
+    .run()
+}
+
 fn simulate(dir: &Path, gains: &str) -> Value {
     TestCommand::new(&[
         "simulate",
@@ -95,18 +112,7 @@ fn export_then_import_flies_the_same_to_1e_9() {
         ("ardupilot", "k.parm", 1.25),
     ] {
         std::fs::write(d.join("cascade.json"), cascade_gains(k)).unwrap();
-        let ran = TestCommand::new(&[
-            "export",
-            "cascade.json",
-            "--format",
-            format,
-            "--scenario",
-            &flight(),
-            "--out",
-            file,
-        ])
-        .current_dir(d)
-        .run();
+        let ran = convert(d, "export", "cascade.json", format, file);
         assert_eq!(ran.status, 0, "{}", ran.stderr);
         // Table 1's hover throttle, 0.162, is below ArduPilot's documented range.
         if format == "ardupilot" {
@@ -117,18 +123,7 @@ fn export_then_import_flies_the_same_to_1e_9() {
                 ran.stderr
             );
         }
-        let ran = TestCommand::new(&[
-            "import",
-            file,
-            "--format",
-            format,
-            "--scenario",
-            &flight(),
-            "--out",
-            "back.json",
-        ])
-        .current_dir(d)
-        .run();
+        let ran = convert(d, "import", file, format, "back.json");
         assert_eq!(ran.status, 0, "{}", ran.stderr);
         let read = |name: &str| -> Value {
             serde_json::from_str(&std::fs::read_to_string(d.join(name)).unwrap()).unwrap()
@@ -181,18 +176,7 @@ fn a_whole_dump_imports_and_bad_files_name_file_line_and_parameter() {
     let d = dir.path();
     std::fs::write(d.join("cascade.json"), cascade_gains(1.0)).unwrap();
     for (format, file) in [("px4", "v.params"), ("ardupilot", "v.parm")] {
-        let ran = TestCommand::new(&[
-            "export",
-            "cascade.json",
-            "--format",
-            format,
-            "--scenario",
-            &flight(),
-            "--out",
-            file,
-        ])
-        .current_dir(d)
-        .run();
+        let ran = convert(d, "export", "cascade.json", format, file);
         assert_eq!(ran.status, 0, "{}", ran.stderr);
     }
     let px4 = std::fs::read_to_string(d.join("v.params")).unwrap();
@@ -212,18 +196,7 @@ fn a_whole_dump_imports_and_bad_files_name_file_line_and_parameter() {
     std::fs::write(d.join("dump.params"), dump).unwrap();
     std::fs::write(d.join("dump.parm"), parm_dump).unwrap();
     for (format, file) in [("px4", "dump.params"), ("ardupilot", "dump.parm")] {
-        let ran = TestCommand::new(&[
-            "import",
-            file,
-            "--format",
-            format,
-            "--scenario",
-            &flight(),
-            "--out",
-            "g.json",
-        ])
-        .current_dir(d)
-        .run();
+        let ran = convert(d, "import", file, format, "g.json");
         assert_eq!(ran.status, 0, "{}", ran.stderr);
         assert!(
             ran.stderr
@@ -320,18 +293,7 @@ fn a_whole_dump_imports_and_bad_files_name_file_line_and_parameter() {
     ];
     for (format, file, text, expected) in bad {
         std::fs::write(d.join(file), text).unwrap();
-        let ran = TestCommand::new(&[
-            "import",
-            file,
-            "--format",
-            format,
-            "--scenario",
-            &flight(),
-            "--out",
-            "bad.json",
-        ])
-        .current_dir(d)
-        .run();
+        let ran = convert(d, "import", file, format, "bad.json");
         let expected: Vec<&str> = expected.iter().map(String::as_str).collect();
         ran.assert_bad_input(&expected);
         assert!(!d.join("bad.json").exists(), "{file}");

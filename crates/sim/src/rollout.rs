@@ -287,9 +287,9 @@ pub trait Cutoff<B, const L: usize> {
     const ACTIVE: bool = true;
     /// Samples between two checks.
     const EVERY: usize = 25;
-    /// Lane i may stop (it is still flying if `flying[i]`): the batch's
-    /// observer has seen samples 0..=k.
-    fn cut(&mut self, k: usize, observer: &B, flying: &[bool; L]) -> [bool; L];
+    /// Lane i may stop (it is still flying if `flying[i]`), from what the
+    /// batch's observer has seen so far.
+    fn cut(&mut self, observer: &B, flying: &[bool; L]) -> [bool; L];
 }
 
 /// The cutoff that never cuts.
@@ -299,7 +299,7 @@ pub struct NoCutoff;
 impl<B, const L: usize> Cutoff<B, L> for NoCutoff {
     const ACTIVE: bool = false;
     #[inline(always)]
-    fn cut(&mut self, _: usize, _: &B, _: &[bool; L]) -> [bool; L] {
+    fn cut(&mut self, _: &B, _: &[bool; L]) -> [bool; L] {
         [false; L]
     }
 }
@@ -501,7 +501,7 @@ fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             flying: &flying_lanes,
         });
         if C::ACTIVE && k % C::EVERY == 0 && k < periods {
-            let cut = cutoff.cut(k, observer, &flying_lanes);
+            let cut = cutoff.cut(observer, &flying_lanes);
             for l in (0..L).filter(|&l| cut[l] && flying_lanes[l]) {
                 let end = (
                     RolloutStatus::CutShort { t_s: t },

@@ -499,9 +499,10 @@ struct Batch<'a> {
 impl Batch<'_> {
     fn fly<const L: usize>(&self) -> Vec<(usize, CaseOutcome)> {
         let (jobs, batch) = (self.jobs, self.batch);
-        let job = |l: usize| &jobs[batch[l.min(batch.len() - 1)]];
+        // Lane l's job: a pad lane flies a copy of the last.
+        let job = |l: usize| batch[l.min(batch.len() - 1)];
         let specs: [RolloutSpec<'_>; L] = std::array::from_fn(|l| {
-            let j = job(l);
+            let j = &jobs[job(l)];
             RolloutSpec::new(self.scenario, j.case_index, j.gains, j.draw, self.seed)
         });
         let mut observer = CaseLanes::<L>::new(specs[0].case, &specs[0].sim);
@@ -509,7 +510,7 @@ impl Batch<'_> {
             None => run_batch_observed(&specs, &mut observer, &mut NoCutoff),
             Some((groups, give_up)) => {
                 let mut cut = GroupCut {
-                    groups: std::array::from_fn(|l| groups[batch[l.min(batch.len() - 1)]]),
+                    groups: std::array::from_fn(|l| groups[job(l)]),
                     real: batch.len(),
                     give_up,
                     weights: self.weights,
@@ -546,7 +547,7 @@ struct GroupCut<'a, const L: usize> {
 }
 
 impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
-    fn cut(&mut self, _: usize, observer: &CaseLanes<L>, flying: &[bool; L]) -> [bool; L] {
+    fn cut(&mut self, observer: &CaseLanes<L>, flying: &[bool; L]) -> [bool; L] {
         let mut cut = [false; L];
         let mut decided = [false; L];
         let axis = self.give_up.axis();
