@@ -331,8 +331,7 @@ impl LoopModel {
         let (controlled, uncontrolled) = self.axis_eigenvalues(&gains.into(), axis);
         let stable = controlled
             .as_ref()
-            .is_some_and(|ls| ls.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE))
-            && uncontrolled.iter().all(|&l| l <= CONTINUOUS_TOLERANCE);
+            .is_some_and(|ls| continuous_stable(ls, uncontrolled.iter().copied()));
         let Some(ls) = controlled.filter(|ls| !ls.is_empty()) else {
             return AxisModes {
                 stable,
@@ -343,21 +342,8 @@ impl LoopModel {
         let largest = ls.iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max);
         AxisModes {
             stable,
-            slowest_time_constant_s: if largest < 0.0 {
-                -1.0 / largest
-            } else {
-                f64::INFINITY
-            },
-            least_damping_ratio: ls
-                .iter()
-                .map(|l| {
-                    if l.norm() > 0.0 {
-                        -l.re / l.norm()
-                    } else {
-                        0.0
-                    }
-                })
-                .fold(f64::INFINITY, f64::min),
+            slowest_time_constant_s: time_constant_s(largest),
+            least_damping_ratio: ls.iter().map(damping_ratio).fold(f64::INFINITY, f64::min),
         }
     }
 
@@ -410,21 +396,12 @@ impl LoopModel {
             .map(|&(l, axis)| Mode {
                 eigenvalue: l,
                 axis,
-                time_constant_s: if l.re < 0.0 {
-                    -1.0 / l.re
-                } else {
-                    f64::INFINITY
-                },
-                damping_ratio: if l.norm() > 0.0 {
-                    -l.re / l.norm()
-                } else {
-                    0.0
-                },
+                time_constant_s: time_constant_s(l.re),
+                damping_ratio: damping_ratio(&l),
             })
             .collect();
         modes.sort_by(|a, b| b.eigenvalue.re.total_cmp(&a.eigenvalue.re));
-        let stable = lambdas.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE)
-            && uncontrolled.iter().all(|&(_, l)| l <= CONTINUOUS_TOLERANCE);
+        let stable = continuous_stable(&lambdas, uncontrolled.iter().map(|&(_, l)| l));
         let uncontrolled: Vec<_> = uncontrolled
             .into_iter()
             .map(|(i, l)| (ClosedLoopState::at(i), Complex::new(l, 0.0)))
@@ -466,6 +443,31 @@ impl LoopModel {
 /// (whose column, off the diagonal, is zero in every remaining row), found
 /// repeatedly; the latter's eigenvalues are their diagonal entries, since the
 /// matrix is block triangular in that order.
+/// Whether a continuous closed loop with poles `controlled`, and real
+/// poles `uncontrolled` of the states that feed nothing back, is stable:
+/// the first strictly in the left half-plane, the others at most on the axis.
+fn continuous_stable(
+    controlled: &[Complex<f64>],
+    mut uncontrolled: impl Iterator<Item = f64>,
+) -> bool {
+    controlled.iter().all(|l| l.re < -CONTINUOUS_TOLERANCE)
+        && uncontrolled.all(|l| l <= CONTINUOUS_TOLERANCE)
+}
+
+/// The time constant of a mode of real part `re` [s]: infinite unless it decays.
+fn time_constant_s(re: f64) -> f64 {
+    if re < 0.0 { -1.0 / re } else { f64::INFINITY }
+}
+
+/// The damping ratio of the mode `l`, -Re / |l| (0 at the origin).
+fn damping_ratio(l: &Complex<f64>) -> f64 {
+    if l.norm() > 0.0 {
+        -l.re / l.norm()
+    } else {
+        0.0
+    }
+}
+
 fn split_uncontrolled(m: &DMatrix<f64>) -> (Vec<usize>, Vec<(usize, f64)>) {
     let n = m.nrows();
     let mut kept: Vec<usize> = (0..n).collect();
