@@ -61,11 +61,9 @@ fn load(path: &Path) -> Result<Loaded> {
     })
 }
 
-/// The suite a file names (`named`, the built-in paper suite where it names
-/// none): a built-in suite, or a scenario file found as written or relative
-/// to the parent of the file's directory.
-fn scenario_named(file: &Path, named: Option<&str>) -> Result<(Arc<Scenario>, PathBuf)> {
-    let named = named.unwrap_or("built-in paper suite");
+/// The suite a file names (`named`): a built-in suite, or a scenario file
+/// found as written or relative to the parent of the file's directory.
+fn scenario_named(file: &Path, named: &str) -> Result<(Arc<Scenario>, PathBuf)> {
     if let Some(built_in) = crate::inputs::BuiltIn::named(named) {
         return Ok((
             Arc::new(built_in.scenario()),
@@ -102,7 +100,7 @@ pub(crate) fn gain_file_scenario(
     default: crate::inputs::BuiltIn,
 ) -> Result<(Arc<Scenario>, PathBuf)> {
     let named = gains.provenance.as_ref().map(|p| p.scenario.as_str());
-    scenario_named(path, Some(named.unwrap_or(default.source())))
+    scenario_named(path, named.unwrap_or(default.source()))
 }
 
 /// The pictures of `axes` into `dir`, written atomically; returns their names.
@@ -226,16 +224,8 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
         }
     }
     print!("{md}");
-    let report_path = dir.join("REPORT.md");
+    write_or_check(&dir.join("REPORT.md"), &md, args.check, dir, &mut failures)?;
     if args.check {
-        let current = std::fs::read_to_string(&report_path).unwrap_or_default();
-        if current != md {
-            failures.push(format!(
-                "{}: stale; run quadtune report --dir {} and commit it",
-                report_path.display(),
-                dir.display()
-            ));
-        }
         if !failures.is_empty() {
             for f in &failures {
                 eprintln!("quadtune: check failed: {f}");
@@ -247,12 +237,34 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
             files.len()
         );
     } else {
-        output::write_atomically(&report_path, |w| w.write_all(md.as_bytes()))?;
         for f in &failures {
             eprintln!("quadtune: warning: {f}");
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Writes `text` to `path` (atomically), or with `check` adds to
+/// `failures` that the committed `path` of the results directory `dir`
+/// differs from it.
+fn write_or_check(
+    path: &Path,
+    text: &str,
+    check: bool,
+    dir: &Path,
+    failures: &mut Vec<String>,
+) -> Result<()> {
+    if !check {
+        return output::write_atomically(path, |w| w.write_all(text.as_bytes()));
+    }
+    if std::fs::read_to_string(path).ok().as_deref() != Some(text) {
+        failures.push(format!(
+            "{}: stale; run quadtune report --dir {} and commit it",
+            path.display(),
+            dir.display()
+        ));
+    }
+    Ok(())
 }
 
 /// How far a tuned cascade's cost may exceed the one-loop PID's tuned on
@@ -355,17 +367,7 @@ fn cascade_sections(
                 crate::stacks::export_text(&cascade.path, &cascade.gains, &scenario, format)?;
             let out = exports.join(format!("{stem}.{ext}"));
             let link = format!("export/{stem}.{ext}");
-            if check {
-                if std::fs::read_to_string(&out).ok().as_deref() != Some(text.as_str()) {
-                    failures.push(format!(
-                        "{}: stale; run quadtune report --dir {} and commit it",
-                        out.display(),
-                        dir.display()
-                    ));
-                }
-            } else {
-                output::write_atomically(&out, |w| w.write_all(text.as_bytes()))?;
-            }
+            write_or_check(&out, &text, check, dir, failures)?;
             md += &format!(
                 "- [{link}]({link}): {}\n",
                 if warnings.is_empty() {
@@ -484,7 +486,7 @@ fn front_section(
     failures: &mut Vec<String>,
 ) -> Result<String> {
     let front = Front::of_file(file);
-    let (scenario, _) = scenario_named(path, Some(&file.provenance.scenario))?;
+    let (scenario, _) = scenario_named(path, &file.provenance.scenario)?;
     let settings = file.provenance.settings;
     let template = TuningRequest::defaults(scenario.clone(), "", settings);
     failures.extend(quadtune_tune::front::check(
