@@ -98,13 +98,7 @@ pub fn scenario_or(path: Option<&Path>, default: BuiltIn) -> Result<LoadedScenar
 /// The gains of a gain file, or the scenario's seed gains (of its
 /// `controller.structure`); and a label.
 pub fn gains(path: Option<&PathBuf>, scenario: &Scenario) -> Result<(ControlGains, String)> {
-    Ok(match path {
-        Some(p) => (GainFile::from_file(p)?.axes, p.display().to_string()),
-        None => (
-            scenario.seed_gains(),
-            "the scenario's seed gains".to_string(),
-        ),
-    })
+    seed_gains(path, None, scenario)
 }
 
 /// The seed gains of `optimize` and `front`: of the structure `asked`
