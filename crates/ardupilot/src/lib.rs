@@ -298,7 +298,7 @@ const CM: f64 = 100.0;
 pub fn export(
     gains: &quadtune_sim::CascadeGains,
     vehicle: &quadtune_sim::Vehicle,
-) -> Result<Export<&'static str>, String> {
+) -> Result<Export, String> {
     let z = &gains.altitude;
     if z.k != 1.0 || z.ff != 0.0 {
         return Err(format!(

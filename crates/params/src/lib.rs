@@ -70,12 +70,12 @@ pub fn range_warnings(defs: &[ParamDef], stack: &str, params: &[(&str, f64)]) ->
         .collect()
 }
 
-/// What a stack's export gives: its parameters (names as `N`), and one
-/// warning per value outside the stack's documented range.
+/// What a stack's export gives: its parameters, and one warning per value
+/// outside the stack's documented range.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Export<N> {
+pub struct Export {
     /// (name, value), in the order the stack groups them.
-    pub params: Vec<(N, f64)>,
+    pub params: Vec<(&'static str, f64)>,
     /// One line per value outside the stack's documented range.
     pub warnings: Vec<String>,
 }

@@ -386,7 +386,7 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
 pub fn export(
     gains: &quadtune_sim::CascadeGains,
     vehicle: &quadtune_sim::Vehicle,
-) -> Result<Export<&'static str>, String> {
+) -> Result<Export, String> {
     let (r, p, y, z) = (&gains.roll, &gains.pitch, &gains.yaw, &gains.altitude);
     if r.d_cutoff_hz != p.d_cutoff_hz || r.d_cutoff_hz != y.d_cutoff_hz {
         return Err(format!(
@@ -612,6 +612,26 @@ mod tests {
         assert!(params.iter().all(|(n, _)| param(n).is_some()));
         // Table 1's hover thrust: 0.162 (docs/cascade.md section 3).
         assert!((quadtune_sim::hover_thrust(&v) - 0.16214).abs() < 1e-5);
+    }
+
+    /// The cascade a one-loop PID maps onto takes PX4's own defaults for
+    /// what the PID has no counterpart of: the simulator's copies of them
+    /// (`CascadeGains::mapped_pid`, which cannot read this table) agree.
+    #[test]
+    fn a_mapped_pid_takes_px4s_defaults() {
+        let v = quadtune_sim::Vehicle::PAPER;
+        let g = quadtune_sim::CascadeGains::mapped_pid(&quadtune_sim::Gains::PAPER, &v);
+        let default = |name: &str| param(name).expect("a PX4 parameter").default;
+        for (l, rate_max, int_lim) in [
+            (&g.roll, "MC_ROLLRATE_MAX", "MC_RR_INT_LIM"),
+            (&g.pitch, "MC_PITCHRATE_MAX", "MC_PR_INT_LIM"),
+            (&g.yaw, "MC_YAWRATE_MAX", "MC_YR_INT_LIM"),
+        ] {
+            assert_eq!(l.rate_max, default(rate_max).to_radians(), "{rate_max}");
+            assert_eq!(l.int_lim, default(int_lim), "{int_lim}");
+            assert_eq!(l.d_cutoff_hz, default("IMU_DGYRO_CUTOFF"));
+        }
+        assert_eq!(g.altitude.rate_max, default("MPC_Z_VEL_MAX_UP"));
     }
 
     #[test]
