@@ -13,6 +13,7 @@
 
 use argmin::core::{CostFunction, Error as ArgminError, PopulationState, Problem, Solver, State};
 use argmin::solver::particleswarm::{Particle, ParticleSwarm};
+use argmin_math::{ArgminAdd, ArgminMul, ArgminSub};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::SearchProblem;
@@ -57,18 +58,6 @@ const GAMMA: f64 = 2.0;
 const RHO: f64 = 0.5;
 const SIGMA: f64 = 0.5;
 
-fn add(a: &[f64], b: &[f64]) -> Vec<f64> {
-    a.iter().zip(b).map(|(x, y)| x + y).collect()
-}
-
-fn sub(a: &[f64], b: &[f64]) -> Vec<f64> {
-    a.iter().zip(b).map(|(x, y)| x - y).collect()
-}
-
-fn mul(a: &[f64], s: f64) -> Vec<f64> {
-    a.iter().map(|x| x * s).collect()
-}
-
 impl NelderMead {
     /// A run from the simplex `vertices` (dim + 1 points) that has
     /// converged when its costs' standard deviation is below `sd_tolerance`.
@@ -104,14 +93,12 @@ impl NelderMead {
     /// others, times 1/n).
     fn reflection(&self) -> (Vec<f64>, Vec<f64>) {
         let n = self.vertices.len() - 1;
-        let x0 = mul(
-            &self.vertices[1..n]
-                .iter()
-                .fold(self.vertices[0].0.clone(), |acc, p| add(&acc, &p.0)),
-            1.0 / n as f64,
-        );
+        let x0 = self.vertices[1..n]
+            .iter()
+            .fold(self.vertices[0].0.clone(), |acc, p| acc.add(&p.0))
+            .mul(&(1.0 / n as f64));
         let worst = &self.vertices[n].0;
-        let xr = add(&x0, &mul(&sub(&x0, worst), ALPHA));
+        let xr = x0.add(&x0.sub(worst).mul(&ALPHA));
         (x0, xr)
     }
 
@@ -120,7 +107,7 @@ impl NelderMead {
         let x0 = &self.vertices[0].0;
         self.vertices[1..]
             .iter()
-            .map(|(p, _)| add(x0, &mul(&sub(p, x0), SIGMA)))
+            .map(|(p, _)| x0.add(&p.sub(x0).mul(&SIGMA)))
             .collect()
     }
 
@@ -144,7 +131,7 @@ impl NelderMead {
                     self.vertices[last] = (xr, xr_cost);
                 } else if xr_cost < best {
                     self.phase = Phase::Expand {
-                        xe: add(&x0, &mul(&sub(&xr, &x0), GAMMA)),
+                        xe: x0.add(&xr.sub(&x0).mul(&GAMMA)),
                         xr: (xr, xr_cost),
                     };
                     return Ok(false);
@@ -155,7 +142,7 @@ impl NelderMead {
                         (self.vertices[last].0.clone(), worst, false)
                     };
                     self.phase = Phase::Contract {
-                        xc: add(&x0, &mul(&sub(&from, &x0), RHO)),
+                        xc: x0.add(&from.sub(&x0).mul(&RHO)),
                         cap,
                         outside,
                     };
@@ -294,19 +281,12 @@ pub struct Swarm {
 }
 
 impl Swarm {
-    /// A swarm of `particles` (already scored, best first after a stable
-    /// sort, as argmin orders them) in `bounds`, drawing from `rng`.
+    /// A swarm of `particles` (already scored) in `bounds`, drawing from `rng`.
     pub fn new(
         bounds: (Vec<f64>, Vec<f64>),
-        mut particles: Vec<Particle<Vec<f64>, f64>>,
+        particles: Vec<Particle<Vec<f64>, f64>>,
         rng: Xoshiro256PlusPlus,
     ) -> Result<Self, ArgminError> {
-        particles.sort_by(|a, b| {
-            a.cost
-                .partial_cmp(&b.cost)
-                .unwrap_or(std::cmp::Ordering::Equal)
-        });
-        let personal_best = particles.iter().map(|p| p.cost).collect();
         let mut solver = ParticleSwarm::new(bounds, particles.len()).with_rng_generator(rng);
         let mut problem = Problem::new(Replay::default());
         let state = PopulationState::new()
@@ -314,6 +294,13 @@ impl Swarm {
             .max_iters(u64::MAX);
         let (mut state, _) = solver.init(&mut problem, state)?;
         state.update();
+        // In the order argmin's init sorted them to, best first.
+        let personal_best = state
+            .get_population()
+            .expect("init keeps the population")
+            .iter()
+            .map(|p| p.cost)
+            .collect();
         Ok(Self {
             solver,
             state,
