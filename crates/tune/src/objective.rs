@@ -981,10 +981,7 @@ impl AxisObjective {
     fn rollouts_by_response(&self) -> [usize; 2] {
         let mut counts = [0, 0];
         for &c in &self.cases {
-            let regulation = self.scenario.cases[c]
-                .regulation
-                .as_ref()
-                .is_some_and(|r| r.axis == self.axis);
+            let regulation = self.scenario.cases[c].regulates(self.axis).is_some();
             counts[usize::from(regulation)] += self.draws.len();
         }
         counts

@@ -635,7 +635,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
     /// test, or once the budget would have stopped it even had the runs
     /// before it used no more than they have so far.
     fn lockstep(&mut self, simplices: Vec<Vec<Vec<f64>>>) -> Result<Vec<Course>, ArgminError> {
-        let (dim, per) = (self.dim, self.per);
+        let per = self.per;
         let tolerance = self.search.nm_sd_tolerance;
         let mut runs: Vec<lockstep::NelderMead> = simplices
             .into_iter()
@@ -665,11 +665,18 @@ impl<'s, P: SearchProblem> Run<'s, P> {
                 let converged = runs[j].converged();
                 courses[j].boundaries.push((used[j], b, converged));
                 let least_start = self.used + used[..j].iter().sum::<usize>();
-                done[j] = converged || least_start + used[j] + (dim + 2) * per > self.budget_end;
+                done[j] = converged || self.nm_budget_spent(least_start + used[j]);
             }
             self.report(best);
         }
         Ok(courses)
+    }
+
+    /// Whether a Nelder-Mead run that has reached `rollouts` (counted from
+    /// the search's start) stops at the budget: its next iteration could
+    /// fly past it (a reflection, and at worst a shrink of the others).
+    fn nm_budget_spent(&self, rollouts: usize) -> bool {
+        rollouts + (self.dim + 2) * self.per > self.budget_end
     }
 
     /// Takes a run's course as if it had started now: its iterations up to
@@ -677,7 +684,6 @@ impl<'s, P: SearchProblem> Run<'s, P> {
     /// tested in that order), logged and counted. Returns whether it
     /// improved on the best so far.
     fn follow(&mut self, course: &Course, run: String) -> bool {
-        let (dim, per) = (self.dim, self.per);
         let start = self.used;
         let last = course.boundaries.len().saturating_sub(1);
         let mut end = None;
@@ -687,7 +693,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
             }
             let reason = if course.interrupted && b == last {
                 Some(StopReason::Interrupted)
-            } else if start + used + (dim + 2) * per > self.budget_end {
+            } else if self.nm_budget_spent(start + used) {
                 Some(StopReason::Budget)
             } else if *converged {
                 Some(StopReason::Converged)
