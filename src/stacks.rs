@@ -151,20 +151,17 @@ pub fn run_import(args: &ImportArgs) -> Result<ExitCode> {
         );
     }
     // The checks a gain file's reader makes, naming the parameter file.
-    let axes = ControlGains::Cascade(gains);
-    let mut problems = quadtune_sim::Problems::default();
-    axes.validate("axes", &mut problems);
-    let axes = quadtune_sim::validated(axes, path, problems)?;
     let file = GainFile {
         schema: GAINS_SCHEMA.into(),
         structure: Structure::Cascade,
-        axes,
+        axes: ControlGains::Cascade(gains),
         tuned: Vec::new(),
         provenance: None,
         score: None,
         assessment: None,
         convergence: None,
-    };
+    }
+    .validated(path)?;
     let text = file.to_text();
     output::write_atomically(&args.out, |w| w.write_all(text.as_bytes()))
         .with_context(|| "writing the gain file")?;

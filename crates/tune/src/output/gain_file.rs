@@ -239,9 +239,15 @@ impl GainFile {
             Structure::Cascade => parse_json::<GainFile<CascadeGains>>(text, origin, GAINS_SCHEMA)?
                 .with_axes(ControlGains::Cascade),
         };
+        file.validated(origin)
+    }
+
+    /// The file if its gains are valid, else every problem with them,
+    /// under `axes` and naming `origin` (the file they were read from).
+    pub fn validated(self, origin: &Path) -> Result<GainFile, Error> {
         let mut problems = quadtune_sim::Problems::default();
-        file.axes.validate("axes", &mut problems);
-        validated(file, origin, problems)
+        self.axes.validate("axes", &mut problems);
+        validated(self, origin, problems)
     }
 
     /// The file as it is written: pretty JSON and a newline.
