@@ -43,10 +43,10 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     // fails at once.
     let settings = crate::optimize::settings(
         loaded.tuning_settings()?,
-        None,
-        None,
-        None,
-        args.neighbourhood.as_deref(),
+        &crate::optimize::SettingFlags {
+            neighbourhood: args.neighbourhood.as_deref(),
+            ..Default::default()
+        },
     )?;
     let threads = match args.threads {
         Some(t) => t as usize,

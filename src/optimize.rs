@@ -135,16 +135,28 @@ pub fn refuse(problems: &Problems) -> Result<()> {
     bail!("{}", lines.join("\n"))
 }
 
+/// The flags that change a scenario's tuning settings (each `None`: as the
+/// scenario has it).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SettingFlags<'a> {
+    /// `--max-ms`: a number, or `none`.
+    pub max_ms: Option<&'a str>,
+    /// `--min-phase-margin` [deg].
+    pub min_phase_margin: Option<f64>,
+    /// `--max-time-constant` [s].
+    pub max_time_constant: Option<f64>,
+    /// `--min-damping`.
+    pub min_damping: Option<f64>,
+    /// `--aggregate`.
+    pub aggregate: Option<&'a str>,
+    /// `--neighbourhood`: `FRACTION:DRAWS`, or `off`.
+    pub neighbourhood: Option<&'a str>,
+}
+
 /// Applies the flags to the scenario's tuning settings (their ranges are
 /// checked with the rest of the request).
-pub fn settings(
-    mut s: TuningSettings,
-    max_ms: Option<&str>,
-    min_phase_margin: Option<f64>,
-    aggregate: Option<&str>,
-    neighbourhood: Option<&str>,
-) -> Result<TuningSettings> {
-    if let Some(ms) = max_ms {
+pub fn settings(mut s: TuningSettings, flags: &SettingFlags<'_>) -> Result<TuningSettings> {
+    if let Some(ms) = flags.max_ms {
         s.max_ms = match ms {
             "none" => None,
             v => Some(
@@ -153,16 +165,22 @@ pub fn settings(
             ),
         };
     }
-    if let Some(pm) = min_phase_margin {
+    if let Some(pm) = flags.min_phase_margin {
         s.min_phase_margin_deg = Some(pm);
     }
-    if let Some(n) = neighbourhood {
+    if let Some(t) = flags.max_time_constant {
+        s.max_time_constant_s = Some(t);
+    }
+    if let Some(z) = flags.min_damping {
+        s.min_damping_ratio = Some(z);
+    }
+    if let Some(n) = flags.neighbourhood {
         s.neighbourhood = match n {
             "off" => None,
             v => Some(v.parse().map_err(|e| anyhow!("--neighbourhood: {e}"))?),
         };
     }
-    if let Some(a) = aggregate {
+    if let Some(a) = flags.aggregate {
         s.aggregate = a
             .parse::<Aggregate>()
             .map_err(|e| anyhow!("--aggregate: {e}"))?;
@@ -199,19 +217,17 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         None => Vec::new(),
     };
     let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
-    let mut settings = settings(
+    let settings = settings(
         loaded.tuning_settings()?,
-        args.max_ms.as_deref(),
-        args.min_phase_margin,
-        args.aggregate.as_deref(),
-        args.neighbourhood.as_deref(),
+        &SettingFlags {
+            max_ms: args.max_ms.as_deref(),
+            min_phase_margin: args.min_phase_margin,
+            max_time_constant: args.max_time_constant,
+            min_damping: args.min_damping,
+            aggregate: args.aggregate.as_deref(),
+            neighbourhood: args.neighbourhood.as_deref(),
+        },
     )?;
-    if let Some(t) = args.max_time_constant {
-        settings.max_time_constant_s = Some(t);
-    }
-    if let Some(z) = args.min_damping {
-        settings.min_damping_ratio = Some(z);
-    }
     let (seed_gains, seed_gains_source) = inputs::seed_gains(
         args.seed_gains.as_ref(),
         args.structure.as_deref(),
