@@ -66,6 +66,10 @@ fn filter_index(axis: Axis) -> usize {
     STATE_LEN + 4 + axis.index()
 }
 
+fn previous_rate_index(axis: Axis) -> usize {
+    STATE_LEN + 8 + axis.index()
+}
+
 impl HoverModel {
     /// Linearises `plant` flown by a controller built on `nominal` about hover
     /// at the nominal command (the rotors at the nominal Omega_0).
@@ -350,7 +354,11 @@ impl HoverModel {
         for axis in Axis::ALL {
             let g = gains.axis(axis);
             let (j, out, rate) = (axis.index(), axis.state_index(), axis.rate_state_index());
-            let (i_at, z_at, w_at) = (integral_index(axis), filter_index(axis), STATE_LEN + 8 + j);
+            let (i_at, z_at, w_at) = (
+                integral_index(axis),
+                filter_index(axis),
+                previous_rate_index(axis),
+            );
             let alpha = g.derivative_alpha(ts);
             // z_k as a row over the sampled state.
             let mut z = DVector::zeros(n);
