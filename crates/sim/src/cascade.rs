@@ -232,6 +232,26 @@ impl<const L: usize> CascadeLoop<L> {
         }
     }
 
+    /// Lane i is lane `from[i]` of `self`, states and all.
+    pub fn gathered<const M: usize>(&self, from: &[usize; M]) -> CascadeLoop<M> {
+        CascadeLoop {
+            outer_p: self.outer_p.gather(from),
+            rate_max: self.rate_max.gather(from),
+            kp: self.kp.gather(from),
+            ki: self.ki.gather(from),
+            kd: self.kd.gather(from),
+            ff: self.ff.gather(from),
+            int_lim: self.int_lim.gather(from),
+            alpha: self.alpha.gather(from),
+            scale: self.scale,
+            ts: self.ts,
+            anti_windup: self.anti_windup,
+            integral: self.integral.gather(from),
+            rate_dot: self.rate_dot.gather(from),
+            last_rate: self.last_rate.map(|r| r.gather(from)),
+        }
+    }
+
     /// The output for reference `r`, measurement `y` and its rate `w`,
     /// with the integrator of the previous sample; advances the derivative.
     #[inline(always)]

@@ -195,6 +195,19 @@ impl<const L: usize> FlightController<L> {
         Self::with_loops(Loops::Cascade(Axis::ALL.map(cascade)), vehicle, settings)
     }
 
+    /// Lane i is lane `from[i]` of `self`, loop states and all.
+    pub fn gathered<const M: usize>(&self, from: &[usize; M]) -> FlightController<M> {
+        FlightController {
+            loops: match &self.loops {
+                Loops::Pid(loops) => Loops::Pid(loops.each_ref().map(|p| p.gathered(from))),
+                Loops::Cascade(loops) => Loops::Cascade(loops.each_ref().map(|c| c.gathered(from))),
+            },
+            mixer: self.mixer,
+            hover_thrust_n: self.hover_thrust_n,
+            tilt_compensation: self.tilt_compensation,
+        }
+    }
+
     /// [`FlightController::update`] of every lane.
     #[inline(always)]
     pub fn update_lanes(

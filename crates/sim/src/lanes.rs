@@ -15,11 +15,25 @@ pub struct Lanes<const L: usize>(pub [f64; L]);
 /// One `bool` per rollout of a batch.
 pub type Mask<const L: usize> = [bool; L];
 
+/// Element i is `v[from[i]]`: a batch's per-lane array narrowed to some of
+/// its lanes.
+#[inline]
+pub fn gather<T: Clone, const L: usize, const M: usize>(v: &[T; L], from: &[usize; M]) -> [T; M] {
+    from.map(|l| v[l].clone())
+}
+
 impl<const L: usize> Lanes<L> {
     /// Every lane `v`.
     #[inline(always)]
     pub const fn splat(v: f64) -> Self {
         Self([v; L])
+    }
+
+    /// Lane i is lane `from[i]` of `self` (a batch narrowed to some of its
+    /// lanes; a lane may be taken twice).
+    #[inline]
+    pub fn gather<const M: usize>(&self, from: &[usize; M]) -> Lanes<M> {
+        Lanes(gather(&self.0, from))
     }
 
     /// Lane i is `f(i)`.

@@ -55,9 +55,10 @@ pub use mixer::{Mixer, MixerOutput};
 pub use motors::{Rotors, motor_rate};
 pub use pid::{Derivative, Pid, PidGains, PidOutput};
 pub use rollout::{
-    BatchObserver, BatchSample, Cutoff, DIVERGED_DISTANCE_M, Divergence, EachLane, Fast, NoCutoff,
-    Observer, RolloutReport, RolloutSpec, RolloutStatus, Sample, Stepper, Straightforward,
-    Trajectory, TrajectoryRow, run, run_batch, run_batch_observed, run_batch_with,
+    BatchObserver, BatchSample, Cutoff, DIVERGED_DISTANCE_M, Divergence, EachLane, Fast, Flown,
+    NoCutoff, Observer, Paused, RolloutReport, RolloutSpec, RolloutStatus, Sample, Stepper,
+    Straightforward, Trajectory, TrajectoryRow, run, run_batch, run_batch_narrowing,
+    run_batch_observed, run_batch_with,
 };
 pub use scenario::{
     Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, FLIGHT_SCENARIO_JSON,

@@ -177,6 +177,23 @@ impl<const L: usize> Pid<L> {
         }
     }
 
+    /// Lane i is lane `from[i]` of `self`, states and all.
+    pub fn gathered<const M: usize>(&self, from: &[usize; M]) -> Pid<M> {
+        Pid {
+            kp: self.kp.gather(from),
+            ki: self.ki.gather(from),
+            kd: self.kd.gather(from),
+            b: self.b.gather(from),
+            c: self.c.gather(from),
+            d_scale: self.d_scale.gather(from),
+            on_rate: crate::lanes::gather(&self.on_rate, from),
+            ts: self.ts,
+            anti_windup: self.anti_windup,
+            integral: self.integral.gather(from),
+            filter: self.filter.gather(from),
+        }
+    }
+
     /// [`Pid::output`] of every lane.
     #[inline(always)]
     pub fn output_lanes(

@@ -17,7 +17,7 @@ use crate::cascade::CascadeGains;
 use crate::controller::{ControlOutput, ControllerSettings, FlightController, Gains};
 use crate::dynamics::{External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx};
 use crate::integrator::rk4_step;
-use crate::lanes::{Lanes, Mask};
+use crate::lanes::{Lanes, Mask, gather};
 use crate::scenario::{Case, Draw, Scenario, SimSettings};
 use crate::structure::ControlGains;
 use crate::vehicle::Vehicle;
@@ -290,6 +290,12 @@ pub trait Cutoff<B, const L: usize> {
     /// Lane i may stop (it is still flying if `flying[i]`), from what the
     /// batch's observer has seen so far.
     fn cut(&mut self, observer: &B, flying: &[bool; L]) -> [bool; L];
+    /// Whether the lanes still `flying` after a check would fit a narrower
+    /// batch, so that [`run_batch_narrowing`] should pause (default never).
+    fn narrows(&self, flying: &[bool; L]) -> bool {
+        let _ = flying;
+        false
+    }
 }
 
 /// The cutoff that never cuts.
@@ -318,7 +324,71 @@ pub fn run_batch_observed<const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     observer: &mut B,
     cutoff: &mut C,
 ) -> [RolloutReport; L] {
-    dispatch::<Fast, L, B, C>(specs, observer, cutoff)
+    match dispatch::<Fast, L, B, C>(Flight::new(specs), observer, cutoff, false) {
+        Flown::Landed(reports) => reports,
+        Flown::Paused(_) => unreachable!("a batch that may not pause flies to its end"),
+    }
+}
+
+/// [`run_batch_observed`] that pauses where [`Cutoff::narrows`] says the
+/// lanes still flying would fit a narrower batch: the caller takes the
+/// paused batch's lanes into one ([`Paused::narrowed`]) and flies it on
+/// ([`Paused::resume`]). Every lane's samples and report are those of
+/// [`run_batch_observed`], bit for bit, however often the batch narrows.
+pub fn run_batch_narrowing<'s, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
+    specs: &[RolloutSpec<'s>; L],
+    observer: &mut B,
+    cutoff: &mut C,
+) -> Flown<'s, L> {
+    dispatch::<Fast, L, B, C>(Flight::new(specs), observer, cutoff, true)
+}
+
+/// How far a batch flew: to its end, or to a pause.
+#[derive(Debug)]
+pub enum Flown<'s, const L: usize> {
+    /// Every lane ended: the reports, lane by lane.
+    Landed([RolloutReport; L]),
+    /// Stopped between two samples, some lanes still flying.
+    Paused(Paused<'s, L>),
+}
+
+/// A batch stopped between two samples by [`run_batch_narrowing`].
+#[derive(Debug)]
+pub struct Paused<'s, const L: usize>(Flight<'s, L>);
+
+impl<'s, const L: usize> Paused<'s, L> {
+    /// Each lane's report if it has ended (`None`: still flying).
+    pub fn ended(&self) -> &[Option<RolloutReport>; L] {
+        &self.0.ended
+    }
+
+    /// The batch whose lane i is lane `from[i]` of this one, states, noise
+    /// streams and all (a lane taken twice flies twice, bit for bit alike).
+    pub fn narrowed<const M: usize>(&self, from: &[usize; M]) -> Paused<'s, M> {
+        let f = &self.0;
+        let specs = gather(&f.specs, from);
+        Paused(Flight {
+            plants: PlantLanes::of(&specs.each_ref().map(|s| &s.plant)),
+            each: gather(&f.each, from),
+            controller: f.controller.gathered(from),
+            rngs: gather(&f.rngs, from),
+            x: f.x.each_ref().map(|v| v.gather(from)),
+            saturated_samples: gather(&f.saturated_samples, from),
+            ended: gather(&f.ended, from),
+            next: f.next,
+            specs,
+        })
+    }
+
+    /// Flies on from the pause, as [`run_batch_narrowing`]: `observer` and
+    /// `cutoff` are those of this batch's lanes, as they stood at the pause.
+    pub fn resume<B: BatchObserver<L>, C: Cutoff<B, L>>(
+        self,
+        observer: &mut B,
+        cutoff: &mut C,
+    ) -> Flown<'s, L> {
+        dispatch::<Fast, L, B, C>(self.0, observer, cutoff, true)
+    }
 }
 
 /// Flies `L` rollouts in lock-step, lane i `specs[i]` observed by
@@ -346,26 +416,31 @@ pub fn run_batch_with<S: Stepper, const L: usize, O: Observer>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
 ) -> [RolloutReport; L] {
-    dispatch::<S, L, _, NoCutoff>(specs, &mut EachLane(observers), &mut NoCutoff)
+    let flight = Flight::new(specs);
+    match dispatch::<S, L, _, NoCutoff>(flight, &mut EachLane(observers), &mut NoCutoff, false) {
+        Flown::Landed(reports) => reports,
+        Flown::Paused(_) => unreachable!("a batch that may not pause flies to its end"),
+    }
 }
 
 #[inline(always)]
-fn dispatch<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
-    specs: &[RolloutSpec<'_>; L],
+fn dispatch<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
+    flight: Flight<'s, L>,
     observer: &mut B,
     cutoff: &mut C,
-) -> [RolloutReport; L] {
+    pause: bool,
+) -> Flown<'s, L> {
     #[cfg(target_arch = "x86_64")]
     if L >= 8 && std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F, checked just above.
-        return unsafe { fly_avx512::<S, L, B, C>(specs, observer, cutoff) };
+        return unsafe { fly_avx512::<S, L, B, C>(flight, observer, cutoff, pause) };
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { fly_avx2::<S, L, B, C>(specs, observer, cutoff) };
+        return unsafe { fly_avx2::<S, L, B, C>(flight, observer, cutoff, pause) };
     }
-    fly::<S, L, B, C>(specs, observer, cutoff)
+    fly::<S, L, B, C>(flight, observer, cutoff, pause)
 }
 
 /// [`run_batch_with`] compiled for the baseline instruction set only, with
@@ -374,63 +449,113 @@ pub fn run_batch_portable<S: Stepper, const L: usize, O: Observer>(
     specs: &[RolloutSpec<'_>; L],
     observers: &mut [O; L],
 ) -> [RolloutReport; L] {
-    fly::<S, L, _, NoCutoff>(specs, &mut EachLane(observers), &mut NoCutoff)
+    let flight = Flight::new(specs);
+    match fly::<S, L, _, NoCutoff>(flight, &mut EachLane(observers), &mut NoCutoff, false) {
+        Flown::Landed(reports) => reports,
+        Flown::Paused(_) => unreachable!("a batch that may not pause flies to its end"),
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn fly_avx2<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
-    specs: &[RolloutSpec<'_>; L],
+fn fly_avx2<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
+    flight: Flight<'s, L>,
     observer: &mut B,
     cutoff: &mut C,
-) -> [RolloutReport; L] {
-    fly::<S, L, B, C>(specs, observer, cutoff)
+    pause: bool,
+) -> Flown<'s, L> {
+    fly::<S, L, B, C>(flight, observer, cutoff, pause)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn fly_avx512<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
-    specs: &[RolloutSpec<'_>; L],
+fn fly_avx512<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
+    flight: Flight<'s, L>,
     observer: &mut B,
     cutoff: &mut C,
-) -> [RolloutReport; L] {
-    fly::<S, L, B, C>(specs, observer, cutoff)
+    pause: bool,
+) -> Flown<'s, L> {
+    fly::<S, L, B, C>(flight, observer, cutoff, pause)
+}
+
+/// A batch in flight: what its lanes carry from one sample to the next.
+#[derive(Debug)]
+struct Flight<'s, const L: usize> {
+    specs: [RolloutSpec<'s>; L],
+    each: [Plant; L],
+    plants: PlantLanes<L>,
+    controller: FlightController<L>,
+    rngs: [Xoshiro256PlusPlus; L],
+    x: StateLanes<L>,
+    saturated_samples: [usize; L],
+    ended: [Option<RolloutReport>; L],
+    /// The next sample to fly.
+    next: usize,
+}
+
+impl<'s, const L: usize> Flight<'s, L> {
+    /// The batch at hover, before its first sample.
+    fn new(specs: &[RolloutSpec<'s>; L]) -> Self {
+        let first = &specs[0];
+        assert!(
+            specs.iter().all(|s| s.case == first.case
+                && s.sim == first.sim
+                && s.controller == first.controller
+                && s.nominal == first.nominal
+                && s.gains.structure() == first.gains.structure()),
+            "the rollouts of a batch share their case, settings, nominal vehicle and loop structure"
+        );
+        let ts = first.sim.control_period_s();
+        let controller = match first.gains {
+            ControlGains::Pid(_) => {
+                let gains: [Gains; L] =
+                    std::array::from_fn(|l| *specs[l].gains.pid().expect("checked above"));
+                FlightController::lanes(&first.nominal, &gains, &first.controller, ts)
+            }
+            ControlGains::Cascade(_) => {
+                let cascade: [CascadeGains; L] =
+                    std::array::from_fn(|l| *specs[l].gains.cascade().expect("checked above"));
+                FlightController::cascade_lanes(&first.nominal, &cascade, &first.controller, ts)
+            }
+        };
+        let hover = Plant::hover_state(first.nominal.hover_omega_rad_s());
+        Self {
+            specs: *specs,
+            each: std::array::from_fn(|l| Plant::new(&specs[l].plant)),
+            plants: PlantLanes::of(&specs.each_ref().map(|s| &s.plant)),
+            controller,
+            rngs: std::array::from_fn(|l| Xoshiro256PlusPlus::seed_from_u64(specs[l].noise_seed)),
+            x: hover.map(Lanes::splat),
+            saturated_samples: [0; L],
+            ended: [None; L],
+            next: 0,
+        }
+    }
 }
 
 #[inline(always)]
-fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
-    specs: &[RolloutSpec<'_>; L],
+fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
+    flight: Flight<'s, L>,
     observer: &mut B,
     cutoff: &mut C,
-) -> [RolloutReport; L] {
+    pause: bool,
+) -> Flown<'s, L> {
+    let Flight {
+        specs,
+        each,
+        plants,
+        mut controller,
+        mut rngs,
+        mut x,
+        mut saturated_samples,
+        mut ended,
+        next,
+    } = flight;
     let first = &specs[0];
-    assert!(
-        specs.iter().all(|s| s.case == first.case
-            && s.sim == first.sim
-            && s.controller == first.controller
-            && s.nominal == first.nominal
-            && s.gains.structure() == first.gains.structure()),
-        "the rollouts of a batch share their case, settings, nominal vehicle and loop structure"
-    );
     let sim = &first.sim;
     let case = first.case;
-    let ts = sim.control_period_s();
-    let h = ts / f64::from(sim.substeps);
+    let h = sim.control_period_s() / f64::from(sim.substeps);
     let periods = sim.periods(case.duration_s);
-    let each: [Plant; L] = std::array::from_fn(|l| Plant::new(&specs[l].plant));
-    let plants = PlantLanes::of(&specs.each_ref().map(|s| &s.plant));
-    let mut controller = match first.gains {
-        ControlGains::Pid(_) => {
-            let gains: [Gains; L] =
-                std::array::from_fn(|l| *specs[l].gains.pid().expect("checked above"));
-            FlightController::lanes(&first.nominal, &gains, &first.controller, ts)
-        }
-        ControlGains::Cascade(_) => {
-            let cascade: [CascadeGains; L] =
-                std::array::from_fn(|l| *specs[l].gains.cascade().expect("checked above"));
-            FlightController::cascade_lanes(&first.nominal, &cascade, &first.controller, ts)
-        }
-    };
 
     // Reference schedule: (first sample, value) per axis; references start at 0.
     let mut schedule = [(usize::MAX, 0.0); 4];
@@ -439,15 +564,10 @@ fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     }
     let noise_std = case.noise.std_devs();
     let noisy = case.noise.is_active();
-    let mut rngs: [Xoshiro256PlusPlus; L] =
-        std::array::from_fn(|l| Xoshiro256PlusPlus::seed_from_u64(specs[l].noise_seed));
 
     let hover = Plant::hover_state(first.nominal.hover_omega_rad_s());
-    let mut x: StateLanes<L> = hover.map(Lanes::splat);
-    let mut saturated_samples = [0; L];
-    let mut ended: [Option<RolloutReport>; L] = [None; L];
-    let mut flying = L;
-    for k in 0..=periods {
+    let mut flying = ended.iter().filter(|e| e.is_none()).count();
+    for k in next..=periods {
         let t = k as f64 / sim.control_hz;
         let diverged = divergence(&x);
         for l in 0..L {
@@ -500,7 +620,8 @@ fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             control: &control,
             flying: &flying_lanes,
         });
-        if C::ACTIVE && k % C::EVERY == 0 && k < periods {
+        let check = C::ACTIVE && k % C::EVERY == 0 && k < periods;
+        if check {
             let cut = cutoff.cut(observer, &flying_lanes);
             for l in (0..L).filter(|&l| cut[l] && flying_lanes[l]) {
                 let end = (
@@ -523,14 +644,27 @@ fn fly<S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             let ext = case.external_at(t + f64::from(j) * h);
             S::step(&plants, &each, &mut x, h, &control.omega_cmd, &ext);
         }
+        if check && pause && cutoff.narrows(&ended.map(|e| e.is_none())) {
+            return Flown::Paused(Paused(Flight {
+                specs,
+                each,
+                plants,
+                controller,
+                rngs,
+                x,
+                saturated_samples,
+                ended,
+                next: k + 1,
+            }));
+        }
     }
-    std::array::from_fn(|l| {
+    Flown::Landed(std::array::from_fn(|l| {
         ended[l].unwrap_or(RolloutReport {
             status: RolloutStatus::Completed,
             samples: periods + 1,
             saturated_samples: saturated_samples[l],
         })
-    })
+    }))
 }
 
 /// Ends lane `l` with (status, samples, saturated samples) and parks it at

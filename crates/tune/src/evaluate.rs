@@ -6,9 +6,9 @@
 //! result does not depend on the batching or the number of threads.
 
 use quadtune_sim::{
-    Axis, BatchObserver, BatchSample, Case, ControlGains, Cutoff, Draw, NoCutoff, Observer,
-    RolloutReport, RolloutSpec, RolloutStatus, Sample, Scenario, SimSettings, Trajectory, run,
-    run_batch_observed,
+    Axis, BatchObserver, BatchSample, Case, ControlGains, Cutoff, Draw, Flown, NoCutoff, Observer,
+    Paused, RolloutReport, RolloutSpec, RolloutStatus, Sample, Scenario, SimSettings, Trajectory,
+    run, run_batch_narrowing, run_batch_observed,
 };
 use rayon::prelude::*;
 
@@ -496,49 +496,134 @@ struct Batch<'a> {
     weights: &'a CostWeights,
 }
 
-impl Batch<'_> {
+impl<'a> Batch<'a> {
     fn fly<const L: usize>(&self) -> Vec<(usize, CaseOutcome)> {
         let (jobs, batch) = (self.jobs, self.batch);
         // Lane l's job: a pad lane flies a copy of the last.
-        let job = |l: usize| batch[l.min(batch.len() - 1)];
-        let specs: [RolloutSpec<'_>; L] = std::array::from_fn(|l| {
-            let j = &jobs[job(l)];
+        let lanes: [usize; L] = std::array::from_fn(|l| batch[l.min(batch.len() - 1)]);
+        let specs: [RolloutSpec<'_>; L] = lanes.map(|j| {
+            let j = &jobs[j];
             RolloutSpec::new(self.scenario, j.case_index, j.gains, j.draw, self.seed)
         });
         let mut observer = CaseLanes::<L>::new(specs[0].case, &specs[0].sim);
-        let reports = match self.groups {
-            None => run_batch_observed(&specs, &mut observer, &mut NoCutoff),
+        let mut out = Vec::with_capacity(batch.len());
+        match self.groups {
+            None => {
+                let reports = run_batch_observed(&specs, &mut observer, &mut NoCutoff);
+                for l in 0..batch.len() {
+                    out.push(self.scored(lanes[l], reports[l], observer.lane(l)));
+                }
+            }
             Some((groups, give_up)) => {
                 let mut cut = GroupCut {
-                    groups: std::array::from_fn(|l| groups[job(l)]),
+                    groups: lanes.map(|j| groups[j]),
                     real: batch.len(),
                     give_up,
                     weights: self.weights,
                 };
-                run_batch_observed(&specs, &mut observer, &mut cut)
+                let flown = run_batch_narrowing(&specs, &mut observer, &mut cut);
+                self.land(flown, lanes, observer, cut, &mut out);
             }
-        };
-        batch
-            .iter()
-            .enumerate()
-            .map(|(l, &j)| {
-                let outcome = scored(
-                    jobs[j].case_index,
-                    jobs[j].draw,
-                    reports[l],
-                    observer.lane(l),
-                    self.weights,
-                );
-                (j, outcome)
-            })
-            .collect()
+        }
+        out
     }
+
+    /// Job `j`'s outcome from its lane's report and observer.
+    fn scored(
+        &self,
+        j: usize,
+        report: RolloutReport,
+        observer: &CaseObserver,
+    ) -> (usize, CaseOutcome) {
+        let job = &self.jobs[j];
+        let outcome = scored(job.case_index, job.draw, report, observer, self.weights);
+        (j, outcome)
+    }
+
+    /// Scores a cut batch's lanes (lane l flies job `lanes[l]`) as they
+    /// end: all of them if it landed; else those ended so far, the others
+    /// flown on in the narrowest batch of 1, 2 or 4 lanes that holds them.
+    fn land<const L: usize>(
+        &self,
+        flown: Flown<'_, L>,
+        lanes: [usize; L],
+        observer: CaseLanes<L>,
+        cut: GroupCut<'a, L>,
+        out: &mut Vec<(usize, CaseOutcome)>,
+    ) {
+        let paused = match flown {
+            Flown::Landed(reports) => {
+                for l in 0..cut.real {
+                    out.push(self.scored(lanes[l], reports[l], observer.lane(l)));
+                }
+                return;
+            }
+            Flown::Paused(paused) => paused,
+        };
+        let mut flying = [0; L];
+        let mut n = 0;
+        for (l, ended) in paused.ended().iter().enumerate().take(cut.real) {
+            match ended {
+                Some(report) => out.push(self.scored(lanes[l], *report, observer.lane(l))),
+                None => {
+                    flying[n] = l;
+                    n += 1;
+                }
+            }
+        }
+        let flying = &flying[..n];
+        let narrow = Narrow {
+            paused: &paused,
+            flying,
+            lanes: &lanes,
+            observer: &observer,
+            cut: &cut,
+        };
+        match n {
+            0 => {}
+            1 => self.land_narrowed::<L, 1>(narrow, out),
+            2 => self.land_narrowed::<L, 2>(narrow, out),
+            _ => self.land_narrowed::<L, 4>(narrow, out),
+        }
+    }
+
+    /// [`Self::land`] of a paused batch's flying lanes in `M` lanes, the
+    /// last one copied into any spare.
+    fn land_narrowed<const L: usize, const M: usize>(
+        &self,
+        n: Narrow<'_, '_, 'a, L>,
+        out: &mut Vec<(usize, CaseOutcome)>,
+    ) {
+        let from: [usize; M] = std::array::from_fn(|i| n.flying[i.min(n.flying.len() - 1)]);
+        let mut observer = CaseLanes {
+            lanes: from.map(|l| n.observer.lanes[l].clone()),
+        };
+        let mut cut = GroupCut {
+            groups: from.map(|l| n.cut.groups[l]),
+            real: n.flying.len(),
+            give_up: n.cut.give_up,
+            weights: n.cut.weights,
+        };
+        let flown = n.paused.narrowed(&from).resume(&mut observer, &mut cut);
+        self.land(flown, from.map(|l| n.lanes[l]), observer, cut, out);
+    }
+}
+
+/// A paused batch and what [`Batch::land_narrowed`] takes of it: which
+/// lanes still fly, their jobs, observers and groups.
+struct Narrow<'p, 'f, 'a, const L: usize> {
+    paused: &'p Paused<'f, L>,
+    flying: &'p [usize],
+    lanes: &'p [usize; L],
+    observer: &'p CaseLanes<L>,
+    cut: &'p GroupCut<'a, L>,
 }
 
 /// The [`Cutoff`] of a batch whose lanes belong to candidates (`groups`):
 /// a candidate [`GiveUp::hopeless`] on its lanes' floors has all of them
 /// cut. Lanes from `real` on pad the batch (copies of lane `real - 1`):
-/// they follow it and their floors are not counted again.
+/// they follow it and their floors are not counted again. The batch
+/// narrows once half its lanes or fewer are real and still flying.
 struct GroupCut<'a, const L: usize> {
     groups: [usize; L],
     real: usize,
@@ -547,6 +632,10 @@ struct GroupCut<'a, const L: usize> {
 }
 
 impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
+    fn narrows(&self, flying: &[bool; L]) -> bool {
+        L > 1 && 2 * flying[..self.real].iter().filter(|&&f| f).count() <= L
+    }
+
     fn cut(&mut self, observer: &CaseLanes<L>, flying: &[bool; L]) -> [bool; L] {
         let mut cut = [false; L];
         let mut decided = [false; L];

@@ -228,3 +228,85 @@ fn a_batched_lane_scores_as_the_rollout_flown_alone() {
         assert_eq!(*outcome, alone, "{job:?}");
     }
 }
+
+/// Gives up on candidate g at its `at[g]`-th check (`usize::MAX`: never).
+struct CutAt {
+    at: Vec<usize>,
+    checks: Vec<AtomicUsize>,
+}
+
+impl quadtune_tune::evaluate::GiveUp for CutAt {
+    fn axis(&self) -> Axis {
+        Axis::Roll
+    }
+    fn per_saturated(&self) -> f64 {
+        0.0
+    }
+    fn hopeless(&self, group: usize, _: Response, _: &[f64]) -> bool {
+        self.checks[group].fetch_add(1, Ordering::Relaxed) >= self.at[group]
+    }
+}
+
+/// A batch whose cut lanes leave half of it or less flying narrows to 4, 2
+/// and 1 lanes: the lanes never cut score bit for bit as flown whole (some
+/// of them diverge on the way), and each cut lane stops at its own check.
+#[test]
+fn a_narrowed_batchs_lanes_score_as_flown_whole() {
+    use quadtune_sim::RolloutStatus;
+    use quadtune_tune::evaluate::{Job, evaluate_jobs, evaluate_jobs_cut};
+    let s = short(paper_scenario());
+    let weights = CostWeights::default();
+    let case_index = s
+        .cases
+        .iter()
+        .position(|c| c.steps.iter().any(|st| st.axis == Axis::Roll))
+        .unwrap();
+    // Candidate g: roll's Kp scaled over three decades, one rollout each.
+    let jobs: Vec<Job> = (0..16)
+        .map(|g| {
+            let mut gains = s.gains;
+            gains.axis_mut(Axis::Roll).kp *= 10f64.powf(g as f64 / 5.0 - 1.5);
+            Job {
+                case_index,
+                gains: ControlGains::Pid(gains),
+                draw: Draw::Nominal,
+            }
+        })
+        .collect();
+    let never = usize::MAX;
+    // The first batch of 8 goes to 4 lanes at its 4th check, 2 at its 7th,
+    // 1 at its 12th; the second to 2 lanes at once, then 1.
+    let at = vec![
+        3, 3, 3, 3, 6, 6, 11, never, //
+        0, 0, 0, 0, 0, 0, 20, never,
+    ];
+    let groups: Vec<usize> = (0..jobs.len()).collect();
+    let give_up = CutAt {
+        checks: at.iter().map(|_| AtomicUsize::new(0)).collect(),
+        at: at.clone(),
+    };
+    let whole = evaluate_jobs(&s, &jobs, 3, &weights);
+    let cut = evaluate_jobs_cut(&s, &jobs, &groups, &give_up, 3, &weights);
+    // The tuner's cutoff checks as often as the trait's default.
+    let every = <quadtune_sim::NoCutoff as quadtune_sim::Cutoff<(), 1>>::EVERY;
+    let ts = 1.0 / s.simulation.control_hz;
+    let mut diverged = 0;
+    for (g, (whole, cut)) in whole.iter().zip(&cut).enumerate() {
+        match (at[g], cut.report.status) {
+            (a, RolloutStatus::CutShort { t_s }) if a != never => {
+                assert_eq!(t_s, (a * every) as f64 * ts, "candidate {g}");
+                assert_eq!(cut.report.samples, a * every + 1, "candidate {g}");
+            }
+            (a, RolloutStatus::CutShort { .. }) => panic!("candidate {g} cut at {a}"),
+            // Diverged before its cut, or never cut: as flown whole.
+            _ => {
+                assert_eq!(cut, whole, "candidate {g}");
+                diverged +=
+                    usize::from(matches!(cut.report.status, RolloutStatus::Diverged { .. }));
+            }
+        }
+    }
+    assert!(diverged > 0, "a lane diverges on the way");
+    assert_eq!(cut[7], whole[7]);
+    assert_eq!(cut[15], whole[15]);
+}
