@@ -337,3 +337,82 @@ fn a_cascade_request_refuses_convex_and_pid_parameters() {
         "{problems}"
     );
 }
+
+/// [`LogRosenbrock`] noting every point it scores.
+struct Noting {
+    inner: LogRosenbrock,
+    points: std::sync::Mutex<Vec<Vec<f64>>>,
+}
+
+impl CostFunction for Noting {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, u: &Vec<f64>) -> Result<f64, Error> {
+        self.points.lock().unwrap().push(u.clone());
+        self.inner.cost(u)
+    }
+}
+
+impl SearchProblem for Noting {
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+    fn start(&self) -> Vec<f64> {
+        self.inner.start()
+    }
+    fn evaluations_per_candidate(&self) -> usize {
+        1
+    }
+    fn evaluations(&self) -> Arc<AtomicUsize> {
+        self.inner.evaluations()
+    }
+}
+
+/// Restarts end after two in a row find nothing, and the second starts
+/// from the simplex of the first: its course is taken again, counted
+/// against the budget as if flown, but scored no more. (A run's first
+/// vertex, the best point so far, is scored again as a vertex of its
+/// simplex: one point a run.)
+#[test]
+fn a_restart_from_a_simplex_already_flown_scores_nothing_again() {
+    let problem = Noting {
+        inner: LogRosenbrock {
+            evaluations: Arc::new(AtomicUsize::new(0)),
+        },
+        points: Default::default(),
+    };
+    let s = SearchSettings::new(Method::NelderMead, 3, 100_000);
+    let (found, problem) = minimise(
+        problem,
+        Axis::Roll,
+        &s,
+        Arc::new(Silent),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    let runs: Vec<String> = found.termination.iter().map(|t| t.to_string()).collect();
+    let last = runs.last().unwrap();
+    assert!(
+        last.starts_with("nm restart") && last.ends_with("Solver converged"),
+        "{runs:?}"
+    );
+    let points = problem.points.into_inner().unwrap();
+    let mut distinct = points.clone();
+    distinct.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    distinct.dedup();
+    assert!(
+        points.len() - distinct.len() <= runs.len(),
+        "{} points scored again in {} runs",
+        points.len() - distinct.len(),
+        runs.len()
+    );
+    // The last restart's rollouts are counted, not flown (the start's one
+    // is flown, not counted).
+    assert!(
+        found.evaluations + 1 > points.len(),
+        "{} counted, {} flown",
+        found.evaluations,
+        points.len()
+    );
+}

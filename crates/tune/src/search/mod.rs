@@ -590,7 +590,11 @@ impl<'s, P: SearchProblem> Run<'s, P> {
     /// then restart around the best while the budget lasts, until two
     /// restarts in a row find nothing: the step cost is rugged (settling
     /// time jumps where a ripple crosses the 2 % band), and a fresh simplex
-    /// escapes the kinks one run stops at. The polishes fly in lock-step.
+    /// escapes the kinks one run stops at. The polishes fly in lock-step. A
+    /// run from the simplex of one already flown (a restart after one that
+    /// found nothing starts where it did) takes that run's course again
+    /// without flying it: Nelder-Mead and the rollouts are deterministic,
+    /// so it would fly the very same candidates.
     fn nelder_mead(
         &mut self,
         swarm_starts: &[Vec<f64>],
@@ -609,23 +613,30 @@ impl<'s, P: SearchProblem> Run<'s, P> {
         if self.interrupted || !fits(self) {
             return Ok(());
         }
-        let simplices = starts
+        let simplices: Vec<Vec<Vec<f64>>> = starts
             .iter()
             .map(|s| initial_simplex(s, polish_step))
             .collect();
-        for (i, course) in self.lockstep(simplices)?.into_iter().enumerate() {
+        let courses = self.lockstep(simplices.clone())?;
+        let mut flown: Vec<(Vec<Vec<f64>>, Course)> = Vec::new();
+        for (i, (simplex, course)) in simplices.into_iter().zip(courses).enumerate() {
             if self.interrupted || !fits(self) {
                 return Ok(());
             }
             self.follow(&course, format!("nm polish {}", i + 1));
+            flown.push((simplex, course));
         }
         let (mut restarts, mut stale_restarts) = (0, 0);
         while !self.interrupted && fits(self) && stale_restarts < 2 {
             restarts += 1;
             let simplex = initial_simplex(&self.best.0, search.nm_initial_step);
-            let course = self.lockstep(vec![simplex])?.remove(0);
+            let course = match flown.iter().position(|(s, _)| *s == simplex) {
+                Some(i) => flown.swap_remove(i).1,
+                None => self.lockstep(vec![simplex.clone()])?.remove(0),
+            };
             let improved = self.follow(&course, format!("nm restart {restarts}"));
             stale_restarts = if improved { 0 } else { stale_restarts + 1 };
+            flown.push((simplex, course));
         }
         Ok(())
     }
