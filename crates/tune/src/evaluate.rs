@@ -15,6 +15,7 @@ use rayon::prelude::*;
 use crate::metrics::cost::{
     CostWeights, DIVERGED_BASE, regulation_cost, regulation_cost_floor, step_cost, step_cost_floor,
 };
+use crate::metrics::lanes::StepLanes;
 use crate::metrics::{Metric, RegulationMetrics, StepAccumulator, StepMetrics, StepSpec};
 
 /// What an axis outcome measures.
@@ -101,20 +102,10 @@ impl CaseObserver {
         per_saturated: f64,
         overshoot_penalty: impl Fn(f64) -> f64,
     ) -> f64 {
-        let Some(acc) = &self.accumulators[axis.index()] else {
-            return 0.0;
-        };
-        let floor = acc.floor();
-        let saturated = per_saturated * self.saturated as f64;
-        match self.response {
-            // A rollout that diverges has no overshoot penalty, but costs at
-            // least the diverged base.
-            Response::Step => (step_cost_floor(&floor, weights)
-                + saturated
-                + overshoot_penalty(floor.overshoot_pct))
-            .min(DIVERGED_BASE),
-            Response::Regulation => regulation_cost_floor(&floor, weights) + saturated,
-        }
+        self.accumulators[axis.index()].as_ref().map_or(0.0, |acc| {
+            let saturated = per_saturated * self.saturated as f64;
+            cost_floor(self.response, acc, saturated, weights, overshoot_penalty)
+        })
     }
 
     /// The metrics of each stepped axis, given how the rollout ended.
@@ -130,6 +121,27 @@ impl CaseObserver {
     }
 }
 
+/// [`CaseObserver::cost_floor`] of a `response` measured by `acc`, with
+/// `saturated` the cost of its clamped samples so far.
+fn cost_floor(
+    response: Response,
+    acc: &StepAccumulator,
+    saturated: f64,
+    weights: &CostWeights,
+    overshoot_penalty: impl Fn(f64) -> f64,
+) -> f64 {
+    let floor = acc.floor();
+    match response {
+        // A rollout that diverges has no overshoot penalty, but costs at
+        // least the diverged base.
+        Response::Step => {
+            (step_cost_floor(&floor, weights) + saturated + overshoot_penalty(floor.overshoot_pct))
+                .min(DIVERGED_BASE)
+        }
+        Response::Regulation => regulation_cost_floor(&floor, weights) + saturated,
+    }
+}
+
 impl Observer for CaseObserver {
     #[inline]
     fn observe(&mut self, s: &Sample<'_>) {
@@ -139,11 +151,13 @@ impl Observer for CaseObserver {
     }
 }
 
-/// The [`CaseObserver`]s of a lock-step batch's lanes, each fed its lane's
-/// output and loop output straight from the batch's lanes.
+/// The [`CaseObserver`]s of a lock-step batch's lanes, their accumulators
+/// as [`StepLanes`], fed straight from the batch's lanes.
 #[derive(Debug, Clone)]
 pub struct CaseLanes<const L: usize> {
-    lanes: [CaseObserver; L],
+    accumulators: [Option<StepLanes<L>>; 4],
+    response: Response,
+    saturated: [usize; L],
 }
 
 impl<const L: usize> CaseLanes<L> {
@@ -151,32 +165,77 @@ impl<const L: usize> CaseLanes<L> {
     pub fn new(case: &Case, sim: &SimSettings) -> Self {
         let one = CaseObserver::new(case, sim);
         Self {
-            lanes: std::array::from_fn(|_| one.clone()),
+            accumulators: one
+                .accumulators
+                .each_ref()
+                .map(|a| a.as_ref().map(StepLanes::splat)),
+            response: one.response,
+            saturated: [one.saturated; L],
         }
     }
 
     /// Lane `l`'s observer.
-    pub fn lane(&self, l: usize) -> &CaseObserver {
-        &self.lanes[l]
+    pub fn lane(&self, l: usize) -> CaseObserver {
+        CaseObserver {
+            accumulators: self
+                .accumulators
+                .each_ref()
+                .map(|a| a.as_ref().map(|a| a.lane(l))),
+            response: self.response,
+            saturated: self.saturated[l],
+        }
+    }
+
+    /// Lane i is lane `from[i]` of `self`.
+    fn gathered<const M: usize>(&self, from: &[usize; M]) -> CaseLanes<M> {
+        CaseLanes {
+            accumulators: self
+                .accumulators
+                .each_ref()
+                .map(|a| a.as_ref().map(|a| a.gathered(from))),
+            response: self.response,
+            saturated: from.map(|l| self.saturated[l]),
+        }
+    }
+
+    /// [`CaseObserver::cost_floor`] of lane `l`.
+    fn cost_floor(
+        &self,
+        l: usize,
+        axis: Axis,
+        weights: &CostWeights,
+        per_saturated: f64,
+        overshoot_penalty: impl Fn(f64) -> f64,
+    ) -> f64 {
+        self.accumulators[axis.index()].as_ref().map_or(0.0, |acc| {
+            let saturated = per_saturated * self.saturated[l] as f64;
+            cost_floor(
+                self.response,
+                &acc.lane(l),
+                saturated,
+                weights,
+                overshoot_penalty,
+            )
+        })
     }
 
     /// Whether the case measures steps or a regulation.
     fn response(&self) -> Response {
-        self.lanes[0].response
+        self.response
     }
 }
 
 impl<const L: usize> BatchObserver<L> for CaseLanes<L> {
     #[inline(always)]
     fn observe(&mut self, s: &BatchSample<'_, L>) {
-        for (l, o) in self.lanes.iter_mut().enumerate() {
-            if !s.flying[l] {
-                continue;
+        for l in 0..L {
+            self.saturated[l] += usize::from(s.flying[l] & s.control.saturated[l]);
+        }
+        for axis in Axis::ALL {
+            if let Some(acc) = &mut self.accumulators[axis.index()] {
+                let y = &s.state[axis.state_index()];
+                acc.push(s.t, y, &s.control.loop_output[axis.index()], s.flying);
             }
-            o.record(s.t, s.control.saturated[l], |axis| {
-                let y = s.state[axis.state_index()].0[l];
-                (y, s.control.loop_output[axis.index()].0[l])
-            });
         }
     }
 }
@@ -511,7 +570,7 @@ impl<'a> Batch<'a> {
             None => {
                 let reports = run_batch_observed(&specs, &mut observer, &mut NoCutoff);
                 for l in 0..batch.len() {
-                    out.push(self.scored(lanes[l], reports[l], observer.lane(l)));
+                    out.push(self.scored(lanes[l], reports[l], &observer.lane(l)));
                 }
             }
             Some((groups, give_up)) => {
@@ -554,7 +613,7 @@ impl<'a> Batch<'a> {
         let paused = match flown {
             Flown::Landed(reports) => {
                 for l in 0..cut.real {
-                    out.push(self.scored(lanes[l], reports[l], observer.lane(l)));
+                    out.push(self.scored(lanes[l], reports[l], &observer.lane(l)));
                 }
                 return;
             }
@@ -564,7 +623,7 @@ impl<'a> Batch<'a> {
         let mut n = 0;
         for (l, ended) in paused.ended().iter().enumerate().take(cut.real) {
             match ended {
-                Some(report) => out.push(self.scored(lanes[l], *report, observer.lane(l))),
+                Some(report) => out.push(self.scored(lanes[l], *report, &observer.lane(l))),
                 None => {
                     flying[n] = l;
                     n += 1;
@@ -595,9 +654,7 @@ impl<'a> Batch<'a> {
         out: &mut Vec<(usize, CaseOutcome)>,
     ) {
         let from: [usize; M] = std::array::from_fn(|i| n.flying[i.min(n.flying.len() - 1)]);
-        let mut observer = CaseLanes {
-            lanes: from.map(|l| n.observer.lanes[l].clone()),
-        };
+        let mut observer = n.observer.gathered(&from);
         let mut cut = GroupCut {
             groups: from.map(|l| n.cut.groups[l]),
             real: n.flying.len(),
@@ -650,11 +707,9 @@ impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
             let mut n = 0;
             for m in (l..self.real).filter(|&m| self.groups[m] == group) {
                 decided[m] = true;
-                floors[n] = observer
-                    .lane(m)
-                    .cost_floor(axis, self.weights, per_saturated, |os| {
-                        self.give_up.overshoot_penalty(os)
-                    });
+                floors[n] = observer.cost_floor(m, axis, self.weights, per_saturated, |os| {
+                    self.give_up.overshoot_penalty(os)
+                });
                 n += 1;
             }
             let response = observer.response();

@@ -310,3 +310,58 @@ fn a_narrowed_batchs_lanes_score_as_flown_whole() {
     assert_eq!(cut[7], whole[7]);
     assert_eq!(cut[15], whole[15]);
 }
+
+/// A value of a response: mostly near the step's range, sometimes huge or
+/// not finite.
+fn response_value() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        20 => -0.5f64..1.5,
+        1 => prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(1e300), Just(-1e300)],
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    /// The batch's accumulators ([`quadtune_tune::metrics::lanes::StepLanes`])
+    /// hold, lane by lane, bit for bit what a [`StepAccumulator`] fed that
+    /// lane's samples alone holds: through the step's start, threshold and
+    /// band crossings, non-finite samples, and lanes that stop flying.
+    #[test]
+    fn lanes_accumulate_as_each_alone(
+        lanes in proptest::collection::vec(
+            proptest::collection::vec((response_value(), -2.0f64..2.0, prop::bool::weighted(0.97)), 60),
+            8,
+        ),
+        t0 in 0.0f64..0.02,
+        regulation in any::<bool>(),
+    ) {
+        use quadtune_tune::metrics::lanes::StepLanes;
+        use quadtune_tune::metrics::{StepAccumulator, StepSpec};
+        let one = if regulation {
+            StepAccumulator::regulation(t0, 0.2, 0.5)
+        } else {
+            StepAccumulator::new(StepSpec { t0, y0: 0.0, r: 1.0 })
+        }
+        .with_window_end(0.06);
+        let mut batch = StepLanes::<8>::splat(&one);
+        let mut alone: Vec<StepAccumulator> = vec![one; 8];
+        let mut flying = [true; 8];
+        for k in 0..60 {
+            let t = k as f64 * 1e-3;
+            // (y, u, still flying) of lane l at sample k.
+            for (l, f) in flying.iter_mut().enumerate() {
+                *f &= lanes[l][k].2;
+            }
+            let y = quadtune_sim::Lanes::from_fn(|l| lanes[l][k].0);
+            let u = quadtune_sim::Lanes::from_fn(|l| lanes[l][k].1);
+            batch.push(t, &y, &u, &flying);
+            for l in (0..8).filter(|&l| flying[l]) {
+                alone[l].push(t, y.0[l], u.0[l]);
+            }
+        }
+        for (l, a) in alone.iter().enumerate() {
+            prop_assert_eq!(format!("{:?}", batch.lane(l)), format!("{a:?}"), "lane {}", l);
+        }
+    }
+}

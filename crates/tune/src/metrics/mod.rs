@@ -11,6 +11,7 @@
 //! counts as a divergence of the rollout at that sample's time.
 
 pub mod cost;
+pub mod lanes;
 mod regulation;
 
 pub use regulation::RegulationMetrics;
