@@ -347,14 +347,15 @@ proptest! {
         let mut batch = StepLanes::<8>::splat(&one);
         let mut alone: Vec<StepAccumulator> = vec![one; 8];
         let mut flying = [true; 8];
+        // (y, u, still flying) of lane l at sample k.
+        let at = |l: usize, k: usize| lanes[l][k];
         for k in 0..60 {
             let t = k as f64 * 1e-3;
-            // (y, u, still flying) of lane l at sample k.
             for (l, f) in flying.iter_mut().enumerate() {
-                *f &= lanes[l][k].2;
+                *f &= at(l, k).2;
             }
-            let y = quadtune_sim::Lanes::from_fn(|l| lanes[l][k].0);
-            let u = quadtune_sim::Lanes::from_fn(|l| lanes[l][k].1);
+            let y = quadtune_sim::Lanes::from_fn(|l| at(l, k).0);
+            let u = quadtune_sim::Lanes::from_fn(|l| at(l, k).1);
             batch.push(t, &y, &u, &flying);
             for l in (0..8).filter(|&l| flying[l]) {
                 alone[l].push(t, y.0[l], u.0[l]);
