@@ -6,7 +6,8 @@
 //! lock-step ([`run_batch`]), so that the arithmetic vectorises across them;
 //! a batch may have one [`BatchObserver`] for all its lanes and a
 //! [`Cutoff`] that stops lanes whose outcome is already settled
-//! ([`run_batch_observed`]).
+//! ([`run_batch_observed`]), and may pause once few lanes fly, to go on in
+//! a narrower batch ([`run_batch_narrowing`]).
 
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -324,10 +325,7 @@ pub fn run_batch_observed<const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     observer: &mut B,
     cutoff: &mut C,
 ) -> [RolloutReport; L] {
-    match dispatch::<Fast, L, B, C>(Flight::new(specs), observer, cutoff, false) {
-        Flown::Landed(reports) => reports,
-        Flown::Paused(_) => unreachable!("a batch that may not pause flies to its end"),
-    }
+    dispatch::<Fast, L, B, C>(Flight::new(specs), observer, cutoff, false).landed()
 }
 
 /// [`run_batch_observed`] that pauses where [`Cutoff::narrows`] says the
@@ -350,6 +348,16 @@ pub enum Flown<'s, const L: usize> {
     Landed([RolloutReport; L]),
     /// Stopped between two samples, some lanes still flying.
     Paused(Paused<'s, L>),
+}
+
+impl<const L: usize> Flown<'_, L> {
+    /// The reports of a batch flown without pausing.
+    fn landed(self) -> [RolloutReport; L] {
+        match self {
+            Flown::Landed(reports) => reports,
+            Flown::Paused(_) => unreachable!("a batch that may not pause flies to its end"),
+        }
+    }
 }
 
 /// A batch stopped between two samples by [`run_batch_narrowing`].
@@ -417,10 +425,7 @@ pub fn run_batch_with<S: Stepper, const L: usize, O: Observer>(
     observers: &mut [O; L],
 ) -> [RolloutReport; L] {
     let flight = Flight::new(specs);
-    match dispatch::<S, L, _, NoCutoff>(flight, &mut EachLane(observers), &mut NoCutoff, false) {
-        Flown::Landed(reports) => reports,
-        Flown::Paused(_) => unreachable!("a batch that may not pause flies to its end"),
-    }
+    dispatch::<S, L, _, NoCutoff>(flight, &mut EachLane(observers), &mut NoCutoff, false).landed()
 }
 
 #[inline(always)]
@@ -450,10 +455,7 @@ pub fn run_batch_portable<S: Stepper, const L: usize, O: Observer>(
     observers: &mut [O; L],
 ) -> [RolloutReport; L] {
     let flight = Flight::new(specs);
-    match fly::<S, L, _, NoCutoff>(flight, &mut EachLane(observers), &mut NoCutoff, false) {
-        Flown::Landed(reports) => reports,
-        Flown::Paused(_) => unreachable!("a batch that may not pause flies to its end"),
-    }
+    fly::<S, L, _, NoCutoff>(flight, &mut EachLane(observers), &mut NoCutoff, false).landed()
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -2,8 +2,10 @@
 //! stepped axis, or the regulation metrics of a regulation case's axis,
 //! while a case flies (no trajectory kept), and [`evaluate_jobs`]
 //! (under [`evaluate_suite`] and the tuner's objective) flies many rollouts in
-//! lock-step batches of one case, the batches in parallel with rayon; the
-//! result does not depend on the batching or the number of threads.
+//! lock-step batches of one case, the batches in parallel with rayon; a
+//! batch whose cut lanes leave half of it or less flying goes on in a
+//! narrower one. The result does not depend on the batching or the number
+//! of threads.
 
 use quadtune_sim::{
     Axis, BatchObserver, BatchSample, Case, ControlGains, Cutoff, Draw, Flown, NoCutoff, Observer,
