@@ -289,8 +289,9 @@ pub trait Cutoff<B, const L: usize> {
     /// Samples between two checks.
     const EVERY: usize = 25;
     /// Lane i may stop (it is still flying if `flying[i]`), from what the
-    /// batch's observer has seen so far.
-    fn cut(&mut self, observer: &B, flying: &[bool; L]) -> [bool; L];
+    /// batch's observer has seen so far and the samples at which the mixer
+    /// clamped each lane's rotors so far (`saturated[i]`).
+    fn cut(&mut self, observer: &B, flying: &[bool; L], saturated: &[usize; L]) -> [bool; L];
     /// Whether the lanes still `flying` after a check would fit a narrower
     /// batch, so that [`run_batch_narrowing`] should pause (default never).
     fn narrows(&self, flying: &[bool; L]) -> bool {
@@ -306,7 +307,7 @@ pub struct NoCutoff;
 impl<B, const L: usize> Cutoff<B, L> for NoCutoff {
     const ACTIVE: bool = false;
     #[inline(always)]
-    fn cut(&mut self, _: &B, _: &[bool; L]) -> [bool; L] {
+    fn cut(&mut self, _: &B, _: &[bool; L], _: &[usize; L]) -> [bool; L] {
         [false; L]
     }
 }
@@ -624,7 +625,7 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
         });
         let check = C::ACTIVE && k % C::EVERY == 0 && k < periods;
         if check {
-            let cut = cutoff.cut(observer, &flying_lanes);
+            let cut = cutoff.cut(observer, &flying_lanes, &saturated_samples);
             for l in (0..L).filter(|&l| cut[l] && flying_lanes[l]) {
                 let end = (
                     RolloutStatus::CutShort { t_s: t },

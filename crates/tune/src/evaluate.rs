@@ -154,12 +154,13 @@ impl Observer for CaseObserver {
 }
 
 /// The [`CaseObserver`]s of a lock-step batch's lanes, their accumulators
-/// as [`StepLanes`], fed straight from the batch's lanes.
+/// as [`StepLanes`], fed straight from the batch's lanes. (The samples at
+/// which a lane's mixer clamped are the rollout's count, which a cutoff is
+/// given: they are not counted twice.)
 #[derive(Debug, Clone)]
 pub struct CaseLanes<const L: usize> {
     accumulators: [Option<StepLanes<L>>; 4],
     response: Response,
-    saturated: [usize; L],
 }
 
 impl<const L: usize> CaseLanes<L> {
@@ -172,19 +173,19 @@ impl<const L: usize> CaseLanes<L> {
                 .each_ref()
                 .map(|a| a.as_ref().map(StepLanes::splat)),
             response: one.response,
-            saturated: [one.saturated; L],
         }
     }
 
-    /// Lane `l`'s observer.
-    pub fn lane(&self, l: usize) -> CaseObserver {
+    /// Lane `l`'s observer, the mixer having clamped at `saturated` of its
+    /// samples (its rollout's count).
+    pub fn lane(&self, l: usize, saturated: usize) -> CaseObserver {
         CaseObserver {
             accumulators: self
                 .accumulators
                 .each_ref()
                 .map(|a| a.as_ref().map(|a| a.lane(l))),
             response: self.response,
-            saturated: self.saturated[l],
+            saturated,
         }
     }
 
@@ -196,21 +197,22 @@ impl<const L: usize> CaseLanes<L> {
                 .each_ref()
                 .map(|a| a.as_ref().map(|a| a.gathered(from))),
             response: self.response,
-            saturated: from.map(|l| self.saturated[l]),
         }
     }
 
-    /// [`CaseObserver::cost_floor`] of lane `l`.
+    /// [`CaseObserver::cost_floor`] of lane `l`, the mixer having clamped
+    /// at `saturated` of its samples so far.
     fn cost_floor(
         &self,
         l: usize,
+        saturated: usize,
         axis: Axis,
         weights: &CostWeights,
         per_saturated: f64,
         overshoot_penalty: impl Fn(f64) -> f64,
     ) -> f64 {
         self.accumulators[axis.index()].as_ref().map_or(0.0, |acc| {
-            let saturated = per_saturated * self.saturated[l] as f64;
+            let saturated = per_saturated * saturated as f64;
             cost_floor(
                 self.response,
                 &acc.lane(l),
@@ -230,9 +232,6 @@ impl<const L: usize> CaseLanes<L> {
 impl<const L: usize> BatchObserver<L> for CaseLanes<L> {
     #[inline(always)]
     fn observe(&mut self, s: &BatchSample<'_, L>) {
-        for l in 0..L {
-            self.saturated[l] += usize::from(s.flying[l] & s.control.saturated[l]);
-        }
         for axis in Axis::ALL {
             if let Some(acc) = &mut self.accumulators[axis.index()] {
                 let y = &s.state[axis.state_index()];
@@ -572,7 +571,11 @@ impl<'a> Batch<'a> {
             None => {
                 let reports = run_batch_observed(&specs, &mut observer, &mut NoCutoff);
                 for l in 0..batch.len() {
-                    out.push(self.scored(lanes[l], reports[l], &observer.lane(l)));
+                    out.push(self.scored(
+                        lanes[l],
+                        reports[l],
+                        &observer.lane(l, reports[l].saturated_samples),
+                    ));
                 }
             }
             Some((groups, give_up)) => {
@@ -615,7 +618,11 @@ impl<'a> Batch<'a> {
         let paused = match flown {
             Flown::Landed(reports) => {
                 for l in 0..cut.real {
-                    out.push(self.scored(lanes[l], reports[l], &observer.lane(l)));
+                    out.push(self.scored(
+                        lanes[l],
+                        reports[l],
+                        &observer.lane(l, reports[l].saturated_samples),
+                    ));
                 }
                 return;
             }
@@ -625,7 +632,10 @@ impl<'a> Batch<'a> {
         let mut n = 0;
         for (l, ended) in paused.ended().iter().enumerate().take(cut.real) {
             match ended {
-                Some(report) => out.push(self.scored(lanes[l], *report, &observer.lane(l))),
+                Some(report) => {
+                    let observer = observer.lane(l, report.saturated_samples);
+                    out.push(self.scored(lanes[l], *report, &observer));
+                }
                 None => {
                     flying[n] = l;
                     n += 1;
@@ -695,7 +705,12 @@ impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
         L > 1 && 2 * flying[..self.real].iter().filter(|&&f| f).count() <= L
     }
 
-    fn cut(&mut self, observer: &CaseLanes<L>, flying: &[bool; L]) -> [bool; L] {
+    fn cut(
+        &mut self,
+        observer: &CaseLanes<L>,
+        flying: &[bool; L],
+        saturated: &[usize; L],
+    ) -> [bool; L] {
         let mut cut = [false; L];
         let mut decided = [false; L];
         let axis = self.give_up.axis();
@@ -709,9 +724,10 @@ impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
             let mut n = 0;
             for m in (l..self.real).filter(|&m| self.groups[m] == group) {
                 decided[m] = true;
-                floors[n] = observer.cost_floor(m, axis, self.weights, per_saturated, |os| {
-                    self.give_up.overshoot_penalty(os)
-                });
+                floors[n] =
+                    observer.cost_floor(m, saturated[m], axis, self.weights, per_saturated, |os| {
+                        self.give_up.overshoot_penalty(os)
+                    });
                 n += 1;
             }
             let response = observer.response();
