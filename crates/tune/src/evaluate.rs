@@ -74,19 +74,6 @@ impl CaseObserver {
         }
     }
 
-    /// One sample at time `t`: whether the mixer clamped, and `sample(axis)`
-    /// = (output, loop output) of each measured axis.
-    #[inline(always)]
-    fn record(&mut self, t: f64, saturated: bool, sample: impl Fn(Axis) -> (f64, f64)) {
-        self.saturated += usize::from(saturated);
-        for axis in Axis::ALL {
-            if let Some(acc) = &mut self.accumulators[axis.index()] {
-                let (y, u) = sample(axis);
-                acc.push(t, y, u);
-            }
-        }
-    }
-
     /// Whether the case measures steps or a regulation.
     pub fn response(&self) -> Response {
         self.response
@@ -105,8 +92,8 @@ impl CaseObserver {
         overshoot_penalty: impl Fn(f64) -> f64,
     ) -> f64 {
         self.accumulators[axis.index()].as_ref().map_or(0.0, |acc| {
-            let saturated = per_saturated * self.saturated as f64;
-            cost_floor(self.response, acc, saturated, weights, overshoot_penalty)
+            let clamped = (self.saturated, per_saturated);
+            cost_floor(self.response, acc, clamped, weights, overshoot_penalty)
         })
     }
 
@@ -123,16 +110,18 @@ impl CaseObserver {
     }
 }
 
-/// [`CaseObserver::cost_floor`] of a `response` measured by `acc`, with
-/// `saturated` the cost of its clamped samples so far.
+/// [`CaseObserver::cost_floor`] of a `response` measured by `acc`, the
+/// mixer having clamped at `clamped.0` samples so far, each costing
+/// `clamped.1`.
 fn cost_floor(
     response: Response,
     acc: &StepAccumulator,
-    saturated: f64,
+    clamped: (usize, f64),
     weights: &CostWeights,
     overshoot_penalty: impl Fn(f64) -> f64,
 ) -> f64 {
     let floor = acc.floor();
+    let saturated = clamped.1 * clamped.0 as f64;
     match response {
         // A rollout that diverges has no overshoot penalty, but costs at
         // least the diverged base.
@@ -147,9 +136,12 @@ fn cost_floor(
 impl Observer for CaseObserver {
     #[inline]
     fn observe(&mut self, s: &Sample<'_>) {
-        self.record(s.t, s.control.saturated, |axis| {
-            (s.output(axis), s.control.loop_output[axis.index()])
-        });
+        self.saturated += usize::from(s.control.saturated);
+        for axis in Axis::ALL {
+            if let Some(acc) = &mut self.accumulators[axis.index()] {
+                acc.push(s.t, s.output(axis), s.control.loop_output[axis.index()]);
+            }
+        }
     }
 }
 
@@ -212,11 +204,11 @@ impl<const L: usize> CaseLanes<L> {
         overshoot_penalty: impl Fn(f64) -> f64,
     ) -> f64 {
         self.accumulators[axis.index()].as_ref().map_or(0.0, |acc| {
-            let saturated = per_saturated * saturated as f64;
+            let clamped = (saturated, per_saturated);
             cost_floor(
                 self.response,
                 &acc.lane(l),
-                saturated,
+                clamped,
                 weights,
                 overshoot_penalty,
             )
@@ -571,11 +563,7 @@ impl<'a> Batch<'a> {
             None => {
                 let reports = run_batch_observed(&specs, &mut observer, &mut NoCutoff);
                 for l in 0..batch.len() {
-                    out.push(self.scored(
-                        lanes[l],
-                        reports[l],
-                        &observer.lane(l, reports[l].saturated_samples),
-                    ));
+                    out.push(self.scored(lanes[l], reports[l], &observer, l));
                 }
             }
             Some((groups, give_up)) => {
@@ -592,15 +580,17 @@ impl<'a> Batch<'a> {
         out
     }
 
-    /// Job `j`'s outcome from its lane's report and observer.
-    fn scored(
+    /// Job `j`'s outcome from its report and lane `l` of `observer`.
+    fn scored<const L: usize>(
         &self,
         j: usize,
         report: RolloutReport,
-        observer: &CaseObserver,
+        observer: &CaseLanes<L>,
+        l: usize,
     ) -> (usize, CaseOutcome) {
         let job = &self.jobs[j];
-        let outcome = scored(job.case_index, job.draw, report, observer, self.weights);
+        let observer = observer.lane(l, report.saturated_samples);
+        let outcome = scored(job.case_index, job.draw, report, &observer, self.weights);
         (j, outcome)
     }
 
@@ -618,11 +608,7 @@ impl<'a> Batch<'a> {
         let paused = match flown {
             Flown::Landed(reports) => {
                 for l in 0..cut.real {
-                    out.push(self.scored(
-                        lanes[l],
-                        reports[l],
-                        &observer.lane(l, reports[l].saturated_samples),
-                    ));
+                    out.push(self.scored(lanes[l], reports[l], &observer, l));
                 }
                 return;
             }
@@ -632,10 +618,7 @@ impl<'a> Batch<'a> {
         let mut n = 0;
         for (l, ended) in paused.ended().iter().enumerate().take(cut.real) {
             match ended {
-                Some(report) => {
-                    let observer = observer.lane(l, report.saturated_samples);
-                    out.push(self.scored(lanes[l], *report, &observer));
-                }
+                Some(report) => out.push(self.scored(lanes[l], *report, &observer, l)),
                 None => {
                     flying[n] = l;
                     n += 1;
