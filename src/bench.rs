@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{Result, anyhow};
 use quadtune_tune::bench;
+use quadtune_tune::search::Method;
 
 use crate::inputs;
 
@@ -72,11 +73,18 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let optimize = if args.no_optimize {
         None
     } else {
-        note("optimize --axis all --method pso+nm at the default budget");
-        Some(
-            bench::optimize(scenario, &loaded.source, settings)
-                .map_err(|e| anyhow!("optimize: {e}"))?,
-        )
+        let mut runs = Vec::new();
+        for method in [Method::CmaesThenNelderMead, Method::SwarmThenNelderMead] {
+            note(&format!(
+                "optimize --axis all --method {} at the default budget",
+                method.name()
+            ));
+            runs.push(
+                bench::optimize(scenario, &loaded.source, settings, method)
+                    .map_err(|e| anyhow!("optimize: {e}"))?,
+            );
+        }
+        Some(runs)
     };
     let report = bench::BenchReport {
         schema: "quadtune.bench/1",
@@ -141,10 +149,10 @@ fn table(r: &bench::BenchReport) -> String {
             m.short_peak_kib, m.short_s, m.long_peak_kib, m.long_s
         );
     }
-    if let Some(o) = &r.optimize {
+    for o in r.optimize.iter().flatten() {
         out += &format!(
-            "optimize --axis all (pso+nm, default budget {}): {:.1} s wall, {} rollouts ({:.0}/s), cost {:.4}\n",
-            o.budget, o.seconds, o.rollouts, o.rollouts_per_s, o.cost
+            "\noptimize --axis all ({}, default budget {}): {:.1} s wall, {} rollouts ({:.0}/s), cost {:.4}\n",
+            o.method, o.budget, o.seconds, o.rollouts, o.rollouts_per_s, o.cost
         );
         out += "time to quality (best within 1 % of the final objective from then on):\n";
         for a in &o.axes {

@@ -36,8 +36,8 @@ pub struct Args {
     /// Where the SVG of each axis goes, as front-AXIS.svg (default: beside --out).
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
-    /// Search: nm, pso or pso+nm.
-    #[arg(long, default_value = "pso+nm", value_parser = ["nm", "pso", "pso+nm"])]
+    /// Search: nm, pso, pso+nm, cmaes or cmaes+nm.
+    #[arg(long, default_value = "cmaes+nm", value_parser = ["nm", "pso", "pso+nm", "cmaes", "cmaes+nm"])]
     method: String,
     /// Seed of the searches' random numbers.
     #[arg(long, default_value_t = quadtune_tune::request::DEFAULT_SEED)]

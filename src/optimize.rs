@@ -25,9 +25,10 @@ pub struct Args {
     /// Loops to tune: roll, pitch, yaw, altitude, a comma list, or all.
     #[arg(long, value_name = "AXIS")]
     axis: String,
-    /// Search: nm (Nelder-Mead), pso (particle swarm), pso+nm, convex
-    /// (frequency-domain design, then b and c) or convex+nm.
-    #[arg(long, default_value = "pso+nm", value_parser = ["nm", "pso", "pso+nm", "convex", "convex+nm"])]
+    /// Search: nm (Nelder-Mead), pso (particle swarm), pso+nm, cmaes
+    /// (IPOP-CMA-ES), cmaes+nm, convex (frequency-domain design, then b and
+    /// c) or convex+nm.
+    #[arg(long, default_value = "cmaes+nm", value_parser = ["nm", "pso", "pso+nm", "cmaes", "cmaes+nm", "convex", "convex+nm"])]
     method: String,
     /// Convex design: the |S| limit.
     #[arg(long, default_value_t = ConvexLimits::DEFAULT_MS, value_name = "X")]

@@ -86,6 +86,14 @@ impl Axis {
         }
     }
 
+    /// Whether the axis is an angle driven by a torque (roll, pitch, yaw)
+    /// rather than a position driven by a force (altitude). Loops of one
+    /// kind have gains in the same units, so one loop's tuned gains are a
+    /// candidate for another of its kind.
+    pub const fn is_rotation(self) -> bool {
+        !matches!(self, Axis::Altitude)
+    }
+
     /// Index of the generalised force U1..U4 (0-based) this axis commands.
     pub const fn generalised_force(self) -> usize {
         match self {

@@ -292,6 +292,8 @@ pub fn instruction_set() -> &'static str {
 /// The whole default tuning run.
 #[derive(Debug, Clone, Serialize)]
 pub struct OptimizeBench {
+    /// The search's method.
+    pub method: &'static str,
     /// Its rollout budget.
     pub budget: usize,
     /// Rollouts it flew.
@@ -360,17 +362,20 @@ impl Timeline {
     }
 }
 
-/// Times `optimize --axis all` with every default on `scenario`.
+/// Times `optimize --axis all --method METHOD` with every other default on
+/// `scenario`.
 pub fn optimize(
     scenario: &Scenario,
     source: &str,
     settings: crate::objective::TuningSettings,
+    method: crate::search::Method,
 ) -> crate::Result<OptimizeBench> {
-    let request = crate::request::TuningRequest::defaults(
+    let mut request = crate::request::TuningRequest::defaults(
         std::sync::Arc::new(scenario.clone()),
         source,
         settings,
     );
+    request.plan.search = crate::request::Search::of(method, Default::default());
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let timeline = std::sync::Arc::new(Timeline {
         start: std::time::Instant::now(),
@@ -381,6 +386,7 @@ pub fn optimize(
     let rollouts: usize = outcome.tunings.iter().map(|t| t.rollouts).sum();
     let seconds = took.as_secs_f64();
     Ok(OptimizeBench {
+        method: method.name(),
         budget: outcome.budget,
         rollouts,
         seconds,
@@ -409,6 +415,8 @@ pub struct BenchReport {
     pub candidate: CandidateBench,
     /// Peak memory (None where /proc cannot tell).
     pub memory: Option<MemoryBench>,
-    /// The whole default run (None when skipped).
-    pub optimize: Option<OptimizeBench>,
+    /// The whole default run, then the same with the previous default
+    /// search (`pso+nm`), in one run so that their times compare (None
+    /// when skipped).
+    pub optimize: Option<Vec<OptimizeBench>>,
 }

@@ -71,9 +71,15 @@ pub enum Search {
     /// Particle swarms in the search box, the seed gains one of their particles.
     #[serde(rename = "pso")]
     ParticleSwarm,
-    /// Swarms, then Nelder-Mead from their best (the default).
+    /// Swarms, then Nelder-Mead from their best.
     #[serde(rename = "pso+nm")]
     SwarmThenNelderMead,
+    /// IPOP-CMA-ES in the search box from the seed gains.
+    #[serde(rename = "cmaes")]
+    Cmaes,
+    /// IPOP-CMA-ES, then Nelder-Mead from its best (the default).
+    #[serde(rename = "cmaes+nm")]
+    CmaesThenNelderMead,
     /// The convex frequency-domain design, then b and c on the objective.
     #[serde(rename = "convex")]
     Convex(ConvexSettings),
@@ -89,6 +95,8 @@ impl Search {
             Search::NelderMead => Method::NelderMead,
             Search::ParticleSwarm => Method::ParticleSwarm,
             Search::SwarmThenNelderMead => Method::SwarmThenNelderMead,
+            Search::Cmaes => Method::Cmaes,
+            Search::CmaesThenNelderMead => Method::CmaesThenNelderMead,
             Search::Convex(_) => Method::Convex,
             Search::ConvexThenNelderMead(_) => Method::ConvexThenNelderMead,
         }
@@ -108,6 +116,8 @@ impl Search {
             Method::NelderMead => Search::NelderMead,
             Method::ParticleSwarm => Search::ParticleSwarm,
             Method::SwarmThenNelderMead => Search::SwarmThenNelderMead,
+            Method::Cmaes => Search::Cmaes,
+            Method::CmaesThenNelderMead => Search::CmaesThenNelderMead,
             Method::Convex => Search::Convex(convex),
             Method::ConvexThenNelderMead => Search::ConvexThenNelderMead(convex),
         }
@@ -118,7 +128,7 @@ impl Search {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SearchPlan {
-    /// The search (default `pso+nm`).
+    /// The search (default `cmaes+nm`).
     pub search: Search,
     /// Seed of the search's random numbers (default [`DEFAULT_SEED`]).
     pub seed: u64,
@@ -131,7 +141,7 @@ pub struct SearchPlan {
 impl Default for SearchPlan {
     fn default() -> Self {
         Self {
-            search: Search::SwarmThenNelderMead,
+            search: Search::CmaesThenNelderMead,
             seed: DEFAULT_SEED,
             budget: None,
         }
@@ -241,7 +251,7 @@ impl TuningRequest {
             p.push(
                 "search",
                 format!(
-                    "{} designs one-loop PIDs; tune the cascade with nm, pso or pso+nm",
+                    "{} designs one-loop PIDs; tune the cascade with nm, pso, pso+nm, cmaes or cmaes+nm",
                     self.plan.search.method().name()
                 ),
             );
@@ -374,7 +384,7 @@ pub struct TuneOptions {
     /// Loops to tune: roll, pitch, yaw, altitude, a comma list, or all (default).
     #[serde(default = "default_axis")]
     pub axis: String,
-    /// nm, pso, pso+nm (default), convex or convex+nm.
+    /// nm, pso, pso+nm, cmaes, cmaes+nm (default), convex or convex+nm.
     #[serde(default = "default_method")]
     pub method: String,
     /// Seed of the search.
@@ -399,7 +409,7 @@ fn default_axis() -> String {
 }
 
 fn default_method() -> String {
-    "pso+nm".into()
+    "cmaes+nm".into()
 }
 
 fn default_seed() -> u64 {
@@ -440,11 +450,11 @@ impl TuneOptions {
             p.push(
                 "method",
                 format!(
-                    "expected nm, pso, pso+nm, convex or convex+nm, got {:?}",
+                    "expected nm, pso, pso+nm, cmaes, cmaes+nm, convex or convex+nm, got {:?}",
                     self.method
                 ),
             );
-            Method::SwarmThenNelderMead
+            Method::CmaesThenNelderMead
         });
         let structure = match self.structure.as_deref() {
             None => scenario.controller.structure,

@@ -23,9 +23,9 @@ use crate::output::gain_file::{
 use crate::request::{Search, TuningRequest};
 use crate::search::block::BlockCoordinate;
 use crate::search::convex_tuning::tune_convex;
-use crate::search::swarm_nm::{SwarmThenNelderMead, swarm_settings};
+use crate::search::staged::{Staged, search_settings};
 use crate::search::{
-    AxisTuning, Progress, SearchSettings, TuningStatus, combined, draws, name_first_stage,
+    AxisTuning, Method, Progress, SearchSettings, TuningStatus, combined, draws, name_first_stage,
     tune_axes,
 };
 use crate::suite::{AxisScore, ResponseScore};
@@ -82,7 +82,12 @@ pub fn run(
                 .map(|&a| tune_convex(request, a, &suite, first, progress.clone(), stop.clone()))
                 .collect::<Result<Vec<_>>>()?
         }
-        Search::SwarmThenNelderMead if suite.draws.len() > 1 => SwarmThenNelderMead::new(seed)
+        Search::SwarmThenNelderMead if suite.draws.len() > 1 => Staged::new(
+            Method::ParticleSwarm,
+            seed,
+        )
+        .tune(request, &suite, first, progress.clone(), stop.clone())?,
+        Search::CmaesThenNelderMead if suite.draws.len() > 1 => Staged::new(Method::Cmaes, seed)
             .tune(request, &suite, first, progress.clone(), stop.clone())?,
         _ => {
             let objectives: Vec<AxisObjective> = request
@@ -92,7 +97,7 @@ pub fn run(
                 .collect();
             let searches: Vec<SearchSettings> = objectives
                 .iter()
-                .map(|o| swarm_settings(method, seed, first, o.rollouts_per_candidate(), None))
+                .map(|o| search_settings(method, seed, first, o.rollouts_per_candidate(), None))
                 .collect();
             let mut tunings = tune_axes(objectives, &searches, progress.clone(), stop.clone())?;
             let stage = format!("{} on {}", method.name(), draws(suite.draws.len()));

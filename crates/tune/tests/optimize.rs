@@ -73,6 +73,8 @@ fn every_method_finds_the_minimum_of_log_rosenbrock() {
         (Method::NelderMead, 1e-8),
         (Method::SwarmThenNelderMead, 1e-8),
         (Method::ParticleSwarm, 1e-2),
+        (Method::CmaesThenNelderMead, 1e-8),
+        (Method::Cmaes, 1e-6),
     ] {
         let found = search(method, 6000, false);
         assert!(
@@ -105,6 +107,8 @@ fn a_search_keeps_within_its_budget_and_stops_when_asked() {
         Method::NelderMead,
         Method::ParticleSwarm,
         Method::SwarmThenNelderMead,
+        Method::Cmaes,
+        Method::CmaesThenNelderMead,
     ] {
         for budget in [37, 250] {
             let found = search(method, budget, false);
@@ -251,7 +255,7 @@ fn a_written_gain_file_reads_back_as_the_same_gains() {
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(v["schema"], "quadtune.gains/1");
     assert_eq!(v["provenance"]["seed"], 7);
-    assert_eq!(v["provenance"]["method"], "pso+nm");
+    assert_eq!(v["provenance"]["method"], "cmaes+nm");
     assert!(v["assessment"]["axes"]["roll"]["ms"].is_f64());
     // The log: one named phase per stage, its best never rising within it.
     let phases = v["convergence"]["roll"].as_array().unwrap();
@@ -332,7 +336,7 @@ fn a_cascade_request_refuses_convex_and_pid_parameters() {
     );
     assert!(
         problems.contains(
-            "search: convex designs one-loop PIDs; tune the cascade with nm, pso or pso+nm"
+            "search: convex designs one-loop PIDs; tune the cascade with nm, pso, pso+nm, cmaes or cmaes+nm"
         ),
         "{problems}"
     );

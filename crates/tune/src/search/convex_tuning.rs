@@ -163,6 +163,7 @@ fn no_feasible_start(
         interrupted: false,
         convergence: Vec::new(),
         convex: None,
+        alternatives: Vec::new(),
         status: TuningStatus::NoFeasibleStart,
     }
 }

@@ -1,20 +1,23 @@
-//! The searches. [`minimise`] runs Nelder-Mead, particle swarms, or swarms
-//! then Nelder-Mead on an [`AxisObjective`]: runs that do not depend on each
+//! The searches. [`minimise`] runs Nelder-Mead, particle swarms, IPOP-CMA-ES
+//! ([`cmaes`]), or either global search then Nelder-Mead on an
+//! [`AxisObjective`]: runs that do not depend on each
 //! other advance in lock-step ([`lockstep`]), their candidates scored in
 //! one capped batch a round, and are then taken in order as if run one
 //! after another, each stopped at its rollout budget, its own test, or on
 //! request (Ctrl-C); the convergence log and progress come from the rounds.
-//! The strategies built on it are one file each: [`swarm_nm`] (the default,
-//! `pso+nm`, and its swarm-count heuristic), [`block`] (the joint
+//! The strategies built on it are one file each: [`staged`] (the default
+//! `cmaes+nm`, and `pso+nm`: a global stage on one draw, then Nelder-Mead
+//! on all of them from the best start any axis of the kind found), [`block`] (the joint
 //! block-coordinate pass over the loops), [`convex_tuning`] (the
 //! frequency-domain design of [`convex`], then b and c). Every run ends
 //! with a typed [`StageEnd`]; nothing in here prints.
 
 pub mod block;
+pub mod cmaes;
 pub mod convex;
 pub mod convex_tuning;
 pub mod lockstep;
-pub mod swarm_nm;
+pub mod staged;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -40,6 +43,10 @@ pub enum Method {
     ParticleSwarm,
     /// `pso+nm`.
     SwarmThenNelderMead,
+    /// `cmaes`: IPOP-CMA-ES.
+    Cmaes,
+    /// `cmaes+nm`: IPOP-CMA-ES, then Nelder-Mead (the default).
+    CmaesThenNelderMead,
     /// `convex`.
     Convex,
     /// `convex+nm`.
@@ -53,6 +60,8 @@ impl Method {
             Method::NelderMead => "nm",
             Method::ParticleSwarm => "pso",
             Method::SwarmThenNelderMead => "pso+nm",
+            Method::Cmaes => "cmaes",
+            Method::CmaesThenNelderMead => "cmaes+nm",
             Method::Convex => "convex",
             Method::ConvexThenNelderMead => "convex+nm",
         }
@@ -64,6 +73,8 @@ impl Method {
             Method::NelderMead,
             Method::ParticleSwarm,
             Method::SwarmThenNelderMead,
+            Method::Cmaes,
+            Method::CmaesThenNelderMead,
             Method::Convex,
             Method::ConvexThenNelderMead,
         ]
@@ -119,6 +130,8 @@ pub enum StopReason {
     Budget,
     /// The solver's own test: Nelder-Mead's simplex collapsed.
     Converged,
+    /// One of CMA-ES's stopping tests, by its name.
+    Criterion(&'static str),
     /// Stopped on request (Ctrl-C).
     Interrupted,
 }
@@ -128,6 +141,7 @@ impl std::fmt::Display for StopReason {
         match self {
             StopReason::Budget => f.write_str(BUDGET_SPENT),
             StopReason::Converged => f.write_str(TerminationReason::SolverConverged.text()),
+            StopReason::Criterion(name) => write!(f, "stopped by {name}"),
             StopReason::Interrupted => f.write_str(TerminationReason::Interrupt.text()),
         }
     }
@@ -208,6 +222,10 @@ pub struct AxisTuning {
     pub status: TuningStatus,
     /// The convex design this search started from, if any.
     pub convex: Option<crate::search::convex::ConvexReport>,
+    /// The global stage's other bests (each swarm's, each CMA-ES run's),
+    /// best first: on another objective (more draws) one of them can win.
+    #[serde(skip)]
+    pub alternatives: Vec<LoopGains>,
 }
 
 /// One stage of an axis's search, on one objective: the best value so far
@@ -283,6 +301,11 @@ pub fn tune_axis(
     let axis = objective.axis;
     let (found, objective) = minimise(objective, axis, search, progress, stop)?;
     let (gains, _) = objective.space.gains(&found.best);
+    let alternatives = found
+        .alternatives
+        .iter()
+        .map(|u| objective.space.gains(u).0)
+        .collect();
     Ok(AxisTuning {
         axis,
         gains,
@@ -294,6 +317,7 @@ pub fn tune_axis(
         convergence: vec![Phase::new(search.method.name(), &found.convergence)],
         status: TuningStatus::Searched,
         convex: None,
+        alternatives,
     })
 }
 
@@ -361,6 +385,8 @@ pub struct Found {
     pub interrupted: bool,
     /// (evaluations, best) after each iteration, the start's first.
     pub convergence: Vec<(usize, f64)>,
+    /// The global stage's bests other than the best, best first.
+    pub alternatives: Vec<Vec<f64>>,
 }
 
 /// Minimises `problem` with `search`'s method and budget; `label` names it to
@@ -373,23 +399,29 @@ pub fn minimise<P: SearchProblem>(
     stop: Arc<AtomicBool>,
 ) -> Result<(Found, P), ArgminError> {
     let mut run = Run::new(problem, label, search, progress, stop)?;
-    let swarm_budget = match search.method {
+    let share = |f: f64| (search.budget as f64 * f) as usize;
+    let global_budget = match search.method {
         Method::NelderMead | Method::Convex | Method::ConvexThenNelderMead => 0,
-        Method::ParticleSwarm => search.budget,
-        Method::SwarmThenNelderMead => (search.budget as f64 * search.swarm_share) as usize,
+        Method::ParticleSwarm | Method::Cmaes => search.budget,
+        Method::SwarmThenNelderMead | Method::CmaesThenNelderMead => share(search.swarm_share),
     };
-    let swarm_starts = run.swarms(swarm_budget)?;
-    if search.method != Method::ParticleSwarm {
-        // A polish starts from a swarm's point with a small simplex; a
-        // restart with the full one, to step over the kink it stopped at.
-        let polish_step = if swarm_budget > 0 {
+    let global_starts = match search.method {
+        Method::Cmaes | Method::CmaesThenNelderMead => run.ipop(global_budget)?,
+        _ => run.swarms(global_budget)?,
+    };
+    if !matches!(search.method, Method::ParticleSwarm | Method::Cmaes) {
+        // A polish starts from a global stage's point with a small simplex;
+        // a restart with the full one, to step over the kink it stopped at.
+        let polish_step = if global_budget > 0 {
             0.4 * search.nm_initial_step
         } else {
             search.nm_initial_step
         };
-        run.nelder_mead(&swarm_starts, polish_step)?;
+        run.nelder_mead(&global_starts, polish_step)?;
     }
-    Ok(run.finish())
+    let (mut found, problem) = run.finish();
+    found.alternatives = global_starts;
+    Ok((found, problem))
 }
 
 /// One search's state across its runs: the problem, the best point so
@@ -586,6 +618,94 @@ impl<'s, P: SearchProblem> Run<'s, P> {
             .collect())
     }
 
+    /// IPOP-CMA-ES ([`cmaes::Ipop`]) on `budget` rollouts: its design
+    /// scored in one round, then runs one after another, each with twice
+    /// the population of the last, from the best of the design and the
+    /// start, then the next best, until a run's next generation would pass
+    /// the budget. A generation is one round, flown in full lanes. Returns
+    /// the runs' bests other than the best, best first, as starts for
+    /// Nelder-Mead.
+    fn ipop(&mut self, budget: usize) -> Result<Vec<Vec<f64>>, ArgminError> {
+        if budget == 0 || self.interrupted {
+            return Ok(Vec::new());
+        }
+        let ipop = cmaes::Ipop::new(self.search.seed, self.axis.index() as u64, self.dim);
+        let end = self.used + budget;
+        let per = self.per;
+        let design = ipop.design(self.dim);
+        if self.used + design.len() * per > end {
+            return Ok(Vec::new());
+        }
+        let asks = [design
+            .iter()
+            .map(|u| (u.clone(), f64::INFINITY))
+            .collect::<Vec<_>>()];
+        let costs = lockstep::score_round(&self.problem, &asks)?.remove(0);
+        self.used += design.len() * per;
+        let mut means: Vec<(Vec<f64>, f64)> = design.into_iter().zip(costs).collect();
+        means.push(self.best.clone());
+        means.sort_by(|a, b| a.1.total_cmp(&b.1));
+        if means[0].1 < self.best.1 {
+            self.best = means[0].clone();
+        }
+        self.record(self.used, self.best.1);
+        self.rollouts.store(self.used, Ordering::Relaxed);
+        self.report(self.best.1);
+        self.termination.push(StageEnd::Note(format!(
+            "cmaes design of {} points: best {:.4}",
+            means.len() - 1,
+            means[0].1
+        )));
+        let mut bests: Vec<(Vec<f64>, f64)> = Vec::new();
+        for (restart, (mean, _)) in means.iter().enumerate() {
+            let mut es = ipop.run(restart, mean);
+            if self.used + es.lambda() * per > end {
+                break;
+            }
+            let reason = loop {
+                if self.stop.load(Ordering::Relaxed) {
+                    self.interrupted = true;
+                    break StopReason::Interrupted;
+                }
+                if self.used + es.lambda() * per > end {
+                    break StopReason::Budget;
+                }
+                let asks = [es.ask()];
+                let costs = lockstep::score_round(&self.problem, &asks)?.remove(0);
+                es.tell(&costs, ipop.tolerances);
+                self.used += costs.len() * per;
+                let best = es.best().map_or(f64::INFINITY, |b| b.1);
+                self.record(self.used, best);
+                self.rollouts.store(self.used, Ordering::Relaxed);
+                self.report(best);
+                if let Some(test) = es.stopped() {
+                    break StopReason::Criterion(test.name());
+                }
+            };
+            if let Some(b) = es.best() {
+                if b.1 < self.best.1 {
+                    self.best = b.clone();
+                }
+                bests.push(b.clone());
+            }
+            let ended = matches!(reason, StopReason::Interrupted | StopReason::Budget);
+            self.termination.push(StageEnd::Run {
+                run: format!("cmaes {} (population {})", restart + 1, es.lambda()),
+                reason,
+            });
+            if ended {
+                break;
+            }
+        }
+        self.rollouts.store(self.used, Ordering::Relaxed);
+        bests.sort_by(|a, b| a.1.total_cmp(&b.1));
+        Ok(bests
+            .into_iter()
+            .map(|b| b.0)
+            .filter(|x| *x != self.best.0)
+            .collect())
+    }
+
     /// Polish from the best point, then from the swarms' next-best points,
     /// then restart around the best while the budget lasts, until two
     /// restarts in a row find nothing: the step cost is rugged (settling
@@ -743,6 +863,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
             termination: self.termination,
             interrupted: self.interrupted,
             convergence: self.log,
+            alternatives: Vec::new(),
         };
         (found, self.problem)
     }
