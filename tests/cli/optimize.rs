@@ -7,8 +7,11 @@ use crate::util::{TestCommand, files_in};
 #[test]
 fn optimize_writes_a_gain_file_that_simulate_reproduces() {
     let dir = tempfile::tempdir().unwrap();
+    // pso+nm: at 400 rollouts the default's CMA-ES design alone takes 120
+    // of its 160 coarse ones, and what it hands on can cost more than the
+    // paper gains (which pay for Ms 3.46 in penalty, not in cost).
     let ran = TestCommand::new(&[
-        "optimize", "--axis", "roll", "--budget", "400", "--out", "g.json",
+        "optimize", "--axis", "roll", "--method", "pso+nm", "--budget", "400", "--out", "g.json",
     ])
     .current_dir(dir.path())
     .run();
