@@ -82,13 +82,19 @@ pub fn run(
                 .map(|&a| tune_convex(request, a, &suite, first, progress.clone(), stop.clone()))
                 .collect::<Result<Vec<_>>>()?
         }
-        Search::SwarmThenNelderMead if suite.draws.len() > 1 => Staged::new(
-            Method::ParticleSwarm,
-            seed,
-        )
-        .tune(request, &suite, first, progress.clone(), stop.clone())?,
-        Search::CmaesThenNelderMead if suite.draws.len() > 1 => Staged::new(Method::Cmaes, seed)
-            .tune(request, &suite, first, progress.clone(), stop.clone())?,
+        Search::SwarmThenNelderMead | Search::CmaesThenNelderMead if suite.draws.len() > 1 => {
+            let global = match method {
+                Method::SwarmThenNelderMead => Method::ParticleSwarm,
+                _ => Method::Cmaes,
+            };
+            Staged::new(global, seed).tune(
+                request,
+                &suite,
+                first,
+                progress.clone(),
+                stop.clone(),
+            )?
+        }
         _ => {
             let objectives: Vec<AxisObjective> = request
                 .axes

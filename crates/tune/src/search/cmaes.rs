@@ -276,24 +276,22 @@ impl Cmaes {
         let window = 10 + (30.0 * n / lambda).ceil() as usize;
         let recent = &self.history[self.history.len().saturating_sub(window)..];
         let finite = |c: f64| if c.is_finite() { c } else { f64::MAX };
-        let (lo, hi) = order
-            .iter()
-            .map(|&i| finite(costs[i]))
-            .chain(recent.iter().copied().map(finite))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
-                (lo.min(c), hi.max(c))
-            });
-        if self.history.len() >= window && hi - lo < tol.fun {
-            return Some(CmaesStop::TolFun);
-        }
-        let (hlo, hhi) = recent
-            .iter()
-            .map(|&c| finite(c))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
-                (lo.min(c), hi.max(c))
-            });
-        if self.history.len() >= window && hhi - hlo < tol.hist_fun * hlo.abs().max(1.0) {
-            return Some(CmaesStop::TolHistFun);
+        let span = |costs: &mut dyn Iterator<Item = f64>| {
+            costs
+                .map(finite)
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
+                    (lo.min(c), hi.max(c))
+                })
+        };
+        if self.history.len() >= window {
+            let (hlo, hhi) = span(&mut recent.iter().copied());
+            let (glo, ghi) = span(&mut order.iter().map(|&i| costs[i]));
+            if ghi.max(hhi) - glo.min(hlo) < tol.fun {
+                return Some(CmaesStop::TolFun);
+            }
+            if hhi - hlo < tol.hist_fun * hlo.abs().max(1.0) {
+                return Some(CmaesStop::TolHistFun);
+            }
         }
         let widest = (0..self.n)
             .map(|i| self.cov[(i, i)].sqrt().max(self.p_c[i].abs()))

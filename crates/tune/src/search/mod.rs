@@ -419,9 +419,7 @@ pub fn minimise<P: SearchProblem>(
         };
         run.nelder_mead(&global_starts, polish_step)?;
     }
-    let (mut found, problem) = run.finish();
-    found.alternatives = global_starts;
-    Ok((found, problem))
+    Ok(run.finish(global_starts))
 }
 
 /// One search's state across its runs: the problem, the best point so
@@ -609,13 +607,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
                 reason,
             });
         }
-        self.rollouts.store(self.used, Ordering::Relaxed);
-        bests.sort_by(|a, b| a.1.total_cmp(&b.1));
-        Ok(bests
-            .into_iter()
-            .map(|b| b.0)
-            .filter(|x| *x != self.best.0)
-            .collect())
+        Ok(self.ended_global(bests))
     }
 
     /// IPOP-CMA-ES ([`cmaes::Ipop`]) on `budget` rollouts: its design
@@ -697,13 +689,20 @@ impl<'s, P: SearchProblem> Run<'s, P> {
                 break;
             }
         }
+        Ok(self.ended_global(bests))
+    }
+
+    /// Ends a global stage whose runs found `bests`: the rollouts it used
+    /// are told to the count, and its runs' bests other than the best are
+    /// returned, best first, as starts for Nelder-Mead.
+    fn ended_global(&self, mut bests: Vec<(Vec<f64>, f64)>) -> Vec<Vec<f64>> {
         self.rollouts.store(self.used, Ordering::Relaxed);
         bests.sort_by(|a, b| a.1.total_cmp(&b.1));
-        Ok(bests
+        bests
             .into_iter()
             .map(|b| b.0)
             .filter(|x| *x != self.best.0)
-            .collect())
+            .collect()
     }
 
     /// Polish from the best point, then from the swarms' next-best points,
@@ -854,7 +853,8 @@ impl<'s, P: SearchProblem> Run<'s, P> {
         improved
     }
 
-    fn finish(self) -> (Found, P) {
+    /// The result, with the global stage's other bests `alternatives`.
+    fn finish(self, alternatives: Vec<Vec<f64>>) -> (Found, P) {
         let found = Found {
             objective: self.best.1,
             best: self.best.0,
@@ -863,7 +863,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
             termination: self.termination,
             interrupted: self.interrupted,
             convergence: self.log,
-            alternatives: Vec::new(),
+            alternatives,
         };
         (found, self.problem)
     }
