@@ -7,11 +7,12 @@ use crate::util::{TestCommand, files_in};
 #[test]
 fn optimize_writes_a_gain_file_that_simulate_reproduces() {
     let dir = tempfile::tempdir().unwrap();
-    // pso+nm: at 400 rollouts the default's CMA-ES design alone takes 120
-    // of its 160 coarse ones, and what it hands on can cost more than the
-    // paper gains (which pay for Ms 3.46 in penalty, not in cost).
+    // 2000 rollouts: at 400 the search holds the limits on the widened
+    // draws' loops before it can afford a candidate that meets them, and
+    // the least objective it finds (cost 130 with a smaller penalty) costs
+    // more than the paper gains, which pay for their Ms 3.3 in penalty.
     let ran = TestCommand::new(&[
-        "optimize", "--axis", "roll", "--method", "pso+nm", "--budget", "400", "--out", "g.json",
+        "optimize", "--axis", "roll", "--budget", "2000", "--out", "g.json",
     ])
     .current_dir(dir.path())
     .run();
@@ -21,7 +22,7 @@ fn optimize_writes_a_gain_file_that_simulate_reproduces() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("g.json")).unwrap()).unwrap();
     assert_eq!(file["schema"], "quadtune.gains/1");
     assert_eq!(file["tuned"], serde_json::json!(["roll"]));
-    assert!(file["provenance"]["evaluations"].as_u64().unwrap() <= 400);
+    assert!(file["provenance"]["evaluations"].as_u64().unwrap() <= 2000);
     // The default suite is the flight suite: the objective over its 8 draws,
     // penalties beside it, and the nominal figures of both cases.
     assert_eq!(file["provenance"]["scenario"], "built-in flight suite");

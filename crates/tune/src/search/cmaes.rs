@@ -500,6 +500,27 @@ mod tests {
         }
     }
 
+    /// A run whose best has stopped moving while its generations still
+    /// spread (a rugged cost) stops by TolHistFun once its window has
+    /// passed; TolFun, which the spread keeps off, does not fire.
+    #[test]
+    fn a_best_that_stopped_moving_stops_by_tolhistfun() {
+        let mut es = Cmaes::new(&[0.5; 5], 0.3, 12, Xoshiro256PlusPlus::seed_from_u64(4));
+        let tol = Tolerances {
+            fun: 1e-4,
+            x: 0.0,
+            hist_fun: 1e-3,
+        };
+        let window = 10 + (30.0 * 5.0 / 12.0f64).ceil() as usize;
+        for g in 1..=window {
+            let k = es.ask().len();
+            let costs: Vec<f64> = (0..k).map(|i| 5.0 + i as f64).collect();
+            es.tell(&costs, tol);
+            let expect = (g >= window).then_some(CmaesStop::TolHistFun);
+            assert_eq!(es.stopped(), expect, "generation {g}");
+        }
+    }
+
     /// IPOP doubles the population each restart, each run from the mean
     /// it is given; its design has one point in each stratum of every
     /// coordinate.
