@@ -5,8 +5,9 @@
 //! draws it flies the widened draws ([`Suite::widened`]) and minimises the
 //! mean plus the worst, so that the optimum is not fitted to the draws it
 //! was found on (the worst alone cannot tell one vehicle over a knife edge
-//! from all; the mean alone, or the worst quarter, let a few stay over). A
-//! block is a loop today; a cascade's angle and rate loops are two blocks.
+//! from all; the mean alone, or the worst quarter, let a few stay over).
+//! Then the loops of a kind share what they found ([`BlockCoordinate::share`]).
+//! A block is a loop today; a cascade's angle and rate loops are two blocks.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,7 +19,7 @@ use super::{
     tune_axis,
 };
 use crate::error::Result;
-use crate::objective::Aggregate;
+use crate::objective::{Aggregate, Breakdown};
 use crate::request::TuningRequest;
 use crate::suite::Suite;
 
@@ -90,6 +91,73 @@ impl BlockCoordinate {
                 append(t, stage, p);
             }
         }
+        if !self.hold_loops && !stop.load(Ordering::Relaxed) {
+            Self::share(request, suite, tunings);
+        }
         Ok(())
+    }
+
+    /// Each searched loop takes the gains of another axis of its kind
+    /// ([`Axis::is_rotation`]), mapped into its box, where they score
+    /// better on the suite's own objective (the one its gain file states)
+    /// and break no limit its own gains hold. Searched alone, a symmetric
+    /// frame's roll and pitch can end a percent or ten apart in one basin
+    /// (their boxes are centred on different seeds, so the searches take
+    /// different paths, and the joint pass trades the suite's mean for the
+    /// widened draws' worst); the better of the two then serves both. The
+    /// few rollouts this flies count in the axis's search.
+    pub fn share(request: &TuningRequest, suite: &Suite, tunings: &mut [AxisTuning]) {
+        let finals: Vec<(Axis, LoopGains)> = tunings
+            .iter()
+            .filter(|t| t.status == TuningStatus::Searched)
+            .map(|t| (t.axis, t.gains))
+            .collect();
+        for i in 0..tunings.len() {
+            let axis = tunings[i].axis;
+            let alike: Vec<&(Axis, LoopGains)> = finals
+                .iter()
+                .filter(|(a, _)| *a != axis && a.is_rotation() == axis.is_rotation())
+                .collect();
+            if tunings[i].status != TuningStatus::Searched || alike.is_empty() {
+                continue;
+            }
+            let current = combined(&request.seed_gains, tunings);
+            let t = &mut tunings[i];
+            let o = request.objective(axis, &current, suite);
+            let points: Vec<Vec<f64>> = std::iter::once(&t.gains)
+                .chain(alike.iter().map(|(_, g)| g))
+                .map(|g| o.space.coordinates(g))
+                .collect();
+            let scored: Vec<Breakdown> = points
+                .iter()
+                .map(|u| {
+                    let (g, outside) = o.candidate(u);
+                    o.breakdown_of(&g, outside)
+                })
+                .collect();
+            t.rollouts += points.len() * o.rollouts_per_candidate();
+            // The first of the least: the loop's own gains before the others'.
+            let own = &scored[0];
+            let best = (1..scored.len())
+                .filter(|&k| scored[k].penalty <= own.penalty)
+                .fold(0, |b, k| {
+                    if scored[k].total() < scored[b].total() {
+                        k
+                    } else {
+                        b
+                    }
+                });
+            if best == 0 {
+                continue;
+            }
+            t.termination.push(StageEnd::Note(format!(
+                "took {}'s gains: {:.4} on the suite's draws against its own {:.4}",
+                alike[best - 1].0,
+                scored[best].total(),
+                own.total()
+            )));
+            t.gains = o.space.gains(&points[best]).0;
+            t.objective = scored[best].total();
+        }
     }
 }
