@@ -177,17 +177,18 @@ fn report_check_names_a_stale_export_and_a_cascade_worse_than_the_pid() {
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     // A PID file claiming a tenth of its yaw cost (its own check fails too).
     let yaw = &mut v["score"]["axes"]["yaw"]["cost"];
-    *yaw = (yaw.as_f64().unwrap() / 10.0).into();
+    let claimed = yaw.as_f64().unwrap() / 10.0;
+    *yaw = claimed.into();
     std::fs::write(&path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
     let ran = TestCommand::new(&["report", "--check"])
         .current_dir(d)
         .run();
     assert_eq!(ran.status, 1, "{}", ran.stderr);
     for expected in [
-        "results/export/flight-cascade-gains.parm: stale",
-        "flight-cascade-gains.json: yaw: the cascade's cost",
-        "x the one-loop PID's 0.3967",
+        "results/export/flight-cascade-gains.parm: stale".to_string(),
+        "flight-cascade-gains.json: yaw: the cascade's cost".to_string(),
+        format!("x the one-loop PID's {claimed:.4}"),
     ] {
-        assert!(ran.stderr.contains(expected), "{expected}: {}", ran.stderr);
+        assert!(ran.stderr.contains(&expected), "{expected}: {}", ran.stderr);
     }
 }
