@@ -49,13 +49,36 @@ pub const STATE_LEN: usize = 16;
 /// The plant state: position, velocity, Euler angles, their rates, rotor speeds.
 pub type State = [f64; STATE_LEN];
 
-/// Forces and torques from outside (wind, payload), held piecewise constant.
+/// Forces and torques from outside (wind, payload), held piecewise constant:
+/// of one rollout (`T = f64`), or lane by lane of a batch (`T = Lanes<L>`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct External {
+pub struct External<T = f64> {
     /// Force on the centre of mass, world frame [N].
-    pub force_n: [f64; 3],
+    pub force_n: [T; 3],
     /// Torque about the roll, pitch and yaw axes [N m], added to U2, U3, U4.
-    pub torque_n_m: [f64; 3],
+    pub torque_n_m: [T; 3],
+}
+
+impl External {
+    /// These loads on every lane of a batch.
+    #[inline(always)]
+    pub fn splat<const L: usize>(&self) -> External<Lanes<L>> {
+        External {
+            force_n: self.force_n.map(Lanes::splat),
+            torque_n_m: self.torque_n_m.map(Lanes::splat),
+        }
+    }
+}
+
+impl<const L: usize> External<Lanes<L>> {
+    /// The loads on lane `l`.
+    #[inline(always)]
+    pub fn lane(&self, l: usize) -> External {
+        External {
+            force_n: self.force_n.map(|f| f.0[l]),
+            torque_n_m: self.torque_n_m.map(|t| t.0[l]),
+        }
+    }
 }
 
 /// An RK4 stage's state: `x + c k`, component by component.
@@ -95,9 +118,11 @@ impl Plant {
     /// The time derivative of `x` with rotor commands `omega_cmd` held.
     #[inline]
     pub fn derivative(&self, x: &State, omega_cmd: &[f64; 4], ext: &External) -> State {
-        let dx = self
-            .0
-            .derivative(&x.map(|v| Lanes([v])), &omega_cmd.map(|w| Lanes([w])), ext);
+        let dx = self.0.derivative(
+            &x.map(|v| Lanes([v])),
+            &omega_cmd.map(|w| Lanes([w])),
+            &ext.splat(),
+        );
         dx.map(|d| d.0[0])
     }
 }
@@ -165,7 +190,7 @@ impl<const L: usize> PlantLanes<L> {
         &self,
         x: &StateLanes<L>,
         omega_cmd: &[Lanes<L>; 4],
-        ext: &External,
+        ext: &External<Lanes<L>>,
     ) -> StateLanes<L> {
         let mut att = [Lanes::splat(0.0); ATTITUDE_LEN];
         att.copy_from_slice(&x[idx::PHI..]);
@@ -199,7 +224,7 @@ impl<const L: usize> PlantLanes<L> {
         x: &mut StateLanes<L>,
         h: f64,
         omega_cmd: &[Lanes<L>; 4],
-        ext: &External,
+        ext: &External<Lanes<L>>,
     ) {
         let half = 0.5 * h;
         let mut att = [Lanes::splat(0.0); ATTITUDE_LEN];
@@ -250,7 +275,7 @@ impl<const L: usize> PlantLanes<L> {
         sin: &[[f64; L]],
         cos: &[[f64; L]],
         thrust_acc: Lanes<L>,
-        ext: &External,
+        ext: &External<Lanes<L>>,
     ) -> [Lanes<L>; 6] {
         let a = self.acceleration(sin, cos, thrust_acc, ext);
         [t[3], t[4], t[5], a[0], a[1], a[2]]
@@ -263,7 +288,7 @@ impl<const L: usize> PlantLanes<L> {
         &self,
         a: &Attitude<L>,
         omega_cmd: &[Lanes<L>; 4],
-        ext: &External,
+        ext: &External<Lanes<L>>,
     ) -> (Attitude<L>, Lanes<L>) {
         const RATE: usize = idx::PHI_RATE - idx::PHI;
         const OMEGA: usize = idx::OMEGA - idx::PHI;
@@ -311,7 +336,7 @@ impl<const L: usize> PlantLanes<L> {
         s: &[[f64; L]],
         c: &[[f64; L]],
         thrust_acc: Lanes<L>,
-        ext: &External,
+        ext: &External<Lanes<L>>,
     ) -> [Lanes<L>; 3] {
         let (s_phi, s_theta, s_psi) = (Lanes(s[0]), Lanes(s[1]), Lanes(s[2]));
         let (c_phi, c_theta, c_psi) = (Lanes(c[0]), Lanes(c[1]), Lanes(c[2]));

@@ -43,6 +43,9 @@ pub struct RolloutSpec<'a> {
     pub case: &'a Case,
     /// Seed of this rollout's sensor noise.
     pub noise_seed: u64,
+    /// How far [s] the case's later disturbances move in this draw
+    /// ([`Scenario::disturbance_shift_s`]).
+    pub disturbance_shift_s: f64,
 }
 
 impl<'a> RolloutSpec<'a> {
@@ -63,6 +66,7 @@ impl<'a> RolloutSpec<'a> {
             sim: scenario.simulation,
             case: &scenario.cases[case_index],
             noise_seed: scenario.noise_seed(case_index, draw, seed),
+            disturbance_shift_s: scenario.disturbance_shift_s(draw, seed),
         }
     }
 }
@@ -231,7 +235,7 @@ pub trait Stepper {
         x: &mut StateLanes<L>,
         h: f64,
         omega_cmd: &[Lanes<L>; 4],
-        ext: &External,
+        ext: &External<Lanes<L>>,
     );
 }
 
@@ -247,7 +251,7 @@ impl Stepper for Fast {
         x: &mut StateLanes<L>,
         h: f64,
         omega_cmd: &[Lanes<L>; 4],
-        ext: &External,
+        ext: &External<Lanes<L>>,
     ) {
         plants.rk4_step(x, h, omega_cmd, ext);
     }
@@ -266,12 +270,13 @@ impl Stepper for Straightforward {
         x: &mut StateLanes<L>,
         h: f64,
         omega_cmd: &[Lanes<L>; 4],
-        ext: &External,
+        ext: &External<Lanes<L>>,
     ) {
         for (l, plant) in each.iter().enumerate() {
             let mut xl: State = std::array::from_fn(|i| x[i].0[l]);
             let cmd = omega_cmd.map(|w| w.0[l]);
-            rk4_step(&mut xl, 0.0, h, |_, xi| plant.derivative(xi, &cmd, ext));
+            let ext = ext.lane(l);
+            rk4_step(&mut xl, 0.0, h, |_, xi| plant.derivative(xi, &cmd, &ext));
             for i in 0..STATE_LEN {
                 x[i].0[l] = xl[i];
             }
@@ -567,6 +572,9 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     }
     let noise_std = case.noise.std_devs();
     let noisy = case.noise.is_active();
+    let t_d = case.first_disturbance_s().unwrap_or(f64::INFINITY);
+    let shifts = specs.map(|s| s.disturbance_shift_s);
+    let shifted_alike = shifts.iter().all(|&s| s == shifts[0]);
 
     let hover = Plant::hover_state(first.nominal.hover_omega_rad_s());
     let mut flying = ended.iter().filter(|e| e.is_none()).count();
@@ -644,7 +652,12 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
         for j in 0..sim.substeps {
             // Disturbances change only on integrator steps, so RK4 never
             // straddles their edges.
-            let ext = case.external_at(t + f64::from(j) * h);
+            let tj = t + f64::from(j) * h;
+            let ext = if shifted_alike {
+                case.external_shifted(tj, t_d, shifts[0]).splat()
+            } else {
+                external_lanes(case, tj, t_d, &shifts)
+            };
             S::step(&plants, &each, &mut x, h, &control.omega_cmd, &ext);
         }
         if check && pause && cutoff.narrows(&ended.map(|e| e.is_none())) {
@@ -668,6 +681,26 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             saturated_samples: saturated_samples[l],
         })
     }))
+}
+
+/// The loads on each lane at `t`, lane l's later disturbances moved by
+/// `shifts[l]`.
+#[inline(always)]
+fn external_lanes<const L: usize>(
+    case: &Case,
+    t: f64,
+    t_d: f64,
+    shifts: &[f64; L],
+) -> External<Lanes<L>> {
+    let mut ext = External::default().splat();
+    for (l, &shift) in shifts.iter().enumerate() {
+        let lane = case.external_shifted(t, t_d, shift);
+        for i in 0..3 {
+            ext.force_n[i].0[l] = lane.force_n[i];
+            ext.torque_n_m[i].0[l] = lane.torque_n_m[i];
+        }
+    }
+    ext
 }
 
 /// Ends lane `l` with (status, samples, saturated samples) and parks it at

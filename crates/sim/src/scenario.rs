@@ -257,6 +257,19 @@ pub struct MonteCarlo {
     /// Whether the nominal vehicle is the first of the `samples` draws
     /// (default false: every draw is random).
     pub include_nominal: bool,
+    /// How far [s] each random draw moves every disturbance that starts after
+    /// its case's first one, +/- (default 0). A payload shift does not wait
+    /// for the response to a gust to die away: with a gust case's offset
+    /// always 2.5 s after its pulse, a soft loop can win by cancelling the
+    /// offset with the integral it built against the pulse. The random
+    /// draws' shifts cover the range one equal stratum each; the nominal
+    /// vehicle and the star corners fly their cases as written.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub disturbance_timing_s: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl Default for MonteCarlo {
@@ -266,15 +279,17 @@ impl Default for MonteCarlo {
             seed: 0,
             uncertainty: Uncertainty::default(),
             include_nominal: false,
+            disturbance_timing_s: 0.0,
         }
     }
 }
 
 impl MonteCarlo {
     /// The draws an evaluation flies: the nominal vehicle alone without
-    /// uncertainty; else `samples` draws, the nominal one first if included.
+    /// uncertainty or disturbance timing; else `samples` draws, the nominal
+    /// one first if included.
     pub fn draws(&self) -> Vec<Draw> {
-        if !self.uncertainty.is_active() {
+        if !self.uncertainty.is_active() && self.disturbance_timing_s == 0.0 {
             return vec![Draw::Nominal];
         }
         let random = self.samples - usize::from(self.include_nominal);
@@ -303,6 +318,7 @@ impl MonteCarlo {
                 i_rotor: 0.0,
             },
             include_nominal: true,
+            disturbance_timing_s: 0.0,
         }
     }
 }
@@ -427,6 +443,7 @@ pub fn mix_seed(seed: u64, stream: u64, index: u64) -> u64 {
 
 const PARAMETER_STREAM: u64 = 1;
 const NOISE_STREAM: u64 = 2;
+const TIMING_STREAM: u64 = 3;
 
 impl Scenario {
     /// Reads, parses and validates a scenario file.
@@ -474,7 +491,37 @@ impl Scenario {
             }
         }
         self.monte_carlo.validate(&self.vehicle, &mut p);
+        self.validate_timing(&mut p);
         p
+    }
+
+    /// Every later disturbance, moved by up to +/- the draws' timing, must
+    /// still start at or after its case's first and before the case ends.
+    fn validate_timing(&self, p: &mut Problems) {
+        let shift = self.monte_carlo.disturbance_timing_s;
+        if !(shift.is_finite() && shift > 0.0) {
+            return;
+        }
+        for (i, case) in self.cases.iter().enumerate() {
+            let Some(t_d) = case.first_disturbance_s() else {
+                continue;
+            };
+            for (j, d) in case.disturbances.iter().enumerate() {
+                if d.start_s > t_d
+                    && (d.start_s - shift < t_d || d.start_s + shift >= case.duration_s)
+                {
+                    p.push(
+                        "monte_carlo.disturbance_timing_s",
+                        format!(
+                            "moved by +/- {shift} s, cases[{i}].disturbances[{j}] (from {} s) \
+                             would start before the case's first disturbance ({t_d} s) or \
+                             after its end ({} s)",
+                            d.start_s, case.duration_s
+                        ),
+                    );
+                }
+            }
+        }
     }
 
     /// The seed gains of the scenario's structure ([`Scenario::seed_gains_of`]).
@@ -514,6 +561,26 @@ impl Scenario {
             }
             Draw::Star(k) => self.monte_carlo.uncertainty.corner(&self.vehicle, k),
         }
+    }
+
+    /// How far [s] a draw moves the disturbances that start after its cases'
+    /// first ([`MonteCarlo::disturbance_timing_s`]): random sample `i` of
+    /// n falls in stratum `i mod n` of the range, at a point drawn under
+    /// `seed`; the nominal vehicle and the star corners move nothing.
+    pub fn disturbance_shift_s(&self, draw: Draw, seed: u64) -> f64 {
+        let mc = &self.monte_carlo;
+        let Draw::Sample(i) = draw else { return 0.0 };
+        if mc.disturbance_timing_s == 0.0 {
+            return 0.0;
+        }
+        let n = mc
+            .samples
+            .saturating_sub(usize::from(mc.include_nominal))
+            .max(1);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(mix_seed(seed, TIMING_STREAM, i as u64));
+        let u: f64 = rand::Rng::random(&mut rng);
+        let at = ((i % n) as f64 + u) / n as f64;
+        mc.disturbance_timing_s * (2.0 * at - 1.0)
     }
 
     /// The seed of the sensor noise of case number `case_index` in a draw.
@@ -659,8 +726,16 @@ impl Case {
     /// The sum of the disturbances acting at time `t` [s].
     #[inline]
     pub fn external_at(&self, t: f64) -> External {
+        self.external_shifted(t, f64::NEG_INFINITY, 0.0)
+    }
+
+    /// [`Case::external_at`] with every disturbance that starts after `t_d`
+    /// (the first one's start) moved by `shift` [s].
+    #[inline]
+    pub fn external_shifted(&self, t: f64, t_d: f64, shift: f64) -> External {
         let mut ext = External::default();
-        for d in self.disturbances.iter().filter(|d| d.active_at(t)) {
+        let moved = |d: &Disturbance| if d.start_s > t_d { t - shift } else { t };
+        for d in self.disturbances.iter().filter(|d| d.active_at(moved(d))) {
             let slot = match d.axis {
                 DisturbanceAxis::X => &mut ext.force_n[0],
                 DisturbanceAxis::Y => &mut ext.force_n[1],
@@ -711,6 +786,12 @@ impl MonteCarlo {
         for (field, f) in u.fields() {
             p.within(&format!("monte_carlo.uncertainty.{field}"), f, 0.0, 0.9);
         }
+        p.within(
+            "monte_carlo.disturbance_timing_s",
+            self.disturbance_timing_s,
+            0.0,
+            MAX_DURATION_S,
+        );
         if !p.is_empty() {
             return;
         }

@@ -136,3 +136,38 @@ fn the_dispatched_single_rollout_matches_the_portable_build() {
         assert!(t1.rows.iter().zip(&t2.rows).all(|(a, b)| a == b));
     }
 }
+
+#[test]
+fn lanes_whose_gusts_come_at_different_times_fly_as_they_would_alone() {
+    // The flight suite's roll gust on eight draws: each moves the offset by
+    // its own shift, so the batch's loads differ lane by lane.
+    let flight = flight_scenario();
+    let case = flight
+        .cases
+        .iter()
+        .position(|c| c.name == "roll-gust")
+        .unwrap();
+    let specs: [RolloutSpec<'_>; 8] = std::array::from_fn(|l| {
+        let draw = if l == 0 {
+            Draw::Nominal
+        } else {
+            Draw::Sample(l - 1)
+        };
+        RolloutSpec::new(&flight, case, aggressive(), draw, flight.monte_carlo.seed)
+    });
+    let shifts: Vec<f64> = specs.iter().map(|s| s.disturbance_shift_s).collect();
+    assert!(shifts[1..].iter().all(|&s| s != shifts[0]), "{shifts:?}");
+    let mut batch: [Trajectory; 8] = Default::default();
+    let reports = run_batch(&specs, &mut batch);
+    let mut portable: [Trajectory; 8] = Default::default();
+    let portable_reports = run_batch_portable::<Fast, 8, _>(&specs, &mut portable);
+    for l in 0..8 {
+        let (alone_report, alone) = trajectory::<Fast>(&specs[l]);
+        assert_eq!(reports[l], alone_report, "lane {l}");
+        assert_eq!(portable_reports[l], alone_report, "lane {l}, portable");
+        assert!(batch[l].rows == alone.rows, "lane {l}");
+        assert!(portable[l].rows == alone.rows, "lane {l}, portable");
+        let (_, straight) = trajectory::<Straightforward>(&specs[l]);
+        assert!(deviation(&alone, &straight) < 1e-9, "lane {l}");
+    }
+}

@@ -357,3 +357,81 @@ fn the_star_moves_one_parameter_to_either_end_of_its_range() {
         }
     }
 }
+
+#[test]
+fn each_random_draw_moves_a_gust_cases_offset_in_a_stratum_of_its_own() {
+    let s = quadtune_sim::flight_scenario();
+    let seed = s.monte_carlo.seed;
+    let timing = s.monte_carlo.disturbance_timing_s;
+    assert_eq!(timing, 0.5);
+    assert_eq!(s.disturbance_shift_s(Draw::Nominal, seed), 0.0);
+    assert_eq!(s.disturbance_shift_s(Draw::Star(3), seed), 0.0);
+    // Seven random draws: one in each seventh of [-0.5, 0.5] s.
+    let draws = s.monte_carlo.draws();
+    let shifts: Vec<f64> = draws[1..]
+        .iter()
+        .map(|&d| s.disturbance_shift_s(d, seed))
+        .collect();
+    for (i, shift) in shifts.iter().enumerate() {
+        let lo = -timing + 2.0 * timing * i as f64 / 7.0;
+        assert!(
+            (lo..lo + 2.0 * timing / 7.0).contains(shift),
+            "draw {i}: {shift}"
+        );
+    }
+    // A moved draw flies the case with its offset started `shift` later,
+    // and the pulse where it was; the vehicle draw is the one it was.
+    let case = s.cases.iter().position(|c| c.name == "pitch-gust").unwrap();
+    let draw = draws[3];
+    let shift = shifts[2];
+    let mut edited = s.clone();
+    edited.monte_carlo.disturbance_timing_s = 0.0;
+    let offset = &mut edited.cases[case].disturbances[1];
+    assert_eq!(offset.start_s, 3.0);
+    offset.start_s += shift;
+    assert_eq!(s.plant(draw, seed), edited.plant(draw, seed));
+    let fly = |sc: &Scenario| {
+        let mut tr = quadtune_sim::Trajectory::default();
+        let report = run(&RolloutSpec::new(sc, case, sc.gains, draw, seed), &mut tr);
+        (report, tr.rows)
+    };
+    let (moved, moved_rows) = fly(&s);
+    let (by_hand, by_hand_rows) = fly(&edited);
+    assert_eq!(moved, by_hand);
+    assert!(moved_rows == by_hand_rows, "shift {shift}");
+    let (unmoved, unmoved_rows) = {
+        let mut still = s.clone();
+        still.monte_carlo.disturbance_timing_s = 0.0;
+        fly(&still)
+    };
+    assert_eq!(unmoved.status, RolloutStatus::Completed);
+    assert!(unmoved_rows != moved_rows, "the shift moves something");
+}
+
+#[test]
+fn a_disturbance_timing_that_moves_an_offset_out_of_its_case_is_refused() {
+    let flight = |timing: serde_json::Value| {
+        let mut v: serde_json::Value =
+            serde_json::from_str(quadtune_sim::FLIGHT_SCENARIO_JSON).unwrap();
+        v["monte_carlo"]["disturbance_timing_s"] = timing;
+        serde_json::to_string_pretty(&v).unwrap()
+    };
+    assert_refused(
+        &flight((-0.1).into()),
+        &["monte_carlo.disturbance_timing_s: must be in [0, 100000], got -0.1"],
+    );
+    assert_refused(
+        &flight("0.5".into()),
+        &["monte_carlo.disturbance_timing_s: invalid type: string \"0.5\", expected f64"],
+    );
+    // 2.6 s early, the offset from 3.0 s would come before the pulse at 0.5 s.
+    assert_refused(
+        &flight(2.6.into()),
+        &[
+            "monte_carlo.disturbance_timing_s: moved by +/- 2.6 s, cases[4].disturbances[1] \
+             (from 3 s) would start before the case's first disturbance (0.5 s)",
+            "cases[7].disturbances[1]",
+        ],
+    );
+    assert!(Scenario::from_json(&flight(2.5.into()), Path::new("ok.json")).is_ok());
+}

@@ -42,6 +42,7 @@ fn tuned(axes: &[Axis], budget: usize, seed: u64) -> Vec<f64> {
             tau_m: 0.05,
             ..Uncertainty::default()
         },
+        ..MonteCarlo::default()
     };
     let request = TuningRequest {
         seed_gains: scenario.gains.into(),
