@@ -94,6 +94,11 @@ impl Axis {
         !matches!(self, Axis::Altitude)
     }
 
+    /// Whether `other` is of this axis's kind ([`Axis::is_rotation`]).
+    pub const fn same_kind(self, other: Axis) -> bool {
+        self.is_rotation() == other.is_rotation()
+    }
+
     /// Index of the generalised force U1..U4 (0-based) this axis commands.
     pub const fn generalised_force(self) -> usize {
         match self {

@@ -282,6 +282,15 @@ impl TuningRequest {
         suite.objective(axis, base, space)
     }
 
+    /// The objective of each of the request's axes on `suite`, in order,
+    /// the other loops at the seed gains.
+    pub fn objectives(&self, suite: &Suite) -> Vec<AxisObjective> {
+        self.axes
+            .iter()
+            .map(|&a| self.objective(a, &self.seed_gains, suite))
+            .collect()
+    }
+
     /// The whole run's rollout budget.
     pub fn budget(&self) -> usize {
         self.plan

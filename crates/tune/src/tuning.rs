@@ -15,7 +15,6 @@ use quadtune_sim::{Axis, ControlGains};
 
 use crate::analysis::assess::Assessment;
 use crate::error::{Error, Result};
-use crate::objective::AxisObjective;
 use crate::output::gain_file::{
     AssessmentRecord, AxisScoreRecord, GAINS_SCHEMA, GainFile, Provenance, ScoreRecord,
     SearchRecord,
@@ -96,11 +95,7 @@ pub fn run(
             )?
         }
         _ => {
-            let objectives: Vec<AxisObjective> = request
-                .axes
-                .iter()
-                .map(|&a| request.objective(a, &request.seed_gains, &suite))
-                .collect();
+            let objectives = request.objectives(&suite);
             let searches: Vec<SearchSettings> = objectives
                 .iter()
                 .map(|o| search_settings(method, seed, first, o.rollouts_per_candidate(), None))

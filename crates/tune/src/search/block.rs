@@ -16,7 +16,7 @@ use quadtune_sim::{Axis, LoopGains};
 
 use super::{
     AxisTuning, Method, Progress, SearchSettings, StageEnd, TuningStatus, append, combined, draws,
-    tune_axis,
+    first_least, tune_axis,
 };
 use crate::error::Result;
 use crate::objective::{Aggregate, Breakdown};
@@ -116,7 +116,7 @@ impl BlockCoordinate {
             let axis = tunings[i].axis;
             let alike: Vec<&(Axis, LoopGains)> = finals
                 .iter()
-                .filter(|(a, _)| *a != axis && a.is_rotation() == axis.is_rotation())
+                .filter(|(a, _)| *a != axis && a.same_kind(axis))
                 .collect();
             if tunings[i].status != TuningStatus::Searched || alike.is_empty() {
                 continue;
@@ -138,15 +138,13 @@ impl BlockCoordinate {
             t.rollouts += points.len() * o.rollouts_per_candidate();
             // The first of the least: the loop's own gains before the others'.
             let own = &scored[0];
-            let best = (1..scored.len())
-                .filter(|&k| scored[k].penalty <= own.penalty)
-                .fold(0, |b, k| {
-                    if scored[k].total() < scored[b].total() {
-                        k
-                    } else {
-                        b
-                    }
-                });
+            let (best, _) = first_least(
+                std::iter::once((0, own.total())).chain(
+                    (1..scored.len())
+                        .filter(|&k| scored[k].penalty <= own.penalty)
+                        .map(|k| (k, scored[k].total())),
+                ),
+            );
             if best == 0 {
                 continue;
             }

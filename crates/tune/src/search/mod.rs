@@ -924,6 +924,16 @@ pub(crate) fn append(t: &mut AxisTuning, stage: String, p: AxisTuning) {
     }));
 }
 
+/// The first of the least of (index, value) pairs, in their order: a
+/// later value must be strictly less to win (`(0, inf)` if none is finite
+/// and less than infinity).
+pub(crate) fn first_least(values: impl IntoIterator<Item = (usize, f64)>) -> (usize, f64) {
+    values.into_iter().fold(
+        (0, f64::INFINITY),
+        |b, (i, c)| if c < b.1 { (i, c) } else { b },
+    )
+}
+
 /// "1 draw", "8 draws".
 pub(crate) fn draws(n: usize) -> String {
     if n == 1 {

@@ -12,8 +12,8 @@ use std::sync::atomic::AtomicBool;
 use quadtune_sim::{Axis, Draw, LoopGains};
 
 use super::{
-    AxisTuning, Method, Progress, SearchSettings, StageEnd, append, draws, name_first_stage,
-    tune_axes,
+    AxisTuning, Method, Progress, SearchSettings, StageEnd, append, draws, first_least,
+    name_first_stage, tune_axes,
 };
 use crate::error::{Error, Result};
 use crate::objective::AxisObjective;
@@ -132,11 +132,7 @@ impl Staged {
             ..suite.clone()
         };
         let coarse_budget = (budget as f64 * self.coarse_share) as usize;
-        let objectives: Vec<AxisObjective> = request
-            .axes
-            .iter()
-            .map(|&a| request.objective(a, &request.seed_gains, &coarse))
-            .collect();
+        let objectives = request.objectives(&coarse);
         let searches: Vec<SearchSettings> = objectives
             .iter()
             .map(|o| {
@@ -222,7 +218,7 @@ impl Staged {
     ) -> (LoopGains, Option<String>) {
         let mut candidates: Vec<(LoopGains, String)> = Vec::new();
         for (other, gains) in found {
-            if *other != axis && other.is_rotation() != axis.is_rotation() {
+            if *other != axis && !other.same_kind(axis) {
                 continue;
             }
             for (k, g) in gains.iter().take(ALTERNATIVES).enumerate() {
@@ -247,11 +243,7 @@ impl Staged {
             .collect();
         let totals = o.evaluate_batch(&points.iter().collect::<Vec<_>>());
         // The first of the least: the axis's own best before the others.
-        let (i, best) =
-            totals.iter().enumerate().fold(
-                (0, f64::INFINITY),
-                |b, (i, &c)| if c < b.1 { (i, c) } else { b },
-            );
+        let (i, best) = first_least(totals.iter().copied().enumerate());
         let note = (!candidates[i].1.is_empty()).then(|| {
             format!(
                 "nm started from {} ({best:.4} on every draw)",
