@@ -499,7 +499,7 @@ impl Scenario {
     /// still start at or after its case's first and before the case ends.
     fn validate_timing(&self, p: &mut Problems) {
         let shift = self.monte_carlo.disturbance_timing_s;
-        if !(shift.is_finite() && shift > 0.0) {
+        if !(shift > 0.0 && shift <= MAX_DURATION_S) {
             return;
         }
         for (i, case) in self.cases.iter().enumerate() {

@@ -44,21 +44,38 @@ impl Problems {
     /// Requires a finite value > 0.
     pub fn positive(&mut self, path: &str, value: f64) {
         if self.finite(path, value) && value <= 0.0 {
-            self.push(path, format!("must be > 0, got {value}"));
+            self.push(path, format!("must be > 0, got {}", Shown(value)));
         }
     }
 
     /// Requires a finite value >= 0.
     pub fn non_negative(&mut self, path: &str, value: f64) {
         if self.finite(path, value) && value < 0.0 {
-            self.push(path, format!("must be >= 0, got {value}"));
+            self.push(path, format!("must be >= 0, got {}", Shown(value)));
         }
     }
 
     /// Requires a finite value in `[lo, hi]`.
     pub fn within(&mut self, path: &str, value: f64, lo: f64, hi: f64) {
         if self.finite(path, value) && !(lo..=hi).contains(&value) {
-            self.push(path, format!("must be in [{lo}, {hi}], got {value}"));
+            self.push(
+                path,
+                format!("must be in [{lo}, {hi}], got {}", Shown(value)),
+            );
+        }
+    }
+}
+
+/// A number as a person reads it in a message: as written for ordinary
+/// magnitudes, in exponent form past a million (`1e300`, not 301 digits).
+pub struct Shown(pub f64);
+
+impl fmt::Display for Shown {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.0.abs() >= 1e6 {
+            write!(f, "{:e}", self.0)
+        } else {
+            write!(f, "{}", self.0)
         }
     }
 }

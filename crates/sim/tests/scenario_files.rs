@@ -421,6 +421,10 @@ fn a_disturbance_timing_that_moves_an_offset_out_of_its_case_is_refused() {
         &["monte_carlo.disturbance_timing_s: must be in [0, 100000], got -0.1"],
     );
     assert_refused(
+        &flight(1e300.into()),
+        &["monte_carlo.disturbance_timing_s: must be in [0, 100000], got 1e300"],
+    );
+    assert_refused(
         &flight("0.5".into()),
         &["monte_carlo.disturbance_timing_s: invalid type: string \"0.5\", expected f64"],
     );
