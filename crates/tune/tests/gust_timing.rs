@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use quadtune_sim::{Axis, LoopGains, PidGains, Scenario, flight_scenario};
 use quadtune_tune::objective::TuningSettings;
-use quadtune_tune::request::{SearchPlan, TuningRequest};
+use quadtune_tune::request::TuningRequest;
 
 /// The soft pocket 0b50692's search found on roll (seed 1), and the loop
 /// the default search finds (seed 1), as their gain files hold them.
@@ -41,16 +41,7 @@ fn firm() -> PidGains {
 /// The roll objective (cost plus penalty over the tuning draws) of `g`.
 fn objective(scenario: Scenario, g: PidGains) -> f64 {
     let settings = TuningSettings::of(&scenario, Path::new("flight")).unwrap();
-    let request = TuningRequest {
-        seed_gains: scenario.gains.into(),
-        scenario: Arc::new(scenario),
-        scenario_source: "built-in".into(),
-        axes: vec![Axis::Roll],
-        seed_gains_source: "Table 2".into(),
-        settings,
-        fixed: Vec::new(),
-        plan: SearchPlan::default(),
-    };
+    let request = TuningRequest::defaults(Arc::new(scenario), "built-in", settings);
     let suite = request.suite();
     let o = request.objective(Axis::Roll, &request.seed_gains, &suite);
     o.breakdown_of(&o.with_loop(&LoopGains::Pid(g)), 0.0)

@@ -87,18 +87,13 @@ fn flight_roll(budget: usize, seed: u64) -> f64 {
     let scenario = flight_scenario();
     let settings = TuningSettings::of(&scenario, Path::new("flight")).unwrap();
     let request = TuningRequest {
-        seed_gains: scenario.gains.into(),
-        scenario: Arc::new(scenario),
-        scenario_source: "built-in".into(),
         axes: vec![Axis::Roll],
-        seed_gains_source: "Table 2".into(),
-        settings,
-        fixed: Vec::new(),
         plan: SearchPlan {
             budget: Some(budget),
             seed,
             ..SearchPlan::default()
         },
+        ..TuningRequest::defaults(Arc::new(scenario), "built-in", settings)
     };
     let outcome =
         tuning::run(&request, Arc::new(Silent), Arc::new(AtomicBool::new(false))).unwrap();
