@@ -439,3 +439,45 @@ fn a_disturbance_timing_that_moves_an_offset_out_of_its_case_is_refused() {
     );
     assert!(Scenario::from_json(&flight(2.5.into()), Path::new("ok.json")).is_ok());
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::test_runner::Config::with_cases(64))]
+    /// The shipped flight suite with its timing and one gust case's offset
+    /// start mutated: the reader never panics, and it accepts exactly the
+    /// files whose every moved offset stays at or after its case's pulse
+    /// and before its end, each moved draw inside +/- the timing; otherwise
+    /// it names the field.
+    #[test]
+    fn a_mutated_flight_suite_is_read_or_refused_by_its_field(
+        timing in proptest::prop_oneof![0.0..4.0f64, -1.0..0.0f64, 1e4..1e6f64],
+        case in 4usize..8,
+        start in 0.0..7.9f64,
+    ) {
+        let mut v: serde_json::Value =
+            serde_json::from_str(quadtune_sim::FLIGHT_SCENARIO_JSON).unwrap();
+        v["monte_carlo"]["disturbance_timing_s"] = timing.into();
+        v["cases"][case]["disturbances"][1]["start_s"] = start.into();
+        let text = serde_json::to_string(&v).unwrap();
+        // Each gust case: the pulse at 0.5 s, the offset at 3.0 s (the
+        // mutated one at `start`); whichever is later moves.
+        let fits = |offset: f64| {
+            let (first, later) = (offset.min(0.5), offset.max(0.5));
+            later == first || (later - timing >= first && later + timing < 8.0)
+        };
+        let ok = (0.0..=1e5).contains(&timing)
+            && (timing == 0.0 || (fits(start) && fits(3.0)));
+        match Scenario::from_json(&text, Path::new("m.json")) {
+            Ok(s) => {
+                proptest::prop_assert!(ok, "accepted {timing} {start}");
+                for d in s.monte_carlo.draws() {
+                    let shift = s.disturbance_shift_s(d, s.monte_carlo.seed);
+                    proptest::prop_assert!(shift.abs() <= timing);
+                }
+            }
+            Err(e) => {
+                proptest::prop_assert!(!ok, "refused {timing} {start}: {e}");
+                proptest::prop_assert!(e.to_string().contains("monte_carlo.disturbance_timing_s"), "{e}");
+            }
+        }
+    }
+}
