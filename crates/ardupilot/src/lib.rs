@@ -117,8 +117,8 @@ impl ParmFile {
     /// `NAME,VALUE` per line (the shortest decimal that reads back exactly).
     pub fn to_text(&self, comment: &str) -> String {
         let mut s = String::new();
-        for line in comment.lines() {
-            let _ = writeln!(s, "# {line}");
+        for line in quadtune_params::comment_lines(comment) {
+            let _ = writeln!(s, "{line}");
         }
         for (name, v) in &self.params {
             let _ = writeln!(s, "{name},{v}");
@@ -544,6 +544,11 @@ mod tests {
         for (name, v) in values {
             assert_eq!(back.get(name), Some(v), "{name}");
         }
+        // A comment that carries a row stays a comment.
+        let text = ParmFile::of(&values[..1]).to_text("x\nATC_RAT_RLL_P,9\rATC_RAT_PIT_P,9");
+        let back = ParmFile::parse(&text, Path::new("v.parm")).unwrap();
+        assert_eq!(back.params, [("ATC_ANG_RLL_P".to_string(), 6.5)], "{text}");
+        assert!(!text.contains('\r'), "{text:?}");
         // MAVProxy writes NAME VALUE with spaces; that reads too.
         let spaced = ParmFile::parse("ATC_ANG_RLL_P    6.500000\n", Path::new("v.parm")).unwrap();
         assert_eq!(spaced.get("ATC_ANG_RLL_P"), Some(6.5));

@@ -1,8 +1,10 @@
 //! quadtune-params: what the flight-stack crates (`quadtune-px4`,
 //! `quadtune-ardupilot`) share. A stack's parameter is a [`ParamDef`]: its
 //! name, unit, default and documented range, and where the stack defines
-//! it; [`range_warnings`] names every value outside its range; [`Error`] is
-//! a parameter file's error, by file, line and parameter.
+//! it; [`range_warnings`] names every value outside its range;
+//! [`comment_lines`] writes free text as comment lines no reader can take
+//! for a parameter; [`Error`] is a parameter file's error, by file, line
+//! and parameter.
 
 #![deny(missing_docs)]
 
@@ -70,6 +72,26 @@ pub fn range_warnings(defs: &[ParamDef], stack: &str, params: &[(&str, f64)]) ->
         .collect()
 }
 
+/// `text` as `#` comment lines of a parameter file, one per line of
+/// `text`: every other control character, and Unicode's line and
+/// paragraph separators, is written as its Rust escape (`\r`, `\u{2028}`),
+/// so nothing in `text` (a scenario's name, a file name) can end a comment
+/// and start a parameter row, whatever reader loads the file.
+pub fn comment_lines(text: &str) -> impl Iterator<Item = String> + '_ {
+    text.split('\n').map(|line| {
+        let mut s = String::with_capacity(line.len() + 2);
+        s.push_str("# ");
+        for c in line.chars() {
+            if c.is_control() || matches!(c, '\u{2028}' | '\u{2029}') {
+                s.extend(c.escape_default());
+            } else {
+                s.push(c);
+            }
+        }
+        s
+    })
+}
+
 /// What a stack's export gives: its parameters, and one warning per value
 /// outside the stack's documented range.
 #[derive(Debug, Clone, PartialEq)]
@@ -119,5 +141,24 @@ mod tests {
         let w = range_warnings(&defs, "X", &[("A_P", 2.5), ("B_I", 1e9), ("C", -1.0)]);
         assert_eq!(w, ["A_P = 2.5 is outside X's range [0.5, 2] (a.yaml)"]);
         assert!(range_warnings(&defs, "X", &[("B_I", -0.1)])[0].contains("no maximum"));
+    }
+
+    #[test]
+    fn no_comment_text_can_start_a_row() {
+        let hostile = "x\n1\t1\tMC_ROLL_P\t9\t9\r2\t1\tMC_ROLL_I\t9\t9\u{2028}\u{85}\u{0}end";
+        let lines: Vec<String> = comment_lines(hostile).collect();
+        assert_eq!(
+            lines,
+            [
+                "# x",
+                "# 1\\t1\\tMC_ROLL_P\\t9\\t9\\r2\\t1\\tMC_ROLL_I\\t9\\t9\\u{2028}\\u{85}\\u{0}end"
+            ]
+        );
+        // Every line a reader splits the text into is a comment.
+        let text = lines.join("\n");
+        for line in text.split(['\n', '\r', '\u{2028}', '\u{2029}', '\u{85}']) {
+            assert!(line.starts_with("# "), "{line:?}");
+        }
+        assert_eq!(comment_lines("plain").collect::<Vec<_>>(), ["# plain"]);
     }
 }

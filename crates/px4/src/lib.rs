@@ -236,13 +236,16 @@ impl ParamFile {
         }
     }
 
-    /// The file QGroundControl loads: its header, then one TAB-separated
-    /// row per parameter, floats with 18 decimals as QGC writes them.
+    /// The file QGroundControl loads: its header with `comment` as comment
+    /// lines (escaped by [`quadtune_params::comment_lines`]), then one
+    /// TAB-separated row per parameter, floats with 18 decimals as QGC
+    /// writes them.
     pub fn to_text(&self, comment: &str) -> String {
-        let mut s = format!(
-            "# Onboard parameters for Vehicle {}\n#\n# {comment}\n#\n# Vehicle-Id Component-Id Name Value Type\n",
-            self.vehicle
-        );
+        let mut s = format!("# Onboard parameters for Vehicle {}\n#\n", self.vehicle);
+        for line in quadtune_params::comment_lines(comment) {
+            let _ = writeln!(s, "{line}");
+        }
+        s.push_str("#\n# Vehicle-Id Component-Id Name Value Type\n");
         for p in &self.params {
             let value = match p.kind {
                 ParamType::Real32 => format!("{:.18}", p.value),
@@ -586,6 +589,21 @@ mod tests {
     }
 
     /// export, write, read, import: the same gains to the last bit but the
+    /// A comment that carries a row (a scenario named so, served by the
+    /// service's export) stays a comment: the file reads back as exactly
+    /// the parameters written.
+    #[test]
+    fn a_comment_cannot_inject_a_parameter() {
+        let values = [("MC_ROLL_P", 6.5)];
+        for hostile in ["x\n1\t1\tMC_ROLL_P\t9\t9", "x\r1\t1\tMC_PITCH_P\t9\t9"] {
+            let text = ParamFile::of(&values).to_text(hostile);
+            let back = ParamFile::parse(&text, Path::new("v.params")).unwrap();
+            assert_eq!(back.params.len(), 1, "{text}");
+            assert_eq!(back.params[0].value, 6.5, "{text}");
+            assert!(!text.contains('\r'), "{text:?}");
+        }
+    }
+
     /// degrees round trip of the rate limits (1e-15).
     #[test]
     fn export_then_import_gives_back_the_same_gains() {
