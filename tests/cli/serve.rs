@@ -366,7 +366,32 @@ fn bad_requests_get_the_right_4xx_and_a_message() {
         t,
     );
     assert_eq!(status, 400, "{v}");
-    said(&v, "samples is more than one job may fly");
+    said(
+        &v,
+        "integration steps (samples x 1 substeps) is more than one job may fly",
+    );
+    // Substeps count: a case of the paper's length at 100 substeps each.
+    let mut fine = long.clone();
+    fine["cases"][0]["duration_s"] = json!(10.0);
+    fine["simulation"]["substeps"] = json!(100);
+    let (status, v) = post(
+        &s,
+        &json!({"scenario": fine, "axis": "roll", "budget": 20000}).to_string(),
+        t,
+    );
+    assert_eq!(status, 400, "{v}");
+    said(&v, "(samples x 100 substeps) is more than one job may fly");
+    // A name that would carry a parameter row into /export's file.
+    let mut named = long.clone();
+    named["cases"][0]["duration_s"] = json!(10.0);
+    named["name"] = json!("x\n1\t1\tMC_ROLL_P\t9\t9");
+    let (status, v) = post(
+        &s,
+        &json!({"scenario": named, "axis": "roll", "budget": 10}).to_string(),
+        t,
+    );
+    assert_eq!(status, 400, "{v}");
+    said(&v, "name: must not hold the control character");
     let (status, v) = reply(
         agent()
             .post(&s.url("/v1/jobs"))

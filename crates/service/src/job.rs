@@ -18,10 +18,11 @@ pub const MAX_JOB_BUDGET: usize = 400_000;
 /// Most draws each candidate of one job may fly.
 pub const MAX_JOB_DRAWS: usize = 1000;
 
-/// Samples of the rollout [`MAX_JOB_BUDGET`] counts in: the paper's 10 s
-/// at 1 kHz. A job's rollouts times its longest case's samples must stay
-/// within the two's product.
-const REFERENCE_SAMPLES: f64 = 10_001.0;
+/// Integration steps of the rollout [`MAX_JOB_BUDGET`] counts in: the
+/// paper's 10 s at 1 kHz, one RK4 step a sample. A job's rollouts times
+/// its longest case's samples times its substeps must stay within the
+/// two's product.
+const REFERENCE_STEPS: f64 = 10_001.0;
 
 /// `POST /v1/jobs`'s body: the scenario, and the other fields
 /// [`TuneOptions`], read as the sweep's plans read them (unknown fields
@@ -128,17 +129,17 @@ impl JobRequest {
                 "scenario: {draws} draws per candidate is more than one job may fly here ({MAX_JOB_DRAWS}); {sweep}"
             )]);
         }
-        let samples = scenario
+        let substeps = scenario.simulation.substeps;
+        let steps = scenario
             .cases
             .iter()
-            .map(|c| scenario.simulation.periods(c.duration_s) + 1)
-            .max()
-            .unwrap_or(0);
+            .map(|c| (scenario.simulation.periods(c.duration_s) + 1) as f64 * f64::from(substeps))
+            .fold(0.0, f64::max);
         let rollouts = budget + 3 * scenario.cases.len() * draws;
-        let limit = MAX_JOB_BUDGET as f64 * REFERENCE_SAMPLES;
-        if rollouts as f64 * samples as f64 > limit {
+        let limit = MAX_JOB_BUDGET as f64 * REFERENCE_STEPS;
+        if rollouts as f64 * steps > limit {
             return Err(vec![format!(
-                "scenario: {rollouts} rollouts of up to {samples} samples is more than one job may fly here ({MAX_JOB_BUDGET} of {REFERENCE_SAMPLES}); {sweep}"
+                "scenario: {rollouts} rollouts of up to {steps} integration steps (samples x {substeps} substeps) is more than one job may fly here ({MAX_JOB_BUDGET} of {REFERENCE_STEPS}); {sweep}"
             )]);
         }
         Ok(request)

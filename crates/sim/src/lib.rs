@@ -62,7 +62,7 @@ pub use rollout::{
 };
 pub use scenario::{
     Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, FLIGHT_SCENARIO_JSON,
-    MAX_CONTROL_HZ, MAX_DURATION_S, MAX_SAMPLES, MonteCarlo, PAPER_SCENARIO_JSON,
+    MAX_CONTROL_HZ, MAX_DURATION_S, MAX_SAMPLES, MAX_SUBSTEPS, MonteCarlo, PAPER_SCENARIO_JSON,
     ROBUST_SCENARIO_JSON, ReferenceStep, Regulation, SCENARIO_SCHEMA, Scenario, SensorNoise,
     SimSettings, Source, Uncertainty, flight_scenario, mix_seed, paper_scenario,
 };

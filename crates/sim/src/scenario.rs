@@ -31,6 +31,42 @@ pub const MAX_CONTROL_HZ: f64 = 1e6;
 /// Most Monte Carlo samples a scenario may ask for.
 pub const MAX_SAMPLES: usize = 1_000_000;
 
+/// Most RK4 steps per control period: at the paper's 1 kHz, a 10 us step,
+/// far below the rotors' and the frame's time constants; more is work and
+/// no accuracy.
+pub const MAX_SUBSTEPS: u32 = 100;
+
+/// Longest scenario name, in characters.
+pub const MAX_NAME_CHARS: usize = 200;
+
+/// Longest scenario description, in characters.
+pub const MAX_DESCRIPTION_CHARS: usize = 10_000;
+
+/// Refuses free text that is empty (a name), longer than `max` characters,
+/// or holds a control character or a Unicode line or paragraph separator
+/// (line feeds and TABs are allowed in `multiline` text): a name goes into
+/// results, reports and parameter-file comments, where a line break could
+/// start a row of its own.
+fn validate_text(path: &str, text: &str, max: usize, multiline: bool, p: &mut Problems) {
+    let allowed = |c: char| multiline && matches!(c, '\n' | '\t');
+    if !multiline && text.trim().is_empty() {
+        p.push(path, "must not be empty");
+    } else if text.chars().count() > max {
+        p.push(
+            path,
+            format!(
+                "must be at most {max} characters, got {}",
+                text.chars().count()
+            ),
+        );
+    } else if let Some(c) = text
+        .chars()
+        .find(|&c| !allowed(c) && (c.is_control() || matches!(c, '\u{2028}' | '\u{2029}')))
+    {
+        p.push(path, format!("must not hold the control character {:?}", c));
+    }
+}
+
 /// A suite of cases on one vehicle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -461,6 +497,14 @@ impl Scenario {
     /// Every physical and structural problem of this scenario.
     pub fn problems(&self) -> Problems {
         let mut p = Problems::default();
+        validate_text("name", &self.name, MAX_NAME_CHARS, false, &mut p);
+        validate_text(
+            "description",
+            &self.description,
+            MAX_DESCRIPTION_CHARS,
+            true,
+            &mut p,
+        );
         self.vehicle.validate("vehicle", &mut p);
         self.gains.validate("gains", &mut p);
         if let Some(c) = &self.cascade_gains {
@@ -475,8 +519,11 @@ impl Scenario {
                 format!("must be in (0, {MAX_CONTROL_HZ}], got {}", sim.control_hz),
             );
         }
-        if sim.substeps == 0 {
-            p.push("simulation.substeps", "must be at least 1, got 0");
+        if !(1..=MAX_SUBSTEPS).contains(&sim.substeps) {
+            p.push(
+                "simulation.substeps",
+                format!("must be in [1, {MAX_SUBSTEPS}], got {}", sim.substeps),
+            );
         }
         if self.cases.is_empty() {
             p.push("cases", "a scenario needs at least one case");

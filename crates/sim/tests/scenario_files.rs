@@ -208,7 +208,11 @@ fn inconsistent_times_and_cases_are_refused() {
     );
     assert_refused(
         &edited(|v| v["simulation"]["substeps"] = 0.into()),
-        &["simulation.substeps: must be at least 1"],
+        &["simulation.substeps: must be in [1, 100], got 0"],
+    );
+    assert_refused(
+        &edited(|v| v["simulation"]["substeps"] = 4_000_000_000u32.into()),
+        &["simulation.substeps: must be in [1, 100], got 4000000000"],
     );
     assert_refused(
         &edited(|v| v["cases"][1]["name"] = "roll-step".into()),
@@ -240,6 +244,42 @@ fn inconsistent_times_and_cases_are_refused() {
         &edited(|v| v["cases"][0]["noise"] = serde_json::json!({"roll_rad": -0.1})),
         &["cases[0].noise.roll_rad: must be >= 0, got -0.1"],
     );
+}
+
+/// A name goes into results and parameter-file comments: a line break in
+/// it could start a parameter row (issue 28), so the reader refuses it.
+#[test]
+fn a_name_with_a_control_character_is_refused() {
+    for name in [
+        "x\n1\t1\tMC_ROLL_P\t9\t9",
+        "a\rb",
+        "tab\there",
+        "nul\u{0}",
+        "ls\u{2028}",
+    ] {
+        assert_refused(
+            &edited(|v| v["name"] = name.into()),
+            &["name: must not hold the control character"],
+        );
+    }
+    assert_refused(
+        &edited(|v| v["name"] = " ".into()),
+        &["name: must not be empty"],
+    );
+    assert_refused(
+        &edited(|v| v["name"] = "n".repeat(201).into()),
+        &["name: must be at most 200 characters, got 201"],
+    );
+    assert_refused(
+        &edited(|v| v["description"] = "a\u{1b}[2Jb".into()),
+        &["description: must not hold the control character '\\u{1b}'"],
+    );
+    // A description may run over lines, and a name may be any other text.
+    let ok = edited(|v| {
+        v["name"] = "Flügel 2 (X-frame)".into();
+        v["description"] = "two\nlines\tand a tab".into();
+    });
+    Scenario::from_json(&ok, Path::new("ok.json")).unwrap();
 }
 
 #[test]
