@@ -1,8 +1,9 @@
 //! The workers: each takes the oldest queued job, tunes it on the rayon
 //! pool as `optimize` would, records its progress every quarter second and
-//! its gain file at the end. A cancelled job's search stops at its next
-//! iteration and keeps the best gains so far, marked interrupted, as
-//! Ctrl-C does for `optimize`.
+//! its gain file at the end. A cancel is read every quarter second and
+//! reaches the rollouts flying then, which end at their next check (every
+//! 25 samples): the search keeps the best gains so far, marked
+//! interrupted, as Ctrl-C does for `optimize`.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};

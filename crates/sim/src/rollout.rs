@@ -84,7 +84,8 @@ pub enum RolloutStatus {
         reason: Divergence,
     },
     /// Stopped at sample time `t_s` by the batch's [`Cutoff`]: what it
-    /// measures was already known to be worse than its caller needs.
+    /// measures was already known to be worse than its caller needs, or
+    /// its caller stopped (a cancel).
     CutShort {
         /// Simulation time of the last observed sample [s].
         t_s: f64,

@@ -12,6 +12,8 @@ use quadtune_sim::{
     Paused, RolloutReport, RolloutSpec, RolloutStatus, Sample, Scenario, SimSettings, Trajectory,
     run, run_batch_narrowing, run_batch_observed,
 };
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use rayon::prelude::*;
 
 use crate::metrics::cost::{
@@ -420,7 +422,23 @@ pub fn evaluate_jobs(
     seed: u64,
     weights: &CostWeights,
 ) -> Vec<CaseOutcome> {
-    evaluate(scenario, jobs, None, seed, weights)
+    evaluate(scenario, jobs, None, None, seed, weights)
+}
+
+/// [`evaluate_jobs`] that `stop` ends: once it is set, every rollout still
+/// flying ends at its batch's next check (every [`Cutoff::EVERY`] samples)
+/// as [`RolloutStatus::CutShort`], and a batch started after it flies
+/// only to its first. Until then the outcomes are those of
+/// [`evaluate_jobs`], bit for bit. A cancel reaches a search inside one
+/// long rollout this way, not only between its iterations.
+pub fn evaluate_jobs_until(
+    scenario: &Scenario,
+    jobs: &[Job],
+    stop: &AtomicBool,
+    seed: u64,
+    weights: &CostWeights,
+) -> Vec<CaseOutcome> {
+    evaluate(scenario, jobs, None, Some(stop), seed, weights)
 }
 
 /// Gives up on a candidate part-way through its rollouts: jobs of one
@@ -443,6 +461,11 @@ pub trait GiveUp: Sync {
     /// the cost floors of some of its rollouts of one `response` (its other
     /// rollouts may cost anything from 0 up).
     fn hopeless(&self, group: usize, response: Response, floors: &[f64]) -> bool;
+    /// Whether every rollout is to stop (a cancel), whatever its floors
+    /// (default never).
+    fn stopped(&self) -> bool {
+        false
+    }
 }
 
 /// [`evaluate_jobs`] where job i belongs to candidate `groups[i]` and
@@ -457,7 +480,7 @@ pub fn evaluate_jobs_cut(
     weights: &CostWeights,
 ) -> Vec<CaseOutcome> {
     assert_eq!(jobs.len(), groups.len(), "a group for every job");
-    evaluate(scenario, jobs, Some((groups, give_up)), seed, weights)
+    evaluate(scenario, jobs, Some((groups, give_up)), None, seed, weights)
 }
 
 type Groups<'a> = Option<(&'a [usize], &'a dyn GiveUp)>;
@@ -466,6 +489,7 @@ fn evaluate(
     scenario: &Scenario,
     jobs: &[Job],
     groups: Groups<'_>,
+    stop: Option<&AtomicBool>,
     seed: u64,
     weights: &CostWeights,
 ) -> Vec<CaseOutcome> {
@@ -484,6 +508,7 @@ fn evaluate(
                 jobs,
                 batch,
                 groups,
+                stop,
                 seed,
                 weights,
             };
@@ -544,6 +569,7 @@ struct Batch<'a> {
     jobs: &'a [Job],
     batch: &'a [usize],
     groups: Groups<'a>,
+    stop: Option<&'a AtomicBool>,
     seed: u64,
     weights: &'a CostWeights,
 }
@@ -561,7 +587,10 @@ impl<'a> Batch<'a> {
         let mut out = Vec::with_capacity(batch.len());
         match self.groups {
             None => {
-                let reports = run_batch_observed(&specs, &mut observer, &mut NoCutoff);
+                let reports = match self.stop {
+                    Some(stop) => run_batch_observed(&specs, &mut observer, &mut Stop(stop)),
+                    None => run_batch_observed(&specs, &mut observer, &mut NoCutoff),
+                };
                 for l in 0..batch.len() {
                     out.push(self.scored(lanes[l], reports[l], &observer, l));
                 }
@@ -671,6 +700,15 @@ struct Narrow<'p, 'f, 'a, const L: usize> {
     cut: &'p GroupCut<'a, L>,
 }
 
+/// The [`Cutoff`] that cuts every lane once its flag is set.
+struct Stop<'a>(&'a AtomicBool);
+
+impl<B, const L: usize> Cutoff<B, L> for Stop<'_> {
+    fn cut(&mut self, _: &B, _: &[bool; L], _: &[usize; L]) -> [bool; L] {
+        [self.0.load(Ordering::Relaxed); L]
+    }
+}
+
 /// The [`Cutoff`] of a batch whose lanes belong to candidates (`groups`):
 /// a candidate [`GiveUp::hopeless`] on its lanes' floors has all of them
 /// cut. Lanes from `real` on pad the batch (copies of lane `real - 1`):
@@ -694,6 +732,9 @@ impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
         flying: &[bool; L],
         saturated: &[usize; L],
     ) -> [bool; L] {
+        if self.give_up.stopped() {
+            return [true; L];
+        }
         let mut cut = [false; L];
         let mut decided = [false; L];
         let axis = self.give_up.axis();

@@ -13,7 +13,7 @@
 
 use std::str::FromStr;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use argmin::core::{CostFunction, Error as ArgminError};
 use quadtune_sim::{Axis, ControlGains, Draw, LoopGains, RolloutStatus, Scenario, Structure};
@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::analysis::assess::LoopModel;
 use crate::evaluate::{
     AxisOutcome, CaseOutcome, GiveUp, Job, Response, evaluate_jobs, evaluate_jobs_cut,
+    evaluate_jobs_until,
 };
 use crate::metrics::cost::CostWeights;
 
@@ -686,6 +687,9 @@ pub struct AxisObjective {
     /// Of those, rollouts cut short or never flown because their candidate
     /// was already known to be worse than its cap.
     pub spared: Arc<AtomicUsize>,
+    /// Set, every rollout still flying ends at its next check, its
+    /// candidate valued `+inf` (a search's cancel, [`crate::search::tune_axis`]).
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 impl AxisObjective {
@@ -922,22 +926,14 @@ impl AxisObjective {
             penalty_floor: &penalty_floor,
             counts,
         };
-        let outcomes = if caps.iter().all(|c| *c == f64::INFINITY) {
-            evaluate_jobs(
-                &self.scenario,
-                &jobs,
-                self.draw_seed,
-                &self.settings.weights,
-            )
-        } else {
-            evaluate_jobs_cut(
-                &self.scenario,
-                &jobs,
-                &groups,
-                &give_up,
-                self.draw_seed,
-                &self.settings.weights,
-            )
+        let (seed, weights) = (self.draw_seed, &self.settings.weights);
+        let uncapped = caps.iter().all(|c| *c == f64::INFINITY);
+        let outcomes = match self.stop.as_deref() {
+            Some(stop) if uncapped => {
+                evaluate_jobs_until(&self.scenario, &jobs, stop, seed, weights)
+            }
+            None if uncapped => evaluate_jobs(&self.scenario, &jobs, seed, weights),
+            _ => evaluate_jobs_cut(&self.scenario, &jobs, &groups, &give_up, seed, weights),
         };
         self.rollouts.fetch_add(us.len() * per, Ordering::Relaxed);
         let cut_short = outcomes
@@ -1020,6 +1016,10 @@ impl GiveUp for Caps<'_> {
 
     fn overshoot_penalty(&self, overshoot_pct: f64) -> f64 {
         self.objective.overshoot_limit_penalty(overshoot_pct)
+    }
+
+    fn stopped(&self) -> bool {
+        (self.objective.stop.as_deref()).is_some_and(|s| s.load(Ordering::Relaxed))
     }
 
     fn hopeless(&self, group: usize, response: Response, floors: &[f64]) -> bool {

@@ -100,6 +100,7 @@ impl Suite {
             loops: self.loops.clone(),
             rollouts: Arc::new(AtomicUsize::new(0)),
             spared: Arc::new(AtomicUsize::new(0)),
+            stop: None,
         }
     }
 

@@ -366,3 +366,49 @@ proptest! {
         }
     }
 }
+
+/// A cancel reaches the rollouts, not only the iterations between them
+/// (issue 28): with the objective's stop set, every candidate, capped or
+/// not, is valued +inf, and each rollout ends at its batch's first check
+/// (25 samples into a 10 s case) instead of at the case's end. Unset, the
+/// stop changes no value.
+#[test]
+fn a_set_stop_ends_every_rollout_at_its_first_check() {
+    use quadtune_sim::RolloutStatus;
+    use quadtune_tune::evaluate::{Job, evaluate_jobs_until};
+    let s = flight_scenario();
+    let o = objective(&s, Axis::Pitch);
+    let u = o.space.coordinates(&o.space.start);
+    let free = o.evaluate_batch(&[&u]);
+    assert!(free[0].is_finite(), "{free:?}");
+    let flag = Arc::new(AtomicBool::new(false));
+    let o = AxisObjective {
+        stop: Some(flag.clone()),
+        ..o
+    };
+    assert_eq!(o.evaluate_batch(&[&u]), free);
+    flag.store(true, Ordering::Relaxed);
+    assert!(o.evaluate_batch(&[&u, &u]).iter().all(|v| v.is_infinite()));
+    assert!(o.evaluate_capped(&[&u], &[2.0 * free[0]])[0].is_infinite());
+    let jobs: Vec<Job> = (0..s.cases.len())
+        .flat_map(|case_index| {
+            [Draw::Nominal, Draw::Sample(0), Draw::Sample(1)].map(|draw| Job {
+                case_index,
+                gains: ControlGains::Pid(s.gains),
+                draw,
+            })
+        })
+        .collect();
+    let outcomes = evaluate_jobs_until(&s, &jobs, &flag, 3, &CostWeights::default());
+    assert_eq!(outcomes.len(), jobs.len());
+    for out in &outcomes {
+        let RolloutStatus::CutShort { t_s } = out.report.status else {
+            panic!("case {}: {:?}", out.case_index, out.report.status);
+        };
+        assert!(
+            t_s <= 0.025 + 1e-12 && out.report.samples <= 26,
+            "{t_s} {:?}",
+            out.report
+        );
+    }
+}

@@ -299,6 +299,11 @@ pub fn tune_axis(
     stop: Arc<AtomicBool>,
 ) -> Result<AxisTuning, ArgminError> {
     let axis = objective.axis;
+    // The stop reaches the rollouts, not only the iterations between them.
+    let objective = AxisObjective {
+        stop: Some(stop.clone()),
+        ..objective
+    };
     let (found, objective) = minimise(objective, axis, search, progress, stop)?;
     let (gains, _) = objective.space.gains(&found.best);
     let alternatives = found
