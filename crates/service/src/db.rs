@@ -81,7 +81,13 @@ impl Db {
     /// were running when the last server stopped.
     pub fn open(path: &Path) -> Result<Db, OpenError> {
         let lock_path = path.with_extension("lock");
-        let lock = std::fs::File::create(&lock_path).map_err(|e| OpenError::Lock(e.to_string()))?;
+        // Not truncated: the lock's holder may have written into it.
+        let lock = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_path)
+            .map_err(|e| OpenError::Lock(e.to_string()))?;
         // Two servers on one store would each queue the other's running jobs again.
         lock.try_lock().map_err(|_| {
             OpenError::Lock(format!(
@@ -118,6 +124,14 @@ impl Db {
                 "UPDATE jobs SET state = 'failed', finished_at = {NOW},
                  error = 'the server stopped while running this job ' || attempts || ' times'
                  WHERE state = 'running' AND attempts >= {MAX_ATTEMPTS}"
+            ),
+            [],
+        )?;
+        // A job asked to stop before the last server did is not run again.
+        conn.execute(
+            &format!(
+                "UPDATE jobs SET state = 'cancelled', finished_at = {NOW}
+                 WHERE state = 'running' AND cancel = 1"
             ),
             [],
         )?;
@@ -316,6 +330,31 @@ mod tests {
         assert_eq!(state(3).state, "queued");
         assert_eq!(db.claim().unwrap().map(|c| c.0), Some(2), "oldest first");
         assert_eq!(db.list().unwrap().len(), 3);
+    }
+
+    /// A job cancelled while it ran, then the server stopped before it
+    /// ended, is cancelled at the next start, not queued with its flag set.
+    /// The lock file's contents survive an open.
+    #[test]
+    fn a_job_cancelled_while_running_is_not_run_again() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("jobs.db");
+        let request = serde_json::json!({"scenario": "paper"});
+        std::fs::write(dir.path().join("jobs.lock"), "pid 1\n").unwrap();
+        {
+            let db = Db::open(&path).unwrap();
+            db.submit(&request, 100, 10).unwrap();
+            db.submit(&request, 100, 10).unwrap();
+            assert_eq!(db.claim().unwrap().map(|c| c.0), Some(1));
+            assert_eq!(db.cancel(1).unwrap(), Cancel::Running);
+        }
+        assert_eq!(
+            std::fs::read_to_string(dir.path().join("jobs.lock")).unwrap(),
+            "pid 1\n"
+        );
+        let db = Db::open(&path).unwrap();
+        assert_eq!(db.get(1).unwrap().unwrap().state, "cancelled");
+        assert_eq!(db.claim().unwrap().map(|c| c.0), Some(2));
     }
 
     #[test]
