@@ -24,6 +24,10 @@ pub struct Args {
     /// loopback, every request).
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
+    /// A host name requests may name besides the bound address and
+    /// localhost (a DNS name or a proxy's), repeatable; others get 421.
+    #[arg(long = "allow-host", value_name = "NAME")]
+    allow_host: Vec<String>,
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
@@ -42,11 +46,24 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             Some(token)
         }
     };
+    for name in &args.allow_host {
+        let valid = !name.is_empty()
+            && name.len() <= 253
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '.');
+        if !valid {
+            bail!(
+                "--allow-host: {name:?}: must be a host name (letters, digits, '-' and '.'), without a port"
+            );
+        }
+    }
     let config = quadtune_service::Config {
         addr: args.addr,
         db: args.db.clone(),
         workers: args.workers as usize,
         token,
+        allowed_hosts: args.allow_host.clone(),
     };
     quadtune_service::serve(config, |addr| {
         eprintln!("quadtune: listening on http://{addr}");

@@ -430,6 +430,22 @@ fn bad_requests_get_the_right_4xx_and_a_message() {
     BufReader::new(tcp).read_line(&mut status_line).unwrap();
     assert!(status_line.starts_with("HTTP/1.1 413"), "{status_line}");
     sender.join().unwrap();
+    // A page rebound to this address names its own host: refused before
+    // any route, though reads need no token on loopback.
+    for (host, origin) in [
+        ("evil.example", ""),
+        ("localhost", "Origin: http://evil.example\r\n"),
+    ] {
+        let mut tcp = std::net::TcpStream::connect(s.base.trim_start_matches("http://")).unwrap();
+        tcp.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+        let head =
+            format!("GET /v1/jobs HTTP/1.1\r\nHost: {host}\r\n{origin}Connection: close\r\n\r\n");
+        std::io::Write::write_all(&mut tcp, head.as_bytes()).unwrap();
+        let mut reply = String::new();
+        std::io::Read::read_to_string(&mut tcp, &mut reply).unwrap();
+        assert!(reply.starts_with("HTTP/1.1 421"), "{reply}");
+        assert!(reply.contains("--allow-host"), "{reply}");
+    }
     for path in ["/v1/jobs/12345", "/v1/jobs/abc", "/v1/jobs/7/gains"] {
         let (status, v) = get(&s, path);
         assert_eq!(status, 404, "{path}");

@@ -35,6 +35,103 @@ pub struct App {
     pub token: Option<String>,
     /// Whether reads need the token too (the server listens beyond loopback).
     pub private: bool,
+    /// The hosts a request may name.
+    pub hosts: Hosts,
+}
+
+/// The `Host` (and `Origin`) a request may name: the bound address (any
+/// address literal where it is bound to all of them), `localhost`, and the
+/// names configured. A page whose DNS name was rebound to this machine
+/// sends its own name as `Host`; without this check it would be
+/// same-origin with an API that needs no token on loopback.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hosts {
+    bound: SocketAddr,
+    names: Vec<String>,
+}
+
+impl Hosts {
+    /// The hosts of a server bound to `bound` that also answers to `names`.
+    pub fn new(bound: SocketAddr, names: &[String]) -> Self {
+        let mut names: Vec<String> = names.iter().map(|n| n.to_ascii_lowercase()).collect();
+        names.push("localhost".into());
+        Hosts { bound, names }
+    }
+
+    /// Whether `authority` (`host[:port]`, as a `Host` header gives it)
+    /// names this server: an allowed host, and the bound port if any.
+    pub fn allows(&self, authority: &str) -> bool {
+        let (host, port) = split_authority(authority);
+        if port.is_some_and(|p| p != self.bound.port()) {
+            return false;
+        }
+        let host = host.to_ascii_lowercase();
+        match host
+            .trim_start_matches('[')
+            .trim_end_matches(']')
+            .parse::<std::net::IpAddr>()
+        {
+            Ok(ip) => ip == self.bound.ip() || self.bound.ip().is_unspecified(),
+            Err(_) => self.names.iter().any(|n| *n == host),
+        }
+    }
+
+    /// The 421 of a request whose `Host` or `Origin` names another server.
+    fn check(&self, headers: &HeaderMap) -> Result<(), ApiError> {
+        let refused = |what: &str, v: &str| {
+            ApiError::new(
+                StatusCode::MISDIRECTED_REQUEST,
+                format!(
+                    "{what}: {v:?} is not this server's address or localhost (quadtune serve --allow-host NAME allows a name)"
+                ),
+            )
+        };
+        let host = headers.get(header::HOST).and_then(|v| v.to_str().ok());
+        match host {
+            Some(h) if self.allows(h) => {}
+            Some(h) => return Err(refused("Host", h)),
+            None => return Err(refused("Host", "")),
+        }
+        if let Some(origin) = headers.get(header::ORIGIN) {
+            let o = origin.to_str().unwrap_or("");
+            let authority = o
+                .strip_prefix("http://")
+                .or_else(|| o.strip_prefix("https://"));
+            if !authority.is_some_and(|a| self.allows(a)) {
+                return Err(refused("Origin", o));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `host` and `port` of `host[:port]` or `[v6][:port]`; a port that is not
+/// a number is given as 0, which no server binds.
+fn split_authority(authority: &str) -> (&str, Option<u16>) {
+    let port_at = if authority.starts_with('[') {
+        authority.find("]:").map(|i| i + 1)
+    } else {
+        authority.rfind(':')
+    };
+    match port_at {
+        Some(i) => (
+            &authority[..i],
+            Some(authority[i + 1..].parse().unwrap_or(0)),
+        ),
+        None => (authority, None),
+    }
+}
+
+/// Refuses, before any route, a request that names another host.
+async fn check_host(
+    State(app): State<Arc<App>>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    match app.hosts.check(request.headers()) {
+        Ok(()) => next.run(request).await,
+        Err(e) => e.into_response(),
+    }
 }
 
 /// An error reply.
@@ -76,6 +173,10 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/jobs/{id}/report", get(report))
         .route("/v1/jobs/{id}/export", get(export))
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(axum::middleware::from_fn_with_state(
+            app.clone(),
+            check_host,
+        ))
         .with_state(app)
 }
 
@@ -411,4 +512,73 @@ async fn events(
 /// Whether `addr` is reachable only from this machine.
 pub fn is_loopback(addr: &SocketAddr) -> bool {
     addr.ip().is_loopback()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_host_is_the_bound_address_localhost_or_a_name_allowed() {
+        let loopback = Hosts::new("127.0.0.1:8080".parse().unwrap(), &["Tuner.Lab".into()]);
+        for ok in [
+            "127.0.0.1:8080",
+            "127.0.0.1",
+            "localhost:8080",
+            "LOCALHOST",
+            "tuner.lab:8080",
+        ] {
+            assert!(loopback.allows(ok), "{ok}");
+        }
+        for bad in [
+            "evil.example:8080",
+            "evil.example",
+            "127.0.0.1:8081",
+            "10.0.0.2:8080",
+            "localhost:x",
+            "localhost.evil.example",
+            "",
+        ] {
+            assert!(!loopback.allows(bad), "{bad}");
+        }
+        let v6 = Hosts::new("[::1]:9000".parse().unwrap(), &[]);
+        assert!(v6.allows("[::1]:9000") && v6.allows("[::1]"));
+        assert!(!v6.allows("[::2]:9000") && !v6.allows("[::1]:9001"));
+        // Bound to every address: any address literal, but still no name.
+        let all = Hosts::new("0.0.0.0:8080".parse().unwrap(), &[]);
+        assert!(all.allows("192.168.1.20:8080") && !all.allows("evil.example:8080"));
+    }
+
+    #[test]
+    fn an_origin_must_name_an_allowed_host_too() {
+        let hosts = Hosts::new("127.0.0.1:8080".parse().unwrap(), &[]);
+        let headers = |pairs: &[(header::HeaderName, &str)]| {
+            let mut h = HeaderMap::new();
+            for (k, v) in pairs {
+                h.insert(k, v.parse().unwrap());
+            }
+            h
+        };
+        let ok = headers(&[
+            (header::HOST, "localhost:8080"),
+            (header::ORIGIN, "http://localhost:8080"),
+        ]);
+        assert!(hosts.check(&ok).is_ok());
+        let rebound = headers(&[(header::HOST, "evil.example:8080")]);
+        assert_eq!(
+            hosts.check(&rebound).unwrap_err().0,
+            StatusCode::MISDIRECTED_REQUEST
+        );
+        let cross = headers(&[
+            (header::HOST, "localhost:8080"),
+            (header::ORIGIN, "http://evil.example"),
+        ]);
+        assert_eq!(
+            hosts.check(&cross).unwrap_err().0,
+            StatusCode::MISDIRECTED_REQUEST
+        );
+        let null = headers(&[(header::HOST, "localhost:8080"), (header::ORIGIN, "null")]);
+        assert!(hosts.check(&null).is_err());
+        assert!(hosts.check(&HeaderMap::new()).is_err(), "no Host");
+    }
 }

@@ -32,6 +32,10 @@ pub struct Config {
     pub workers: usize,
     /// The bearer token, if any.
     pub token: Option<String>,
+    /// Host names (without port) that requests may name besides the bound
+    /// address and `localhost` ([`http::Hosts`]): a name this server is
+    /// reached by through DNS or a proxy.
+    pub allowed_hosts: Vec<String>,
 }
 
 /// What can stop a server from starting.
@@ -65,11 +69,6 @@ pub fn serve(config: Config, ready: impl FnOnce(SocketAddr)) -> Result<(), Start
     })?);
     let stop = Arc::new(AtomicBool::new(false));
     let workers = worker::start(db.clone(), config.workers.max(1), stop.clone());
-    let app = Arc::new(http::App {
-        db,
-        token: config.token.clone(),
-        private,
-    });
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -77,7 +76,14 @@ pub fn serve(config: Config, ready: impl FnOnce(SocketAddr)) -> Result<(), Start
     let stopping = stop.clone();
     let served = runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(config.addr).await?;
-        ready(listener.local_addr()?);
+        let bound = listener.local_addr()?;
+        let app = Arc::new(http::App {
+            db,
+            token: config.token.clone(),
+            private,
+            hosts: http::Hosts::new(bound, &config.allowed_hosts),
+        });
+        ready(bound);
         let (signalled, mut heard) = tokio::sync::watch::channel(false);
         let server = axum::serve(listener, http::router(app)).with_graceful_shutdown(async move {
             shutdown().await;
