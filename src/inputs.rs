@@ -111,8 +111,32 @@ pub fn seed_gains(
     scenario: &Scenario,
 ) -> Result<(ControlGains, String)> {
     let asked = asked.map(|s| Structure::from_name(s).expect("clap checked the structure"));
+    // A one-loop PID without P or D has no cascade counterpart.
+    let mappable = |g: &quadtune_sim::Gains, flag: &str, field: &str| -> Result<()> {
+        let lines: Vec<String> = CascadeGains::unmappable(g)
+            .into_iter()
+            .map(|(axis, why)| {
+                format!(
+                    "{flag}: {field}.{}: {why}; seed the cascade with cascade gains, or tune the pid structure",
+                    axis.name()
+                )
+            })
+            .collect();
+        if lines.is_empty() {
+            Ok(())
+        } else {
+            bail!("{}", lines.join("\n"))
+        }
+    };
     let Some(p) = path else {
         let structure = asked.unwrap_or(scenario.controller.structure);
+        if structure == Structure::Cascade && scenario.cascade_gains.is_none() {
+            mappable(
+                &scenario.gains,
+                "--structure cascade",
+                "the scenario's gains",
+            )?;
+        }
         let label = match structure == scenario.controller.structure {
             true => "the scenario's seed gains".to_string(),
             false => format!("the scenario's seed gains of the {structure}"),
@@ -122,10 +146,13 @@ pub fn seed_gains(
     let file = GainFile::from_file(p)?.axes;
     let label = p.display().to_string();
     Ok(match (file, asked.unwrap_or(file.structure())) {
-        (ControlGains::Pid(g), Structure::Cascade) => (
-            ControlGains::Cascade(CascadeGains::mapped_pid(&g, &scenario.vehicle)),
-            format!("{label}, mapped onto the cascade"),
-        ),
+        (ControlGains::Pid(g), Structure::Cascade) => {
+            mappable(&g, "--seed-gains", &format!("{label}: axes"))?;
+            (
+                ControlGains::Cascade(CascadeGains::mapped_pid(&g, &scenario.vehicle)),
+                format!("{label}, mapped onto the cascade"),
+            )
+        }
         (ControlGains::Cascade(_), Structure::Pid) => bail!(
             "--seed-gains: {label} holds cascade gains, which do not seed a one-loop PID; seed it from a pid gain file, or tune the cascade (--structure cascade)"
         ),

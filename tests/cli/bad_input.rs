@@ -94,6 +94,68 @@ fn every_kind_of_bad_input_exits_2_with_its_file_field_and_reason() {
     }
 }
 
+/// A PI seed has no cascade counterpart (outer P = kp/kd): `--structure
+/// cascade` on it is refused by its field, where it once built a search box
+/// with lo > hi and panicked (issue 28, item 7); a scenario whose own
+/// structure is the cascade is refused by the reader.
+#[test]
+fn a_pi_seed_for_the_cascade_is_refused_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let paper = quadtune_sim_paper();
+    let pi = paper.replacen("\"kd\": 1.2", "\"kd\": 0", 1);
+    assert_ne!(pi, paper);
+    std::fs::write(dir.path().join("pi.json"), &pi).unwrap();
+    TestCommand::new(&[
+        "optimize",
+        "--axis",
+        "roll",
+        "--structure",
+        "cascade",
+        "--scenario",
+        "pi.json",
+        "--budget",
+        "50",
+    ])
+    .current_dir(dir.path())
+    .run()
+    .assert_bad_input(&[
+        "--structure cascade: the scenario's gains.roll: the cascade's outer P is kp/kd = 1/0, which needs kp > 0 and kd > 0",
+    ]);
+    let pi_gains = r#"{"schema": "quadtune.gains/1", "axes": {
+        "roll": {"kp": 1, "ki": 0.1, "kd": 0}, "pitch": {"kp": 1, "ki": 0, "kd": 1},
+        "yaw": {"kp": 1, "ki": 0, "kd": 1}, "altitude": {"kp": 1, "ki": 0, "kd": 1}}}"#;
+    std::fs::write(dir.path().join("pi-gains.json"), pi_gains).unwrap();
+    TestCommand::new(&[
+        "optimize",
+        "--axis",
+        "roll",
+        "--structure",
+        "cascade",
+        "--seed-gains",
+        "pi-gains.json",
+        "--scenario",
+        "pi.json",
+        "--budget",
+        "50",
+    ])
+    .current_dir(dir.path())
+    .run()
+    .assert_bad_input(&[
+        "--seed-gains: pi-gains.json: axes.roll: the cascade's outer P is kp/kd = 1/0",
+    ]);
+    let cascade = pi.replacen(
+        "\"controller\": {",
+        "\"controller\": {\"structure\": \"cascade\",",
+        1,
+    );
+    assert_ne!(cascade, pi);
+    std::fs::write(dir.path().join("pi-cascade.json"), cascade).unwrap();
+    TestCommand::new(&["simulate", "--scenario", "pi-cascade.json"])
+        .current_dir(dir.path())
+        .run()
+        .assert_bad_input(&["pi-cascade.json: gains.roll: the cascade's outer P is kp/kd = 1/0"]);
+}
+
 #[test]
 fn a_bad_neighbourhood_or_ms_list_is_refused_with_the_flag() {
     for (flag, value, says) in [

@@ -115,6 +115,26 @@ impl CascadeGains {
         }
     }
 
+    /// The axes of `pid` that [`Self::mapped_pid`] cannot map, each with
+    /// why: outer P = Kp/Kd must be finite and > 0, so a PI, a P or a PD
+    /// without P has no cascade counterpart.
+    pub fn unmappable(pid: &crate::Gains) -> Vec<(Axis, String)> {
+        Axis::ALL
+            .into_iter()
+            .filter_map(|axis| {
+                let g = pid.axis(axis);
+                let outer_p = g.kp / g.kd;
+                (!(outer_p.is_finite() && outer_p > 0.0)).then(|| {
+                    let why = format!(
+                        "the cascade's outer P is kp/kd = {}/{}, which needs kp > 0 and kd > 0",
+                        g.kp, g.kd
+                    );
+                    (axis, why)
+                })
+            })
+            .collect()
+    }
+
     /// One-loop PIDs mapped onto the cascade flown by a controller built on
     /// `vehicle` (`docs/cascade.md` section 4): outer P = Kp/Kd, rate P =
     /// Kd/A, rate I = Ki/(A outer P), K = 1, no D or FF, and PX4's defaults

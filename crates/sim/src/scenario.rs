@@ -507,6 +507,14 @@ impl Scenario {
         );
         self.vehicle.validate("vehicle", &mut p);
         self.gains.validate("gains", &mut p);
+        if self.controller.structure == Structure::Cascade && self.cascade_gains.is_none() {
+            for (axis, why) in CascadeGains::unmappable(&self.gains) {
+                p.push(
+                    format!("gains.{}", axis.name()),
+                    format!("{why}; give cascade_gains to seed the cascade"),
+                );
+            }
+        }
         if let Some(c) = &self.cascade_gains {
             c.validate("cascade_gains", &mut p);
         }

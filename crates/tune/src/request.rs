@@ -247,6 +247,12 @@ impl TuningRequest {
                 );
             }
         }
+        // Whatever their source (a mapping, a gain file): a search box is
+        // built around every seed gain, and needs each finite.
+        match &self.seed_gains {
+            ControlGains::Cascade(c) => c.validate("seed_gains", &mut p),
+            ControlGains::Pid(g) => g.validate("seed_gains", &mut p),
+        }
         if structure == Structure::Cascade && self.plan.search.convex().is_some() {
             p.push(
                 "search",
@@ -490,6 +496,17 @@ impl TuneOptions {
                 "max_ms",
                 format!("expected a number > 1 or \"none\", got {other}"),
             ),
+        }
+        if structure == Structure::Cascade && scenario.cascade_gains.is_none() {
+            for (axis, why) in quadtune_sim::CascadeGains::unmappable(&scenario.gains) {
+                p.push(
+                    "structure",
+                    format!(
+                        "the cascade is seeded with the scenario's gains.{} mapped, and {why}; give the scenario cascade_gains, or tune the pid structure",
+                        axis.name()
+                    ),
+                );
+            }
         }
         let request = TuningRequest {
             seed_gains: scenario.seed_gains_of(structure),
