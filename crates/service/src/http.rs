@@ -37,6 +37,40 @@ pub struct App {
     pub private: bool,
     /// The hosts a request may name.
     pub hosts: Hosts,
+    /// Finished jobs' pictures, computed once each.
+    pub plots: Plots,
+}
+
+/// The pictures of the last [`Plots::KEPT`] (job, axis) pairs asked for,
+/// newest last; a finished job's gains never change, so neither do they.
+/// At most one set is computed at a time: a flood of GETs waits, it does
+/// not fill the blocking pool.
+#[derive(Default)]
+pub struct Plots {
+    kept: std::sync::Mutex<std::collections::VecDeque<PlotSet>>,
+    computing: tokio::sync::Mutex<()>,
+}
+
+/// One (job, axis) pair's pictures: (file name, SVG).
+type PlotSet = ((i64, Axis), Arc<Vec<(std::path::PathBuf, String)>>);
+
+impl Plots {
+    /// Sets of pictures kept.
+    pub const KEPT: usize = 16;
+
+    fn get(&self, key: (i64, Axis)) -> Option<Arc<Vec<(std::path::PathBuf, String)>>> {
+        let kept = self.kept.lock().unwrap_or_else(|e| e.into_inner());
+        kept.iter().find(|(k, _)| *k == key).map(|(_, v)| v.clone())
+    }
+
+    fn put(&self, key: (i64, Axis), set: Arc<Vec<(std::path::PathBuf, String)>>) {
+        let mut kept = self.kept.lock().unwrap_or_else(|e| e.into_inner());
+        kept.retain(|(k, _)| *k != key);
+        if kept.len() == Self::KEPT {
+            kept.pop_front();
+        }
+        kept.push_back((key, set));
+    }
 }
 
 /// The `Host` (and `Origin`) a request may name: the bound address (any
@@ -447,32 +481,47 @@ async fn plot(
     let stem = name.strip_suffix(".svg").ok_or_else(missing)?;
     let (axis_name, _) = stem.split_once('-').ok_or_else(missing)?;
     let axis = Axis::from_name(axis_name).ok_or_else(missing)?;
-    let tuning = tuning_of(&job)?;
-    let pictures = tokio::task::spawn_blocking(move || {
-        let log = file
-            .convergence
-            .as_ref()
-            .and_then(|c| c.get(&axis))
-            .cloned();
-        quadtune_tune::output::report::pictures(
-            "job",
-            &tuning.scenario,
-            &tuning.settings,
-            &ControlGains::Pid(tuning.scenario.gains),
-            &file.axes,
-            axis,
-            log.as_deref(),
-        )
-    })
-    .await
-    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
-    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+    let key = (job.id, axis);
+    let pictures = match app.plots.get(key) {
+        Some(p) => p,
+        None => {
+            let _one = app.plots.computing.lock().await;
+            match app.plots.get(key) {
+                Some(p) => p,
+                None => {
+                    let tuning = tuning_of(&job)?;
+                    let computed = tokio::task::spawn_blocking(move || {
+                        let log = file
+                            .convergence
+                            .as_ref()
+                            .and_then(|c| c.get(&axis))
+                            .cloned();
+                        quadtune_tune::output::report::pictures(
+                            "job",
+                            &tuning.scenario,
+                            &tuning.settings,
+                            &ControlGains::Pid(tuning.scenario.gains),
+                            &file.axes,
+                            axis,
+                            log.as_deref(),
+                        )
+                    })
+                    .await
+                    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
+                    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+                    let computed = Arc::new(computed);
+                    app.plots.put(key, computed.clone());
+                    computed
+                }
+            }
+        }
+    };
     let wanted = format!("job-{stem}.svg");
     let (_, svg) = pictures
-        .into_iter()
+        .iter()
         .find(|(p, _)| p.to_string_lossy() == wanted)
         .ok_or_else(missing)?;
-    Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
+    Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg.clone()).into_response())
 }
 
 /// Server-Sent Events: the job each time it changes (`progress`), then its

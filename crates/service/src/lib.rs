@@ -82,6 +82,7 @@ pub fn serve(config: Config, ready: impl FnOnce(SocketAddr)) -> Result<(), Start
             token: config.token.clone(),
             private,
             hosts: http::Hosts::new(bound, &config.allowed_hosts),
+            plots: http::Plots::default(),
         });
         ready(bound);
         let (signalled, mut heard) = tokio::sync::watch::channel(false);

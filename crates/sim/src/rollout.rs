@@ -775,19 +775,44 @@ pub struct TrajectoryRow {
     pub loop_output: [f64; 4],
 }
 
-/// An observer that keeps every sample, its buffer reserved once and reused.
+/// An observer that keeps every sample (or every `stride`-th, and the
+/// last: [`Trajectory::every`]), its buffer reserved once and reused.
 #[derive(Debug, Clone, Default)]
 pub struct Trajectory {
     /// The samples, in time order.
     pub rows: Vec<TrajectoryRow>,
+    /// Keep every this many samples (0 and 1: all of them).
+    stride: usize,
+    /// Samples seen since the last [`Trajectory::reset`].
+    seen: usize,
+    /// The index of the case's last sample, kept whatever the stride.
+    last: usize,
 }
 
 impl Trajectory {
+    /// A trajectory that keeps sample 0, every `stride`-th after it and
+    /// the case's last (a picture's worth of a long case, in bounded memory).
+    pub fn every(stride: usize) -> Self {
+        Trajectory {
+            stride,
+            ..Trajectory::default()
+        }
+    }
+
+    /// The stride that keeps at most about `rows` of a case of `samples`
+    /// samples (1 when all of them fit).
+    pub fn stride_for(samples: usize, rows: usize) -> usize {
+        samples.div_ceil(rows.max(1)).max(1)
+    }
+
     /// Empties the buffer and reserves room for a case of `samples` samples
     /// (at most a million up front; a longer case grows the buffer as it goes).
     pub fn reset(&mut self, samples: usize) {
         self.rows.clear();
-        self.rows.reserve(samples.min(1 << 20));
+        self.seen = 0;
+        self.last = samples.saturating_sub(1);
+        let kept = samples.div_ceil(self.stride.max(1)) + 1;
+        self.rows.reserve(kept.min(1 << 20));
     }
 
     /// The CSV header of spec section 6, plus the rotation matrix of eq. 1 (r11..r33).
@@ -836,6 +861,11 @@ impl std::fmt::Display for Num {
 
 impl Observer for Trajectory {
     fn observe(&mut self, s: &Sample<'_>) {
+        let k = self.seen;
+        self.seen += 1;
+        if self.stride > 1 && k % self.stride != 0 && k != self.last {
+            return;
+        }
         self.rows.push(TrajectoryRow {
             t: s.t,
             state: *s.state,

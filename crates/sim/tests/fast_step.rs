@@ -171,3 +171,39 @@ fn lanes_whose_gusts_come_at_different_times_fly_as_they_would_alone() {
         assert!(deviation(&alone, &straight) < 1e-9, "lane {l}");
     }
 }
+
+/// A strided trajectory keeps sample 0, every n-th after it and the last,
+/// each exactly the row the full trajectory has there (a picture of a long
+/// case in bounded memory, issue 28).
+#[test]
+fn a_strided_trajectory_keeps_every_nth_sample_and_the_last() {
+    let s = paper_scenario();
+    let spec = RolloutSpec::new(&s, 0, s.gains, Draw::Nominal, 1);
+    let samples = s.simulation.periods(s.cases[0].duration_s) + 1;
+    let mut full = Trajectory::default();
+    full.reset(samples);
+    run(&spec, &mut full);
+    assert_eq!(full.rows.len(), samples);
+    let stride = Trajectory::stride_for(samples, 1000);
+    assert_eq!(stride, samples.div_ceil(1000));
+    let mut kept = Trajectory::every(stride);
+    for _ in 0..2 {
+        // Reused: the second flight keeps the same rows.
+        kept.reset(samples);
+        run(&spec, &mut kept);
+        let expected: Vec<usize> = (0..samples)
+            .filter(|k| k % stride == 0 || *k == samples - 1)
+            .collect();
+        assert!(kept.rows.len() <= 1001, "{}", kept.rows.len());
+        assert_eq!(kept.rows.len(), expected.len());
+        for (row, &k) in kept.rows.iter().zip(&expected) {
+            assert_eq!(
+                format!("{row:?}"),
+                format!("{:?}", full.rows[k]),
+                "sample {k}"
+            );
+        }
+    }
+    assert_eq!(Trajectory::stride_for(samples, samples), 1);
+    assert_eq!(Trajectory::stride_for(samples, 0), samples);
+}

@@ -330,10 +330,23 @@ pub fn front_provenance_line(p: &crate::front::FrontProvenance) -> String {
     )
 }
 
+/// Most samples a picture keeps of one rollout: a longer case is drawn
+/// from every n-th sample (and its last), so that a picture of a hostile
+/// case's billion samples takes the memory of the paper's 20 s.
+pub const MAX_PLOT_ROWS: usize = 20_001;
+
+/// Most draws an envelope is drawn over (the first ones).
+pub const MAX_ENVELOPE_DRAWS: usize = 64;
+
+/// Most samples an envelope keeps over all its draws (about 46 MB).
+pub const MAX_ENVELOPE_ROWS: usize = 200_000;
+
 /// The pictures of one tuned axis: (file name, SVG). `stem` prefixes names:
 /// the step response, paper beside tuned, with the rotor speeds and (on a
 /// suite with draws) the envelope over them; the gust case's deviation with
-/// its 2 % band, paper beside tuned; the convergence log.
+/// its 2 % band, paper beside tuned; the convergence log. Memory is bounded
+/// whatever the case's length and draws ([`MAX_PLOT_ROWS`],
+/// [`MAX_ENVELOPE_DRAWS`], [`MAX_ENVELOPE_ROWS`]).
 pub fn pictures(
     stem: &str,
     scenario: &Scenario,
@@ -344,8 +357,9 @@ pub fn pictures(
     convergence: Option<&[Phase]>,
 ) -> Result<Vec<(PathBuf, String)>> {
     let seed = scenario.monte_carlo.seed;
-    let fly = |case: usize, g: &ControlGains, draw: Draw| {
-        let mut t = Trajectory::default();
+    let samples = |case: usize| scenario.simulation.periods(scenario.cases[case].duration_s) + 1;
+    let fly_kept = |case: usize, g: &ControlGains, draw: Draw, rows: usize| {
+        let mut t = Trajectory::every(Trajectory::stride_for(samples(case), rows));
         evaluate_case(
             scenario,
             case,
@@ -357,6 +371,7 @@ pub fn pictures(
         );
         t
     };
+    let fly = |case: usize, g: &ControlGains, draw: Draw| fly_kept(case, g, draw, MAX_PLOT_ROWS);
     let mut out = Vec::new();
     if let Some(case) = scenario.cases.iter().position(|c| c.step(axis).is_some()) {
         let r = scenario.cases[case].step(axis).map_or(0.0, |s| s.value);
@@ -383,16 +398,23 @@ pub fn pictures(
             )?,
         ));
         if scenario.monte_carlo.uncertainty.is_active() {
-            let draws: Vec<Trajectory> = scenario
-                .monte_carlo
-                .draws()
+            let mut draws = scenario.monte_carlo.draws();
+            let over = match draws.len() {
+                n if n > MAX_ENVELOPE_DRAWS => {
+                    format!("the first {MAX_ENVELOPE_DRAWS} of {n} Monte Carlo draws")
+                }
+                _ => "Monte Carlo draws".to_string(),
+            };
+            draws.truncate(MAX_ENVELOPE_DRAWS);
+            let rows = (MAX_ENVELOPE_ROWS / draws.len().max(1)).min(MAX_PLOT_ROWS);
+            let draws: Vec<Trajectory> = draws
                 .into_iter()
-                .map(|d| fly(case, candidate, d))
+                .map(|d| fly_kept(case, candidate, d, rows))
                 .collect();
             out.push((
                 PathBuf::from(format!("{stem}-{axis}-envelope.svg")),
                 plots::envelope(
-                    &format!("{case_name}: {axis}, tuned gains over Monte Carlo draws"),
+                    &format!("{case_name}: {axis}, tuned gains over {over}"),
                     axis,
                     &tuned,
                     &draws,
