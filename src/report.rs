@@ -8,6 +8,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use quadtune_sim::{Axis, ControlGains, Gains, Scenario, Structure};
+use quadtune_sweep::Plan;
 use quadtune_tune::front::{FRONT_SCHEMA, Front, FrontFile};
 use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::output::gain_file::{GAINS_SCHEMA, GainFile};
@@ -31,6 +32,32 @@ pub struct ReportArgs {
     /// The directory of gain files; REPORT.md and plots/ are written there.
     #[arg(long, default_value = "results", value_name = "DIR")]
     dir: PathBuf,
+    /// The Ms limit the gate holds every tuned axis to (a number > 1, or
+    /// none); default each file's suite's own `tuning.max_ms`, never the
+    /// limit a file records about itself.
+    #[arg(long, value_name = "LIMIT")]
+    max_ms: Option<String>,
+}
+
+/// The Ms limit `report --check` holds: `--max-ms`, else the suite's own.
+fn gate_ms(args: &ReportArgs, scenario: &Scenario, path: &Path) -> Result<Option<f64>> {
+    match args.max_ms.as_deref() {
+        Some("none") => Ok(None),
+        Some(v) => match v.parse::<f64>() {
+            Ok(ms) if ms > 1.0 => Ok(Some(ms)),
+            _ => bail!("--max-ms: expected a number > 1 or none, got {v:?}"),
+        },
+        None => Ok(TuningSettings::of(scenario, path)?.max_ms),
+    }
+}
+
+/// The seed gains a file names in its provenance, where they are the
+/// scenario's own (a seed file's gains are not in the gain file).
+fn seed_of(file: &GainFile, scenario: &Scenario) -> Option<ControlGains> {
+    let p = file.provenance.as_ref()?;
+    p.seed_gains
+        .starts_with("the scenario's seed gains")
+        .then(|| scenario.seed_gains_of(file.structure))
 }
 
 /// Flags of `quadtune compare`.
@@ -103,7 +130,9 @@ pub(crate) fn gain_file_scenario(
     scenario_named(path, named.unwrap_or(default.source()))
 }
 
-/// The pictures of `axes` into `dir`, written atomically; returns their names.
+/// The pictures of `axes` into `dir`, written atomically, or with
+/// `check` compared with the files there (each one that differs or is
+/// missing a failure); returns their names.
 #[allow(clippy::too_many_arguments)]
 fn write_pictures(
     dir: &Path,
@@ -114,8 +143,9 @@ fn write_pictures(
     candidate: &ControlGains,
     axes: &[Axis],
     file: Option<&GainFile>,
-    write: bool,
+    check: Option<&mut Vec<String>>,
 ) -> Result<Vec<(Axis, Vec<PathBuf>)>> {
+    let mut check = check;
     let mut names = Vec::new();
     for &axis in axes {
         let log = file
@@ -125,14 +155,179 @@ fn write_pictures(
         let pics = report::pictures(stem, scenario, settings, reference, candidate, axis, log)?;
         let mut files = Vec::new();
         for (name, svg) in pics {
-            if write {
-                output::write_atomically(&dir.join(&name), |w| w.write_all(svg.as_bytes()))?;
+            match check.as_deref_mut() {
+                None => {
+                    output::write_atomically(&dir.join(&name), |w| w.write_all(svg.as_bytes()))?
+                }
+                Some(failures) => picture_check(&dir.join(&name), &svg, failures),
             }
             files.push(name);
         }
         names.push((axis, files));
     }
     Ok(names)
+}
+
+/// Adds to `failures` that the committed picture `path` is not `svg`.
+fn picture_check(path: &Path, svg: &str, failures: &mut Vec<String>) {
+    if std::fs::read_to_string(path).ok().as_deref() != Some(svg) {
+        failures.push(format!(
+            "{}: stale or missing; run quadtune report and commit it",
+            path.display()
+        ));
+    }
+}
+
+/// The subdirectories of `dir` that hold a merged sweep's results (a
+/// `summary.json`), in name order.
+fn sweep_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot read the directory", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("summary.json").is_file())
+        .collect();
+    dirs.sort();
+    Ok(dirs)
+}
+
+/// The plan a sweep's summary names: `scenarios/NAME.json` in the nearest
+/// directory above `sub` that has it, with the hash the summary records.
+fn sweep_plan(sub: &Path, summary: &quadtune_sweep::merge::SweepResult) -> Result<Plan, String> {
+    let file = format!("{}.json", summary.plan);
+    let mut tried = Vec::new();
+    for root in sub.ancestors().skip(1) {
+        let path = root.join("scenarios").join(&file);
+        if !path.is_file() {
+            tried.push(path.display().to_string());
+            continue;
+        }
+        let plan = Plan::from_file(&path).map_err(|e| e.to_string())?;
+        if plan.name != summary.plan || plan.hash != summary.plan_hash {
+            return Err(format!(
+                "{}: plan {:?} with hash {} is not the plan {:?} with hash {} that the summary names",
+                path.display(),
+                plan.name,
+                plan.hash,
+                summary.plan,
+                summary.plan_hash
+            ));
+        }
+        return Ok(plan);
+    }
+    Err(format!(
+        "no plan {file} found in a scenarios/ directory above it (tried {})",
+        tried.join(", ")
+    ))
+}
+
+/// The gain files of the merged sweep in `sub`, each re-scored on its
+/// variant's suite (the plan's scenario with the variant's vehicle, the
+/// plan found by the hash the summary records) and checked as a gain
+/// file of `dir` is: every claim recomputed, every tuned axis below the
+/// paper gains' cost, Ms within the gate, stable. A file the summary does
+/// not list, or a vehicle that is not the plan's, fails too. No pictures
+/// or perturbation here: the merge's own REPORT.md is the sweep's report.
+fn sweep_section(
+    args: &ReportArgs,
+    dir: &Path,
+    sub: &Path,
+    failures: &mut Vec<String>,
+) -> Result<(String, usize)> {
+    use rayon::prelude::*;
+    let summary_path = sub.join("summary.json");
+    let text = std::fs::read_to_string(&summary_path)
+        .with_context(|| format!("{}: cannot read", summary_path.display()))?;
+    let summary: quadtune_sweep::merge::SweepResult = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a sweep result", summary_path.display()))?;
+    let shown = sub.strip_prefix(dir).unwrap_or(sub).display().to_string();
+    let plan = match sweep_plan(sub, &summary) {
+        Ok(plan) => plan,
+        Err(e) => {
+            failures.push(format!("{}: {e}", summary_path.display()));
+            return Ok((String::new(), 0));
+        }
+    };
+    let mut listed: Vec<&str> = summary
+        .tunings
+        .iter()
+        .map(|t| t.gain_file.as_str())
+        .collect();
+    listed.push("summary.json");
+    for entry in
+        std::fs::read_dir(sub).with_context(|| format!("{}: cannot read", sub.display()))?
+    {
+        let path = entry?.path();
+        let name = file_name(&path);
+        if path.extension().is_some_and(|e| e == "json") && !listed.contains(&name.as_str()) {
+            failures.push(format!(
+                "{}: not a gain file that {} lists",
+                path.display(),
+                summary_path.display()
+            ));
+        }
+    }
+    let checked: Vec<Result<Vec<String>>> = summary
+        .tunings
+        .par_iter()
+        .map(|row| {
+            let path = sub.join(&row.gain_file);
+            let Some(v) = plan.variants.iter().position(|v| v.name == row.variant) else {
+                return Ok(vec![format!(
+                    "{}: variant {:?} is not one of plan {:?}",
+                    summary_path.display(),
+                    row.variant,
+                    plan.name
+                )]);
+            };
+            let mut problems = Vec::new();
+            if row.vehicle != plan.variants[v].vehicle {
+                problems.push(format!(
+                    "{}: variant {}'s vehicle is not the plan's",
+                    summary_path.display(),
+                    row.variant
+                ));
+            }
+            let file = GainFile::from_file(&path)?;
+            let source = format!("sweep {}, variant {}", plan.name, row.variant);
+            let named = file.provenance.as_ref().map(|p| p.scenario.as_str());
+            if named != Some(source.as_str()) {
+                problems.push(format!(
+                    "{}: provenance.scenario is {named:?}, not {source:?}",
+                    path.display()
+                ));
+            }
+            let scenario = Arc::new(plan.scenario_of(v));
+            let seed = seed_of(&file, &scenario);
+            let c = report::compare(
+                &scenario,
+                report::recorded_settings(&file),
+                &scenario.gains.into(),
+                &file.axes,
+                &file.tuned,
+                seed.as_ref(),
+            );
+            let limit = gate_ms(args, &scenario, &summary_path)?;
+            problems.extend(report::check(&path, &file, &c, limit, seed.is_some()));
+            Ok(problems)
+        })
+        .collect();
+    for problems in checked {
+        failures.extend(problems?);
+    }
+    let section = format!(
+        "\n## {shown}/: the gain files of sweep `{}`\n\n\
+         Its {} gain files, each re-scored on its variant's suite (plan `{}`'s scenario `{}` with \
+         the variant's vehicle, the plan found by the hash its summary records, `{}`): `--check` \
+         recomputes every claim, and fails when a tuned axis does not beat the paper gains or \
+         breaks the Ms limit, or the gains are unstable. The sweep's own tables are in \
+         [{shown}/REPORT.md]({shown}/REPORT.md).\n",
+        plan.name,
+        summary.tunings.len(),
+        plan.name,
+        plan.scenario.name,
+        &summary.plan_hash[..16.min(summary.plan_hash.len())],
+    );
+    Ok((section, summary.tunings.len()))
 }
 
 /// What a JSON file of the results directory is.
@@ -216,12 +411,18 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
     for f in &files {
         match f {
             ResultFile::Gains(file) => {
-                md += &gains_section(file, &plots, args.check, &mut failures)?;
+                md += &gains_section(args, file, &plots, &mut failures)?;
             }
             ResultFile::Front(path, front) => {
                 md += &front_section(path, front, &plots, args.check, &mut failures)?;
             }
         }
+    }
+    let mut swept = 0;
+    for sub in sweep_dirs(dir)? {
+        let (section, n) = sweep_section(args, dir, &sub, &mut failures)?;
+        md += &section;
+        swept += n;
     }
     print!("{md}");
     write_or_check(&dir.join("REPORT.md"), &md, args.check, dir, &mut failures)?;
@@ -233,7 +434,7 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
             return Ok(ExitCode::from(1));
         }
         eprintln!(
-            "quadtune: check passed: {} result files, every claim recomputed",
+            "quadtune: check passed: {} result files and {swept} of sweeps, every claim recomputed",
             files.len()
         );
     } else {
@@ -411,22 +612,26 @@ fn file_name(path: &Path) -> String {
 /// A gain file's section of REPORT.md: the comparison on its suite, the
 /// perturbation check, the pictures; its check failures go to `failures`.
 fn gains_section(
+    args: &ReportArgs,
     file: &Loaded,
     plots: &Path,
-    check: bool,
     failures: &mut Vec<String>,
 ) -> Result<String> {
+    let check = args.check;
     let path = &file.path;
-    let (scenario, _) = scenario_of(file)?;
+    let (scenario, scenario_path) = scenario_of(file)?;
     let settings = report::recorded_settings(&file.gains);
+    let seed = seed_of(&file.gains, &scenario);
     let c: Comparison = report::compare(
         &scenario,
         settings,
         &scenario.gains.into(),
         &file.gains.axes,
         &file.gains.tuned,
+        seed.as_ref(),
     );
-    failures.extend(report::check(path, &file.gains, &c));
+    let limit = gate_ms(args, &scenario, &scenario_path)?;
+    failures.extend(report::check(path, &file.gains, &c, limit, seed.is_some()));
     let name = file_name(path);
     let stem = path
         .file_stem()
@@ -456,7 +661,7 @@ fn gains_section(
         &file.gains.axes,
         &file.gains.tuned,
         Some(&file.gains),
-        !check,
+        check.then_some(&mut *failures),
     )?;
     md += "\nPictures:\n\n";
     for (axis, names) in pics {
@@ -508,8 +713,11 @@ fn front_section(
     );
     md += "\nPictures:";
     for (picture, svg) in report::front_pictures(&front)? {
-        if !check {
-            output::write_atomically(&plots.join(&picture), |w| w.write_all(svg.as_bytes()))?;
+        match check {
+            false => {
+                output::write_atomically(&plots.join(&picture), |w| w.write_all(svg.as_bytes()))?
+            }
+            true => picture_check(&plots.join(&picture), &svg, failures),
         }
         md += &format!(" [{}](plots/{})", picture.display(), picture.display());
     }
@@ -533,6 +741,7 @@ pub fn run_compare(args: &CompareArgs) -> Result<ExitCode> {
         &a.gains.axes,
         &b.gains.axes,
         &b.gains.tuned,
+        None,
     );
     let (la, lb) = (args.a.display().to_string(), args.b.display().to_string());
     println!(
@@ -552,7 +761,7 @@ pub fn run_compare(args: &CompareArgs) -> Result<ExitCode> {
             &b.gains.axes,
             &axes,
             Some(&b.gains),
-            true,
+            None,
         )?;
         for (_, names) in pics {
             for n in names {

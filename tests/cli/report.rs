@@ -2,10 +2,17 @@
 
 use crate::util::{TestCommand, repo};
 
-/// A copy of results/ (with its exports) and scenarios/ in a scratch directory.
+/// A copy of results/ (its exports, pictures and fleet) and scenarios/ in
+/// a scratch directory.
 fn results_copy() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    for sub in ["results", "results/export", "scenarios"] {
+    for sub in [
+        "results",
+        "results/export",
+        "results/plots",
+        "results/fleet",
+        "scenarios",
+    ] {
         std::fs::create_dir_all(dir.path().join(sub)).unwrap();
         for entry in std::fs::read_dir(repo().join(sub)).unwrap() {
             let p = entry.unwrap().path();
@@ -26,37 +33,54 @@ fn report_check_passes_on_the_committed_results_and_names_an_edited_number() {
         .run();
     assert_eq!(ran.status, 0, "{}", ran.stderr);
     assert!(ran.stdout.contains("| roll | tuned |"), "{}", ran.stdout);
-    // Edit the claimed roll cost of the paper file by hand.
-    let path = d.join("results/paper-gains.json");
-    let original = std::fs::read_to_string(&path).unwrap();
-    let mut doc: serde_json::Value = serde_json::from_str(&original).unwrap();
-    let claimed = doc["score"]["axes"]["roll"]["cost"].as_f64().unwrap();
-    doc["score"]["axes"]["roll"]["cost"] = serde_json::json!(claimed * 0.9);
-    std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
-    let ran = TestCommand::new(&["report", "--check"])
+    // Claims edited by hand, a gain edited, a picture, a fleet file, and a
+    // file that turns its own Ms limit off: each is named, in one run whose
+    // gate holds Ms 1.1 from the command line (issue 28, item 8).
+    let edit = |rel: &str, f: &dyn Fn(&mut serde_json::Value)| {
+        let path = d.join(rel);
+        let original = std::fs::read_to_string(&path).unwrap();
+        let mut doc: serde_json::Value = serde_json::from_str(&original).unwrap();
+        f(&mut doc);
+        std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
+        (path, original)
+    };
+    let scale =
+        |v: &mut serde_json::Value, by: f64| *v = serde_json::json!(v.as_f64().unwrap() * by);
+    let edited = [
+        edit("results/paper-gains.json", &|doc| {
+            scale(&mut doc["score"]["axes"]["roll"]["cost"], 0.9);
+            scale(&mut doc["axes"]["yaw"]["kd"], 1.5);
+        }),
+        edit("results/flight-gains.json", &|doc| {
+            doc["provenance"]["settings"]["max_ms"] = serde_json::Value::Null;
+            scale(&mut doc["score"]["axes"]["roll"]["step"]["median"], 1.001);
+        }),
+        edit("results/fleet/v00-gains.json", &|doc| {
+            scale(&mut doc["score"]["axes"]["pitch"]["paper_ms"], 1.01);
+        }),
+    ];
+    let svg = d.join("results/plots/flight-gains-roll-step.svg");
+    let picture = std::fs::read(&svg).unwrap();
+    std::fs::write(&svg, [picture.as_slice(), b" "].concat()).unwrap();
+    let ran = TestCommand::new(&["report", "--check", "--max-ms", "1.1"])
         .current_dir(d)
         .run();
     assert_eq!(ran.status, 1, "{}", ran.stderr);
-    assert!(
-        ran.stderr
-            .contains("results/paper-gains.json: roll: the file claims cost"),
-        "{}",
-        ran.stderr
-    );
-    // A gain edited by hand: the recomputed cost no longer matches its claim.
-    let mut doc: serde_json::Value = serde_json::from_str(&original).unwrap();
-    doc["axes"]["yaw"]["kd"] = serde_json::json!(doc["axes"]["yaw"]["kd"].as_f64().unwrap() * 1.5);
-    std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
-    let ran = TestCommand::new(&["report", "--check"])
-        .current_dir(d)
-        .run();
-    assert_eq!(ran.status, 1);
-    assert!(
-        ran.stderr.contains("results/paper-gains.json: yaw:"),
-        "{}",
-        ran.stderr
-    );
-    std::fs::write(&path, &original).unwrap();
+    for said in [
+        "results/paper-gains.json: score.axes.roll.cost: the file claims",
+        "results/flight-gains.json: score.axes.roll.step.median: the file claims",
+        "results/paper-gains.json: score.axes.yaw.",
+        "results/flight-gains.json: roll: Ms ",
+        "breaks the limit 1.1",
+        "results/fleet/v00-gains.json: score.axes.pitch.paper_ms: the file claims",
+        "results/plots/flight-gains-roll-step.svg: stale",
+    ] {
+        assert!(ran.stderr.contains(said), "{said:?} in {}", ran.stderr);
+    }
+    for (path, original) in edited {
+        std::fs::write(&path, original).unwrap();
+    }
+    std::fs::write(&svg, picture).unwrap();
     assert_eq!(
         TestCommand::new(&["report", "--check"])
             .current_dir(d)

@@ -132,35 +132,6 @@ pub fn run(
 impl TuningOutcome {
     /// The gain file of spec section 6.
     pub fn gain_file(&self, request: &TuningRequest) -> GainFile {
-        let mut score_axes = BTreeMap::new();
-        for (i, (t, p)) in self.scores.iter().zip(&self.paper_scores).enumerate() {
-            let seed = self.seed_scores.as_ref().map(|s| &s[i]);
-            score_axes.insert(
-                t.axis,
-                AxisScoreRecord {
-                    tuned: request.axes.contains(&t.axis),
-                    cost: t.cost,
-                    paper_cost: p.cost,
-                    ratio: t.cost / p.cost,
-                    step_cost: t.step_cost,
-                    paper_step_cost: p.step_cost,
-                    regulation_cost: t.regulation_cost,
-                    paper_regulation_cost: p.regulation_cost,
-                    penalty: t.penalty,
-                    paper_penalty: p.penalty,
-                    ms: t.ms,
-                    paper_ms: p.ms,
-                    phase_margin_deg: t.phase_margin_deg,
-                    paper_phase_margin_deg: p.phase_margin_deg,
-                    step: t.step.as_ref().map(ResponseScore::record),
-                    paper_step: p.step.as_ref().map(ResponseScore::record),
-                    regulation: t.regulation.as_ref().map(ResponseScore::record),
-                    paper_regulation: p.regulation.as_ref().map(ResponseScore::record),
-                    seed_cost: seed.map(|s| s.cost),
-                    seed_penalty: seed.map(|s| s.penalty),
-                },
-            );
-        }
         let searches = self
             .tunings
             .iter()
@@ -176,7 +147,6 @@ impl TuningOutcome {
                 (t.axis, record)
             })
             .collect();
-        let sum = |scores: &[AxisScore], f: fn(&AxisScore) -> f64| scores.iter().map(f).sum();
         GainFile {
             schema: GAINS_SCHEMA.into(),
             structure: self.gains.structure(),
@@ -196,23 +166,14 @@ impl TuningOutcome {
                 fixed: request.fixed.clone(),
                 searches,
             }),
-            score: Some(ScoreRecord {
-                draws: self.tuning_draws,
-                cost: sum(&self.scores, |s| s.cost),
-                paper_cost: sum(&self.paper_scores, |s| s.cost),
-                penalty: sum(&self.scores, |s| s.penalty),
-                paper_penalty: sum(&self.paper_scores, |s| s.penalty),
-                axes: score_axes,
-            }),
-            assessment: Some(AssessmentRecord {
-                stable: self.assessment.is_stable(),
-                continuous_stable: self.assessment.stable,
-                discrete_stable: self.assessment.discrete_stable,
-                axes: Axis::ALL
-                    .into_iter()
-                    .map(|a| (a, self.assessment.margins[a.index()]))
-                    .collect(),
-            }),
+            score: Some(score_record(
+                &request.axes,
+                self.tuning_draws,
+                &self.scores,
+                &self.paper_scores,
+                self.seed_scores.as_deref(),
+            )),
+            assessment: Some(assessment_record(&self.assessment)),
             convergence: Some(
                 self.tunings
                     .iter()
@@ -220,5 +181,69 @@ impl TuningOutcome {
                     .collect(),
             ),
         }
+    }
+}
+
+/// The gain file's score section: per axis the gains' `scores` beside the
+/// paper gains' (`paper`) and the seed gains' (`seed`, where they are not
+/// the paper's), on the same `draws` per case; `tuned` the axes searched.
+/// What `optimize` writes and `report --check` recomputes.
+pub fn score_record(
+    tuned: &[Axis],
+    draws: usize,
+    scores: &[AxisScore],
+    paper: &[AxisScore],
+    seed: Option<&[AxisScore]>,
+) -> ScoreRecord {
+    let mut axes = BTreeMap::new();
+    for (i, (t, p)) in scores.iter().zip(paper).enumerate() {
+        let seed = seed.map(|s| &s[i]);
+        axes.insert(
+            t.axis,
+            AxisScoreRecord {
+                tuned: tuned.contains(&t.axis),
+                cost: t.cost,
+                paper_cost: p.cost,
+                ratio: t.cost / p.cost,
+                step_cost: t.step_cost,
+                paper_step_cost: p.step_cost,
+                regulation_cost: t.regulation_cost,
+                paper_regulation_cost: p.regulation_cost,
+                penalty: t.penalty,
+                paper_penalty: p.penalty,
+                ms: t.ms,
+                paper_ms: p.ms,
+                phase_margin_deg: t.phase_margin_deg,
+                paper_phase_margin_deg: p.phase_margin_deg,
+                step: t.step.as_ref().map(ResponseScore::record),
+                paper_step: p.step.as_ref().map(ResponseScore::record),
+                regulation: t.regulation.as_ref().map(ResponseScore::record),
+                paper_regulation: p.regulation.as_ref().map(ResponseScore::record),
+                seed_cost: seed.map(|s| s.cost),
+                seed_penalty: seed.map(|s| s.penalty),
+            },
+        );
+    }
+    let sum = |scores: &[AxisScore], f: fn(&AxisScore) -> f64| scores.iter().map(f).sum();
+    ScoreRecord {
+        draws,
+        cost: sum(scores, |s| s.cost),
+        paper_cost: sum(paper, |s| s.cost),
+        penalty: sum(scores, |s| s.penalty),
+        paper_penalty: sum(paper, |s| s.penalty),
+        axes,
+    }
+}
+
+/// The gain file's assessment section: stability and each loop's margins.
+pub fn assessment_record(a: &Assessment) -> AssessmentRecord {
+    AssessmentRecord {
+        stable: a.is_stable(),
+        continuous_stable: a.stable,
+        discrete_stable: a.discrete_stable,
+        axes: Axis::ALL
+            .into_iter()
+            .map(|x| (x, a.margins[x.index()]))
+            .collect(),
     }
 }

@@ -18,10 +18,11 @@ use crate::evaluate::{
 };
 use crate::front::Front;
 use crate::objective::TuningSettings;
-use crate::output::gain_file::GainFile;
+use crate::output::gain_file::{AssessmentRecord, GainFile};
 use crate::output::plots;
 use crate::search::Phase;
 use crate::suite::{AxisScore, ResponseScore, Suite, measured_axes};
+use crate::tuning::{assessment_record, score_record};
 
 /// Largest rise of a tuned axis's nominal cost on a plant a few percent off
 /// the model that `report --check` accepts. The aim is 15 %; the altitude
@@ -59,18 +60,30 @@ pub struct Comparison {
     pub stable: bool,
     /// The Ms limit the objective holds (None: off).
     pub max_ms: Option<f64>,
+    /// The seed gains' scores per measured axis, where they were scored.
+    pub seed: Option<Vec<AxisScore>>,
+    /// The candidate's stability and margins at hover.
+    pub assessment: AssessmentRecord,
 }
 
-/// Scores `candidate` and `reference` on every axis `scenario` measures,
-/// with the objective `settings` describe, on the same cases and draws.
+/// Scores `candidate` and `reference` (and `seed`, where given and not
+/// the reference) on every axis `scenario` measures, with the objective
+/// `settings` describe, on the same cases and draws.
 pub fn compare(
     scenario: &Arc<Scenario>,
     settings: TuningSettings,
     reference: &ControlGains,
     candidate: &ControlGains,
     tuned: &[Axis],
+    seed: Option<&ControlGains>,
 ) -> Comparison {
     let suite = Suite::for_tuning(scenario.clone(), settings);
+    let seed = seed.filter(|s| *s != reference).map(|s| {
+        measured_axes(scenario)
+            .into_iter()
+            .map(|a| suite.score_axis(a, s))
+            .collect()
+    });
     let rows = measured_axes(scenario)
         .into_iter()
         .map(|axis| AxisRow {
@@ -86,6 +99,8 @@ pub fn compare(
         monte_carlo: scenario.monte_carlo.uncertainty.is_active(),
         stable: suite.nominal.assess(candidate).is_stable(),
         max_ms: settings.max_ms,
+        seed,
+        assessment: assessment_record(&suite.nominal.assess(candidate)),
     }
 }
 
@@ -96,50 +111,53 @@ pub fn recorded_settings(file: &GainFile) -> TuningSettings {
         .map_or_else(TuningSettings::default, |p| p.settings)
 }
 
-/// Every problem `report --check` finds in a file's claims: a recomputed
-/// figure off its claim, a tuned axis whose cost (penalties left out) is not
-/// below the paper gains', an Ms limit broken on some draw, instability.
-pub fn check(origin: &Path, file: &GainFile, c: &Comparison) -> Vec<String> {
+/// Every problem `report --check` finds in a file's claims: any figure
+/// of its score and assessment sections (costs, penalties, Ms, margins,
+/// the paper's and the seed's beside them, ratios, medians, worsts,
+/// metrics) off the one recomputed ([`CHECK_TOLERANCE`], relative; a NaN
+/// or a missing figure is off), a tuned axis whose cost (penalties left
+/// out) is not below the paper gains', Ms above `max_ms` on some draw (the
+/// gate's limit, not the one the file records), instability. `seed_known`
+/// says whether `c.seed` scored the file's seed gains; if not, its
+/// `seed_*` figures are not checked.
+pub fn check(
+    origin: &Path,
+    file: &GainFile,
+    c: &Comparison,
+    max_ms: Option<f64>,
+    seed_known: bool,
+) -> Vec<String> {
     let name = origin.display();
     let mut failures = Vec::new();
+    let scores: Vec<AxisScore> = c.rows.iter().map(|r| r.candidate.clone()).collect();
+    let paper: Vec<AxisScore> = c.rows.iter().map(|r| r.reference.clone()).collect();
+    let recomputed = score_record(&file.tuned, c.draws, &scores, &paper, c.seed.as_deref());
+    match &file.score {
+        None => failures.push(format!("{name}: the file claims no score")),
+        Some(claimed) => {
+            let (mut claimed, mut got) = (json(claimed), json(&recomputed));
+            if !seed_known {
+                for v in [&mut claimed, &mut got] {
+                    forget_seed(v);
+                }
+            }
+            differences(&format!("{name}: score"), &claimed, &got, &mut failures);
+        }
+    }
+    match &file.assessment {
+        None => failures.push(format!("{name}: the file claims no assessment")),
+        Some(claimed) => differences(
+            &format!("{name}: assessment"),
+            &json(claimed),
+            &json(&c.assessment),
+            &mut failures,
+        ),
+    }
     for row in &c.rows {
         let axis = row.axis;
         let t = &row.candidate;
-        let claims = [
-            ("cost", Some(t.cost)),
-            ("penalty", Some(t.penalty)),
-            ("step/nominal", t.step.as_ref().map(|r| r.nominal.cost)),
-            (
-                "regulation/nominal",
-                t.regulation.as_ref().map(|r| r.nominal.cost),
-            ),
-        ];
-        for (key, got) in claims {
-            let Some(got) = got else { continue };
-            let record = file.score.as_ref().and_then(|s| s.axes.get(&axis));
-            let claimed = record.and_then(|r| match key {
-                "cost" => Some(r.cost),
-                "penalty" => Some(r.penalty),
-                "step/nominal" => r.step.as_ref().map(|s| s.nominal),
-                _ => r.regulation.as_ref().map(|s| s.nominal),
-            });
-            match claimed {
-                None => failures.push(format!(
-                    "{name}: {axis}: the file claims no score.axes.{axis}.{}",
-                    key.replace('/', ".")
-                )),
-                Some(claim) if (got - claim).abs() > CHECK_TOLERANCE * claim.abs().max(1.0) => {
-                    failures.push(format!(
-                        "{name}: {axis}: the file claims {} {claim}, recomputed {got} (difference {:e})",
-                        key.replace('/', "."),
-                        got - claim
-                    ))
-                }
-                Some(_) => {}
-            }
-        }
         let paper = &row.reference;
-        if row.tuned && t.cost >= paper.cost {
+        if row.tuned && !(t.cost < paper.cost) {
             failures.push(format!(
                 "{name}: {axis}: tuned cost {:.6} is not below the paper gains' {:.6} \
                  (penalties left out: {:.6} and {:.6})",
@@ -147,8 +165,8 @@ pub fn check(origin: &Path, file: &GainFile, c: &Comparison) -> Vec<String> {
             ));
         }
         if row.tuned
-            && let Some(limit) = c.max_ms
-            && (t.ms.is_nan() || t.ms > limit)
+            && let Some(limit) = max_ms
+            && !(t.ms <= limit)
         {
             failures.push(format!(
                 "{name}: {axis}: Ms {:.4} on the worst of {} draws breaks the limit {limit}",
@@ -161,10 +179,87 @@ pub fn check(origin: &Path, file: &GainFile, c: &Comparison) -> Vec<String> {
             "{name}: the gains are not stable at hover (quadtune assess --gains {name})"
         ));
     }
-    if file.assessment.as_ref().is_some_and(|a| !a.stable) {
-        failures.push(format!("{name}: the file's own assessment says unstable"));
-    }
     failures
+}
+
+/// Most differences named per file: past them the file is plainly stale.
+const MAX_DIFFERENCES: usize = 20;
+
+/// Each leaf of `claimed` that differs from `got`'s, as a failure named by
+/// its path below `at`: numbers within [`CHECK_TOLERANCE`] of each other
+/// (relative, with 1e-12 absolute for zeros) agree, anything else must be
+/// equal, and a key on one side only differs.
+pub fn differences(
+    at: &str,
+    claimed: &serde_json::Value,
+    got: &serde_json::Value,
+    failures: &mut Vec<String>,
+) {
+    use serde_json::Value;
+    let before = failures.len();
+    let mut walk = vec![(at.to_string(), claimed, got)];
+    while let Some((path, a, b)) = walk.pop() {
+        if failures.len() - before >= MAX_DIFFERENCES {
+            failures.push(format!("{at}: and more differences"));
+            return;
+        }
+        match (a, b) {
+            (Value::Number(x), Value::Number(y)) => {
+                let (x, y) = (
+                    x.as_f64().unwrap_or(f64::NAN),
+                    y.as_f64().unwrap_or(f64::NAN),
+                );
+                let bound = CHECK_TOLERANCE * x.abs().max(y.abs()) + 1e-12;
+                if !((x - y).abs() <= bound) {
+                    failures.push(format!(
+                        "{path}: the file claims {x}, recomputed {y} (difference {:e})",
+                        y - x
+                    ));
+                }
+            }
+            (Value::Object(x), Value::Object(y)) => {
+                for (k, v) in x.iter().rev() {
+                    match y.get(k) {
+                        Some(w) => walk.push((format!("{path}.{k}"), v, w)),
+                        None => failures.push(format!(
+                            "{path}.{k}: the file claims {v}, recomputed nothing"
+                        )),
+                    }
+                }
+                for (k, w) in y.iter().filter(|(k, _)| !x.contains_key(*k)) {
+                    failures.push(format!(
+                        "{path}.{k}: the file claims nothing, recomputed {w}"
+                    ));
+                }
+            }
+            (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+                for (i, (v, w)) in x.iter().zip(y).enumerate().rev() {
+                    walk.push((format!("{path}[{i}]"), v, w));
+                }
+            }
+            (x, y) if x == y => {}
+            (x, y) => failures.push(format!("{path}: the file claims {x}, recomputed {y}")),
+        }
+    }
+}
+
+/// Sets every axis's `seed_cost` and `seed_penalty` of a score section's
+/// JSON to null.
+fn forget_seed(score: &mut serde_json::Value) {
+    if let Some(axes) = score.get_mut("axes").and_then(|a| a.as_object_mut()) {
+        for axis in axes.values_mut() {
+            for key in ["seed_cost", "seed_penalty"] {
+                if let Some(v) = axis.get_mut(key) {
+                    *v = serde_json::Value::Null;
+                }
+            }
+        }
+    }
+}
+
+/// JSON of a record, for [`differences`].
+fn json(record: &impl serde::Serialize) -> serde_json::Value {
+    serde_json::to_value(record).expect("a record serialises")
 }
 
 fn num(v: Option<f64>, prec: usize) -> String {
@@ -756,4 +851,54 @@ pub fn steps_and_gusts(gains: &ControlGains) -> Vec<(Axis, Option<f64>, Option<f
             )
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn said(claimed: serde_json::Value, got: serde_json::Value) -> Vec<String> {
+        let mut failures = Vec::new();
+        differences("f: score", &claimed, &got, &mut failures);
+        failures
+    }
+
+    /// The gate's tolerance is relative at every size (1e-9 absolute below
+    /// 1 let a 1e-4 claim move by a factor of 10,000), a NaN (null) against
+    /// a number differs, and so does a figure on one side only.
+    #[test]
+    fn a_claim_differs_by_its_relative_error_and_a_nan_or_missing_one_differs() {
+        assert!(said(json!({"a": 2.0}), json!({"a": 2.0 * (1.0 + 5e-10)})).is_empty());
+        assert!(said(json!({"a": 1e-4}), json!({"a": 1e-4 * (1.0 + 5e-10)})).is_empty());
+        let small = said(json!({"a": 1e-4}), json!({"a": 1.1e-4}));
+        assert_eq!(small.len(), 1, "{small:?}");
+        assert!(small[0].starts_with("f: score.a: the file claims 0.0001, recomputed 0.00011"));
+        let nan = said(json!({"x": {"ms": 1.5}}), json!({"x": {"ms": null}}));
+        assert!(
+            nan[0].starts_with("f: score.x.ms: the file claims 1.5, recomputed null"),
+            "{nan:?}"
+        );
+        let missing = said(json!({"a": 1.0, "b": [1, 2]}), json!({"a": 1.0, "c": 3}));
+        assert_eq!(
+            missing,
+            [
+                "f: score.b: the file claims [1,2], recomputed nothing",
+                "f: score.c: the file claims nothing, recomputed 3"
+            ]
+        );
+        let strings = said(
+            json!({"m": {"missing": "never rose"}}),
+            json!({"m": {"missing": "diverged"}}),
+        );
+        assert_eq!(strings.len(), 1);
+        // Past MAX_DIFFERENCES the rest are summed up in one line.
+        let many: serde_json::Map<String, serde_json::Value> =
+            (0..50).map(|i| (format!("k{i:02}"), json!(i))).collect();
+        let zero: serde_json::Map<String, serde_json::Value> =
+            (0..50).map(|i| (format!("k{i:02}"), json!(-1))).collect();
+        let lots = said(many.into(), zero.into());
+        assert_eq!(lots.len(), MAX_DIFFERENCES + 1);
+        assert_eq!(lots.last().unwrap(), "f: score: and more differences");
+    }
 }
