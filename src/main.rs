@@ -118,7 +118,63 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(err) => {
             eprintln!("quadtune: error: {err:#}");
-            ExitCode::from(2)
+            ExitCode::from(exit::of(&err))
+        }
+    }
+}
+
+/// The exit codes (docs/commands.md, "Exit codes"): an array-job engine
+/// retries 3 and not 2.
+pub(crate) mod exit {
+    /// A check failed, or `assess` found the gains unstable.
+    pub const VERDICT: u8 = 1;
+    /// Bad input: a flag, a file's contents, a request; a retry fails alike.
+    pub const BAD_INPUT: u8 = 2;
+    /// A file that cannot be read or written, an address that cannot be
+    /// bound, the job store: the machine's state, worth a retry.
+    pub const IO: u8 = 3;
+    /// The search or plotting machinery failed: a bug to report.
+    pub const INTERNAL: u8 = 4;
+
+    /// The code of `err`, from the first cause in its chain that says.
+    pub fn of(err: &anyhow::Error) -> u8 {
+        for cause in err.chain() {
+            if let Some(e) = cause.downcast_ref::<quadtune_sim::Error>() {
+                return input(e);
+            }
+            if let Some(e) = cause.downcast_ref::<quadtune_tune::Error>() {
+                use quadtune_tune::Error as E;
+                match e {
+                    E::Input(e) => return input(e),
+                    E::Search(_) | E::Plot(_) => return INTERNAL,
+                    E::Invalid(_) | E::Content(_) => return BAD_INPUT,
+                    // Said of an axis or a file: the cause is next in the chain.
+                    _ => continue,
+                }
+            }
+            if let Some(e) = cause.downcast_ref::<quadtune_service::StartError>() {
+                return match e {
+                    quadtune_service::StartError::Exposed(_) => BAD_INPUT,
+                    _ => IO,
+                };
+            }
+            if let Some(e) = cause.downcast_ref::<quadtune_sweep::MergeError>() {
+                return match e {
+                    quadtune_sweep::MergeError::Read { .. } => IO,
+                    _ => BAD_INPUT,
+                };
+            }
+            if cause.is::<std::io::Error>() {
+                return IO;
+            }
+        }
+        BAD_INPUT
+    }
+
+    fn input(e: &quadtune_sim::Error) -> u8 {
+        match e {
+            quadtune_sim::Error::Io { .. } => IO,
+            _ => BAD_INPUT,
         }
     }
 }

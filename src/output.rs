@@ -4,7 +4,7 @@
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// The progress bar of a long search on stderr: `len` rollouts.
@@ -38,10 +38,13 @@ fn existing_directory(path: &Path) -> Result<&Path> {
         _ => Path::new("."),
     };
     if !dir.is_dir() {
-        bail!(
-            "{}: cannot write: no directory {}",
-            path.display(),
-            dir.display()
+        // An I/O failure (exit 3), as the write itself would have been.
+        let missing = std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            format!("no directory {}", dir.display()),
+        );
+        return Err(
+            anyhow::Error::new(missing).context(format!("{}: cannot write", path.display()))
         );
     }
     Ok(dir)

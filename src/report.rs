@@ -431,7 +431,7 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
             for f in &failures {
                 eprintln!("quadtune: check failed: {f}");
             }
-            return Ok(ExitCode::from(1));
+            return Ok(ExitCode::from(crate::exit::VERDICT));
         }
         eprintln!(
             "quadtune: check passed: {} result files and {swept} of sweeps, every claim recomputed",

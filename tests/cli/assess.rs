@@ -65,5 +65,5 @@ fn assess_exits_1_for_unstable_gains_and_2_for_bad_input() {
     TestCommand::new(&["assess", "--gains", "nope.json"])
         .current_dir(dir.path())
         .run()
-        .assert_bad_input(&["nope.json: cannot read"]);
+        .assert_io_failure(&["nope.json: cannot read"]);
 }

@@ -37,7 +37,7 @@ fn every_kind_of_bad_input_exits_2_with_its_file_field_and_reason() {
     );
     write("gains-as-scenario.json", PAPER_GAINS);
     std::fs::create_dir(d.join("adir.json")).unwrap();
-    let cases: [(&[&str], &[&str]); 9] = [
+    let cases: [(&[&str], &[&str]); 7] = [
         (
             &["simulate", "--scenario", "empty.json"],
             &["empty.json", "EOF while parsing", "line 1"],
@@ -76,14 +76,6 @@ fn every_kind_of_bad_input_exits_2_with_its_file_field_and_reason() {
             &[
                 "gains-as-scenario.json: schema: expected \"quadtune.scenario/1\", got \"quadtune.gains/1\"",
             ],
-        ),
-        (
-            &["simulate", "--scenario", "adir.json"],
-            &["adir.json: cannot read"],
-        ),
-        (
-            &["report", "--dir", "nowhere"],
-            &["nowhere: cannot read the directory"],
         ),
     ];
     for (args, expected) in cases {
@@ -154,6 +146,53 @@ fn a_pi_seed_for_the_cascade_is_refused_not_a_panic() {
         .current_dir(dir.path())
         .run()
         .assert_bad_input(&["pi-cascade.json: gains.roll: the cascade's outer P is kp/kd = 1/0"]);
+}
+
+/// A file that cannot be read or written is an I/O failure, exit 3 (an
+/// array-job engine retries it), not bad input (exit 2, never retried).
+#[test]
+fn an_io_failure_exits_3_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::create_dir(d.join("adir.json")).unwrap();
+    let cases: [(&[&str], &[&str]); 4] = [
+        (
+            &["simulate", "--scenario", "adir.json"],
+            &["adir.json: cannot read"],
+        ),
+        (
+            &["report", "--dir", "nowhere"],
+            &["nowhere: cannot read the directory"],
+        ),
+        (
+            &["simulate", "--scenario", "missing.json"],
+            &["missing.json: cannot read"],
+        ),
+        (
+            &["merge", "missing.jsonl", "--out", "summary.json"],
+            &["missing.jsonl: cannot read"],
+        ),
+    ];
+    for (args, expected) in cases {
+        TestCommand::new(args)
+            .current_dir(d)
+            .run()
+            .assert_io_failure(expected);
+    }
+    // Writing into a directory that is a file.
+    std::fs::write(d.join("afile"), "").unwrap();
+    TestCommand::new(&[
+        "optimize",
+        "--axis",
+        "roll",
+        "--budget",
+        "40",
+        "--out",
+        "afile/g.json",
+    ])
+    .current_dir(d)
+    .run()
+    .assert_io_failure(&["afile/g.json"]);
 }
 
 #[test]

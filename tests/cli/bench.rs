@@ -66,5 +66,5 @@ fn bench_refuses_bad_flags_and_files() {
         .assert_bad_input(&["--threads"]);
     TestCommand::new(&["bench", "--scenario", "missing.json"])
         .run()
-        .assert_bad_input(&["missing.json: cannot read"]);
+        .assert_io_failure(&["missing.json: cannot read"]);
 }

@@ -107,7 +107,7 @@ fn optimize_gives_the_same_bytes_on_one_thread_and_two() {
 fn optimize_refuses_bad_flags_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let bad: [(&[&str], &[&str]); 8] = [
+    let bad: [(&[&str], &[&str]); 7] = [
         (&["optimize", "--axis", "heave"], &["--axis", "heave"]),
         (&["optimize", "--axis", "roll", "--method", "ga"], &["ga"]),
         (
@@ -130,10 +130,6 @@ fn optimize_refuses_bad_flags_before_any_work() {
             &["optimize", "--axis", "roll", "--budget", "0"],
             &["--budget"],
         ),
-        (
-            &["optimize", "--axis", "roll", "--out", "no/dir/g.json"],
-            &["no/dir/g.json: cannot write"],
-        ),
     ];
     for (args, expected) in bad {
         TestCommand::new(args)
@@ -141,6 +137,11 @@ fn optimize_refuses_bad_flags_before_any_work() {
             .run()
             .assert_bad_input(expected);
     }
+    // Checked before any work too, as an I/O failure.
+    TestCommand::new(&["optimize", "--axis", "roll", "--out", "no/dir/g.json"])
+        .current_dir(d)
+        .run()
+        .assert_io_failure(&["no/dir/g.json: cannot write"]);
     assert!(files_in(d).is_empty(), "{:?}", files_in(d));
 }
 

@@ -478,7 +478,11 @@ fn a_server_beyond_loopback_needs_a_token() {
         .arg(dir.path().join("one.db"))
         .output()
         .unwrap();
-    assert_eq!(second.status.code(), Some(2));
+    assert_eq!(
+        second.status.code(),
+        Some(3),
+        "the store is held: the machine's state, not bad input"
+    );
     let stderr = String::from_utf8_lossy(&second.stderr);
     assert!(
         stderr.contains("another quadtune serve uses this store"),

@@ -289,7 +289,7 @@ fn bad_input_exits_2_and_names_the_problem() {
     TestCommand::new(&["simulate", "--scenario", "missing.json"])
         .current_dir(d)
         .run()
-        .assert_bad_input(&["missing.json: cannot read"]);
+        .assert_io_failure(&["missing.json: cannot read"]);
     TestCommand::new(&["simulate", "--scenario", "broken.json"])
         .current_dir(d)
         .run()
@@ -325,7 +325,7 @@ fn bad_input_exits_2_and_names_the_problem() {
     ])
     .current_dir(d)
     .run()
-    .assert_bad_input(&["no/such/dir/t.csv: cannot write"]);
+    .assert_io_failure(&["no/such/dir/t.csv: cannot write"]);
     // No partial output anywhere.
     assert_eq!(files_in(d), ["broken.json", "heavy.json", "neg.json"]);
 }

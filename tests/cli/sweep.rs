@@ -313,7 +313,7 @@ fn a_bad_plan_or_shard_is_refused_with_its_file_and_field() {
         missing.to_str().unwrap(),
     ])
     .run()
-    .assert_bad_input(&["cannot write: no directory"]);
+    .assert_io_failure(&["cannot write: no directory"]);
 }
 
 /// `results/fleet/` as merged from `scenarios/fleet.json`: every airframe's

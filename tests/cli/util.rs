@@ -56,8 +56,18 @@ impl Ran {
 
     /// Asserts a bad-input exit: status 2, no panic, the message on stderr.
     pub fn assert_bad_input(&self, expected: &[&str]) {
+        self.assert_exit(2, expected);
+    }
+
+    /// Asserts an I/O failure's exit: status 3, no panic, the message on stderr.
+    pub fn assert_io_failure(&self, expected: &[&str]) {
+        self.assert_exit(3, expected);
+    }
+
+    /// Asserts exit status `code`, no panic, and each of `expected` on stderr.
+    pub fn assert_exit(&self, code: i32, expected: &[&str]) {
         assert_eq!(
-            self.status, 2,
+            self.status, code,
             "stdout: {}\nstderr: {}",
             self.stdout, self.stderr
         );

@@ -32,6 +32,14 @@ pub enum MergeError {
         /// Why.
         reason: String,
     },
+    /// One file that cannot be read (an I/O failure, not bad input).
+    #[error("{}: cannot read: {cause}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        cause: std::io::Error,
+    },
     /// The files together: foreign, overlapping or incomplete.
     #[error("{0}")]
     Set(String),
@@ -54,12 +62,16 @@ impl ShardFile {
             path: path.to_path_buf(),
             reason,
         };
-        let file = File::open(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+        let unread = |cause| MergeError::Read {
+            path: path.to_path_buf(),
+            cause,
+        };
+        let file = File::open(path).map_err(unread)?;
         let first = BufReader::new(file)
             .lines()
             .next()
             .ok_or_else(|| fail("empty: not a shard file".into()))?
-            .map_err(|e| fail(format!("cannot read: {e}")))?;
+            .map_err(unread)?;
         let schema = serde_json::from_str::<serde_json::Value>(&first)
             .ok()
             .and_then(|v| v.get("schema").and_then(|s| s.as_str()).map(String::from));
@@ -95,7 +107,10 @@ impl ShardFile {
             path: path.clone(),
             reason,
         };
-        let file = File::open(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+        let file = File::open(path).map_err(|cause| MergeError::Read {
+            path: path.clone(),
+            cause,
+        })?;
         let mut expect = h.first;
         for (i, line) in BufReader::new(file).lines().enumerate().skip(1) {
             let line = line.map_err(|e| fail(format!("line {}: cannot read: {e}", i + 1)))?;
