@@ -35,6 +35,7 @@ spec:
             status: "True"
       # Exit 2 is bad input (plan, shard spec, environment): a retry of the
       # same shard would fail the same way. maxFailedIndexes then stops the Job.
+      # Exit 3 (an I/O failure: a file, the volume) is retried as any other.
       - action: FailIndex
         onExitCodes:
           containerName: quadtune

@@ -618,11 +618,15 @@ fn log10_at_least(v: f64) -> Option<f64> {
 
 /// Penalty per unit of relative violation of a robustness limit (spec 4b: 100).
 const LIMIT_PENALTY: f64 = 100.0;
-/// Added on top of any violated limit: more than any cost a flying loop
-/// has (a few seconds), so that every candidate inside the limits beats
-/// every one outside, and the slope-100 part still leads a search from
-/// outside back in. A limit is a limit: with a step of 1, the altitude loop
-/// stayed 3 % over Ms 1.4, where holding it cost more than 4 in J.
+/// Added on top of any violated limit: more than the paper gains cost on
+/// any axis of the shipped suites and the fleet (at most 42.8, robust
+/// altitude), so that near them a candidate inside the limits beats one
+/// outside, and the slope-100 part still leads a search from outside back
+/// in. Not a lexicographic order: a sluggish loop can cost over 100. The
+/// overshoot limit's penalty is per step rollout, aggregated over the draws
+/// as the cost is (one draw in 8 beyond it adds 12.5 under the mean). A
+/// limit is a limit: with a step of 1, the altitude loop stayed 3 % over
+/// Ms 1.4, where holding it cost more than 4 in J.
 const LIMIT_STEP: f64 = 100.0;
 /// Added when the axis's linear closed loop is unstable.
 const UNSTABLE_PENALTY: f64 = 1000.0;
