@@ -28,6 +28,10 @@ pub struct Args {
     /// localhost (a DNS name or a proxy's), repeatable; others get 421.
     #[arg(long = "allow-host", value_name = "NAME")]
     allow_host: Vec<String>,
+    /// Days an ended job (done, failed, cancelled) is kept; 0 keeps them
+    /// for ever. A `DELETE` removes one at once.
+    #[arg(long, default_value_t = 30, value_name = "DAYS", value_parser = clap::value_parser!(u32).range(0..=36500))]
+    retain_days: u32,
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
@@ -64,6 +68,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         workers: args.workers as usize,
         token,
         allowed_hosts: args.allow_host.clone(),
+        retain_days: (args.retain_days > 0).then_some(args.retain_days),
     };
     quadtune_service::serve(config, |addr| {
         eprintln!("quadtune: listening on http://{addr}");

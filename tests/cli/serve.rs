@@ -263,22 +263,128 @@ fn fifty_concurrent_submissions_all_finish_once_each() {
         });
         assert_eq!(job["state"], "done", "{job}");
     }
-    let (_, list) = get(&s, "/v1/jobs");
-    let mut listed: Vec<i64> = list["jobs"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|j| j["id"].as_i64().unwrap())
-        .collect();
+    // The listing comes in pages, newest first, each job with what it
+    // asks and not its request body.
+    let mut page = "/v1/jobs?limit=20".to_string();
+    let mut jobs: Vec<Value> = Vec::new();
+    let mut pages = 0;
+    loop {
+        let (status, list) = get(&s, &page);
+        assert_eq!(status, 200, "{list}");
+        pages += 1;
+        let rows = list["jobs"].as_array().unwrap();
+        assert!(rows.len() <= 20);
+        jobs.extend(rows.iter().cloned());
+        match list["next"].as_str() {
+            Some(next) => page = next.to_string(),
+            None => break,
+        }
+    }
+    assert_eq!(pages, 3, "20 + 20 + 10");
+    let mut listed: Vec<i64> = jobs.iter().map(|j| j["id"].as_i64().unwrap()).collect();
+    assert!(
+        listed.windows(2).all(|w| w[0] > w[1]),
+        "newest first: {listed:?}"
+    );
     listed.sort();
     assert_eq!(listed, unique, "every job once");
-    let seeds: std::collections::BTreeSet<i64> = list["jobs"]
-        .as_array()
-        .unwrap()
+    assert!(
+        jobs.iter().all(|j| j.get("request").is_none()),
+        "no bodies in a listing"
+    );
+    let seeds: std::collections::BTreeSet<i64> = jobs
         .iter()
-        .map(|j| j["request"]["seed"].as_i64().unwrap())
+        .map(|j| j["asks"]["seed"].as_i64().unwrap())
         .collect();
     assert_eq!(seeds.len(), 50, "each submission its own job");
+    assert_eq!(jobs[0]["asks"]["scenario"], "paper");
+    // A finished job is removed by a DELETE; its row and gains go.
+    let gone = ids[0];
+    let (status, v) = reply(agent().delete(&s.url(&format!("/v1/jobs/{gone}"))).call());
+    assert_eq!((status, &v["removed"]), (200, &json!(true)), "{v}");
+    assert_eq!(get(&s, &format!("/v1/jobs/{gone}")).0, 404);
+    assert_eq!(get(&s, &format!("/v1/jobs/{gone}/gains")).0, 404);
+    assert_eq!(
+        get(&s, "/v1/jobs?limit=200").1["jobs"]
+            .as_array()
+            .unwrap()
+            .len(),
+        49
+    );
+}
+
+/// A hundred open event streams and a running job: each change is sent to
+/// every stream once, and the API still answers promptly (issue 28: the
+/// store's calls run off the two async threads, and no stream polls it).
+#[test]
+fn a_hundred_open_streams_leave_the_api_responsive() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(&dir.path().join("q.db"), 1, None);
+    let (_, job) = post(
+        &s,
+        r#"{"scenario": "flight", "axis": "all", "budget": 200000}"#,
+        None,
+    );
+    let id = job["id"].as_i64().unwrap();
+    wait_for(&s, id, 60, |j| j["state"] == "running");
+    let address = s.base.trim_start_matches("http://").to_string();
+    let streams: Vec<BufReader<std::net::TcpStream>> = (0..100)
+        .map(|_| {
+            let mut tcp = std::net::TcpStream::connect(&address).unwrap();
+            tcp.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+            let head = format!(
+                "GET /v1/jobs/{id}/events HTTP/1.1\r\nHost: localhost\r\nAccept: text/event-stream\r\n\r\n"
+            );
+            std::io::Write::write_all(&mut tcp, head.as_bytes()).unwrap();
+            BufReader::new(tcp)
+        })
+        .collect();
+    // Every stream is open and has its first event.
+    let mut streams = streams;
+    for r in &mut streams {
+        let mut line = String::new();
+        r.read_line(&mut line).unwrap();
+        assert!(line.starts_with("HTTP/1.1 200"), "{line}");
+        loop {
+            line.clear();
+            r.read_line(&mut line).unwrap();
+            if line.starts_with("event: progress") {
+                break;
+            }
+        }
+    }
+    let mut times: Vec<Duration> = (0..21)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            let (status, v) = get(&s, &format!("/v1/jobs/{id}"));
+            assert_eq!(status, 200, "{v}");
+            let took = t.elapsed();
+            std::thread::sleep(Duration::from_millis(50));
+            took
+        })
+        .collect();
+    times.sort();
+    assert!(
+        times[10] < Duration::from_millis(200),
+        "median answer {:?} with 100 streams open (all: {times:?})",
+        times[10]
+    );
+    let (status, _) = reply(agent().delete(&s.url(&format!("/v1/jobs/{id}"))).call());
+    assert_eq!(status, 202);
+    // Each stream then sees the job end.
+    for r in &mut streams {
+        let mut line = String::new();
+        loop {
+            line.clear();
+            assert!(
+                r.read_line(&mut line).unwrap() > 0,
+                "the stream ended early"
+            );
+            if line.starts_with("event: end") {
+                break;
+            }
+        }
+    }
 }
 
 #[test]
@@ -299,8 +405,11 @@ fn a_cancelled_job_keeps_its_best_gains_marked_interrupted() {
     let (status, file) = get(&s, &format!("/v1/jobs/{id}/gains"));
     assert_eq!(status, 200);
     assert_eq!(file["provenance"]["interrupted"], true);
-    let (status, err) = reply(agent().delete(&s.url(&format!("/v1/jobs/{id}"))).call());
-    assert_eq!(status, 409, "{err}");
+    // A DELETE of the ended job removes it.
+    let (status, v) = reply(agent().delete(&s.url(&format!("/v1/jobs/{id}"))).call());
+    assert_eq!((status, &v["removed"]), (200, &json!(true)), "{v}");
+    let (status, _) = reply(agent().delete(&s.url(&format!("/v1/jobs/{id}"))).call());
+    assert_eq!(status, 404);
 }
 
 #[test]

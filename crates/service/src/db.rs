@@ -5,7 +5,7 @@
 //! deterministic, so running it again from the start gives the same gains.
 
 use std::path::Path;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
@@ -20,7 +20,7 @@ pub struct JobRow {
     pub id: i64,
     /// queued, running, done, failed or cancelled.
     pub state: String,
-    /// The request as submitted.
+    /// The request as submitted (in a listing, what it asks: [`asks`]).
     pub request: serde_json::Value,
     /// Rollouts flown so far.
     pub rollouts: i64,
@@ -60,14 +60,53 @@ pub enum Cancel {
     Dequeued,
     /// It is running: its search is to stop and keep its best gains.
     Running,
-    /// It had already ended.
-    Ended,
+    /// It had ended, and is now removed.
+    Removed,
     /// No such job.
     Missing,
 }
 
-/// The job store, and the lock that keeps a second server off it.
-pub struct Db(Mutex<Connection>, #[allow(dead_code)] std::fs::File);
+/// The job store, the lock that keeps a second server off it, and the
+/// channel every change of a job is sent on (its row after the change):
+/// event streams listen there instead of reading the store each.
+pub struct Db {
+    conn: Mutex<Connection>,
+    _lock: std::fs::File,
+    changes: tokio::sync::broadcast::Sender<Arc<JobRow>>,
+}
+
+/// Changes a slow listener may fall behind by before it reads the store.
+const CHANGES_KEPT: usize = 256;
+
+/// What a listing shows of a request instead of its body (which may be a
+/// scenario of up to 1 MiB): the suite (`inline` for a scenario object),
+/// the axis, method, budget and seed. [`asks`] says the same of a body.
+const ASKS: &str = "json_object(
+    'scenario', CASE WHEN json_type(request, '$.scenario') = 'text'
+                THEN json_extract(request, '$.scenario') ELSE 'inline' END,
+    'axis', json_extract(request, '$.axis'),
+    'method', json_extract(request, '$.method'),
+    'budget', json_extract(request, '$.budget'),
+    'seed', json_extract(request, '$.seed'))";
+
+/// What a listing shows of `request` ([`ASKS`], computed here).
+pub fn asks(request: &serde_json::Value) -> serde_json::Value {
+    let field = |k: &str| request.get(k).cloned().unwrap_or(serde_json::Value::Null);
+    let scenario = match request.get("scenario") {
+        Some(serde_json::Value::String(s)) => serde_json::Value::String(s.clone()),
+        _ => "inline".into(),
+    };
+    serde_json::json!({
+        "scenario": scenario,
+        "axis": field("axis"),
+        "method": field("method"),
+        "budget": field("budget"),
+        "seed": field("seed"),
+    })
+}
+
+/// Most jobs one page of a listing holds.
+pub const MAX_PAGE: usize = 200;
 
 /// Starts of one job before a server start fails it instead.
 pub const MAX_ATTEMPTS: u32 = 3;
@@ -139,11 +178,42 @@ impl Db {
             "UPDATE jobs SET state = 'queued', rollouts = 0, best = '{}', started_at = NULL WHERE state = 'running'",
             [],
         )?;
-        Ok(Db(Mutex::new(conn), lock))
+        Ok(Db {
+            conn: Mutex::new(conn),
+            _lock: lock,
+            changes: tokio::sync::broadcast::channel(CHANGES_KEPT).0,
+        })
     }
 
     fn conn(&self) -> std::sync::MutexGuard<'_, Connection> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner())
+        self.conn.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Every change of a job from now on: its row after the change.
+    pub fn changes(&self) -> tokio::sync::broadcast::Receiver<Arc<JobRow>> {
+        self.changes.subscribe()
+    }
+
+    /// Sends job `id`'s row after a change (nothing when no one listens).
+    fn changed(&self, id: i64) -> rusqlite::Result<()> {
+        if self.changes.receiver_count() > 0
+            && let Some(row) = self.get(id)?
+        {
+            let _ = self.changes.send(Arc::new(row));
+        }
+        Ok(())
+    }
+
+    /// Removes the jobs that ended more than `days` days ago; returns how
+    /// many.
+    pub fn prune(&self, days: u32) -> rusqlite::Result<usize> {
+        self.conn().execute(
+            &format!(
+                "DELETE FROM jobs WHERE state IN ('done', 'failed', 'cancelled')
+                 AND finished_at < strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-{days} days')"
+            ),
+            [],
+        )
     }
 
     /// Queues a job, unless `max_queued` are queued already (then None).
@@ -169,12 +239,15 @@ impl Db {
         )?;
         let id = tx.last_insert_rowid();
         tx.commit()?;
+        drop(conn);
+        self.changed(id)?;
         Ok(Some(id))
     }
 
     /// Takes the oldest queued job: (id, request).
     pub fn claim(&self) -> rusqlite::Result<Option<(i64, String)>> {
-        self.conn()
+        let claimed: Option<(i64, String)> = self
+            .conn()
             .query_row(
                 &format!(
                     "UPDATE jobs SET state = 'running', started_at = {NOW}, attempts = attempts + 1
@@ -184,7 +257,11 @@ impl Db {
                 [],
                 |r| Ok((r.get(0)?, r.get(1)?)),
             )
-            .optional()
+            .optional()?;
+        if let Some((id, _)) = &claimed {
+            self.changed(*id)?;
+        }
+        Ok(claimed)
     }
 
     /// Records a running job's progress.
@@ -194,10 +271,13 @@ impl Db {
         rollouts: usize,
         best: &serde_json::Value,
     ) -> rusqlite::Result<()> {
-        self.conn().execute(
+        let n = self.conn().execute(
             "UPDATE jobs SET rollouts = ?2, best = ?3 WHERE id = ?1 AND state = 'running'",
             params![id, rollouts as i64, best.to_string()],
         )?;
+        if n > 0 {
+            self.changed(id)?;
+        }
         Ok(())
     }
 
@@ -218,10 +298,11 @@ impl Db {
                 params![id, e],
             )?,
         };
-        Ok(())
+        drop(conn);
+        self.changed(id)
     }
 
-    /// Cancels job `id`.
+    /// Cancels job `id` (queued or running), or removes it (ended).
     pub fn cancel(&self, id: i64) -> rusqlite::Result<Cancel> {
         let mut conn = self.conn();
         let tx = conn.transaction()?;
@@ -243,9 +324,16 @@ impl Db {
                 tx.execute("UPDATE jobs SET cancel = 1 WHERE id = ?1", [id])?;
                 Cancel::Running
             }
-            Some(_) => Cancel::Ended,
+            Some(_) => {
+                tx.execute("DELETE FROM jobs WHERE id = ?1", [id])?;
+                Cancel::Removed
+            }
         };
         tx.commit()?;
+        drop(conn);
+        if result == Cancel::Dequeued {
+            self.changed(id)?;
+        }
         Ok(result)
     }
 
@@ -266,11 +354,17 @@ impl Db {
             .optional()
     }
 
-    /// Every job, newest first.
-    pub fn list(&self) -> rusqlite::Result<Vec<JobRow>> {
+    /// Up to `limit` jobs (at most [`MAX_PAGE`]) numbered below `before`,
+    /// newest first, each with what it asks ([`ASKS`]) for its request.
+    pub fn list(&self, before: Option<i64>, limit: usize) -> rusqlite::Result<Vec<JobRow>> {
+        let columns = COLUMNS.replacen("request", ASKS, 1);
         let conn = self.conn();
-        let mut stmt = conn.prepare(&format!("SELECT {COLUMNS} FROM jobs ORDER BY id DESC"))?;
-        stmt.query_map([], row)?.collect()
+        let mut stmt = conn.prepare(&format!(
+            "SELECT {columns} FROM jobs WHERE id < ?1 ORDER BY id DESC LIMIT ?2"
+        ))?;
+        let before = before.unwrap_or(i64::MAX);
+        let limit = limit.min(MAX_PAGE) as i64;
+        stmt.query_map(params![before, limit], row)?.collect()
     }
 
     /// Job `id`'s gain file.
@@ -329,7 +423,7 @@ mod tests {
         assert_eq!((state(2).state.as_str(), state(2).rollouts), ("queued", 0));
         assert_eq!(state(3).state, "queued");
         assert_eq!(db.claim().unwrap().map(|c| c.0), Some(2), "oldest first");
-        assert_eq!(db.list().unwrap().len(), 3);
+        assert_eq!(db.list(None, 10).unwrap().len(), 3);
     }
 
     /// A job cancelled while it ran, then the server stopped before it
@@ -406,7 +500,11 @@ mod tests {
         db.finish(1, Ok(("{}".into(), true))).unwrap();
         let one = db.get(1).unwrap().unwrap();
         assert_eq!((one.state.as_str(), one.interrupted), ("cancelled", true));
-        assert_eq!(db.cancel(1).unwrap(), Cancel::Ended);
+        assert_eq!(db.cancel(1).unwrap(), Cancel::Removed);
+        assert!(
+            db.get(1).unwrap().is_none(),
+            "an ended job's DELETE removes it"
+        );
         assert_eq!(db.cancel(99).unwrap(), Cancel::Missing);
         db.finish(3, Err("not running".into())).unwrap();
         assert_eq!(
@@ -414,5 +512,67 @@ mod tests {
             "queued",
             "only a running job ends"
         );
+    }
+
+    /// A listing pages newest first and shows what a request asks, the same
+    /// in SQL as in Rust ([`asks`]), never its body; every change reaches a
+    /// listener; retention removes only ended jobs past it.
+    #[test]
+    fn a_listing_pages_and_summarises_and_changes_are_sent_and_old_jobs_pruned() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = Db::open(&dir.path().join("jobs.db")).unwrap();
+        let mut changes = db.changes();
+        let inline = serde_json::json!({"scenario": {"schema": "quadtune.scenario/1", "name": "big"},
+            "axis": "roll", "method": "nm", "budget": 40, "seed": 3});
+        let named = serde_json::json!({"scenario": "flight", "axis": "all"});
+        for i in 0..5 {
+            let r = if i % 2 == 0 { &inline } else { &named };
+            db.submit(r, 40, 100).unwrap();
+        }
+        let page = db.list(None, 2).unwrap();
+        assert_eq!(page.iter().map(|j| j.id).collect::<Vec<_>>(), [5, 4]);
+        let rest = db.list(Some(4), 10).unwrap();
+        assert_eq!(rest.iter().map(|j| j.id).collect::<Vec<_>>(), [3, 2, 1]);
+        for j in page.iter().chain(&rest) {
+            let full = db.get(j.id).unwrap().unwrap();
+            assert_eq!(j.request, asks(&full.request), "job {}", j.id);
+        }
+        assert_eq!(rest[0].request["scenario"], "inline");
+        assert_eq!(
+            rest[1].request,
+            serde_json::json!({"scenario": "flight", "axis": "all",
+            "method": null, "budget": null, "seed": null})
+        );
+        assert_eq!(
+            db.list(None, 10_000).unwrap().len(),
+            5,
+            "capped at MAX_PAGE, not refused"
+        );
+        // Five submissions, then a claim and a progress: each sent with its row.
+        db.claim().unwrap();
+        db.progress(1, 7, &serde_json::json!({"roll": 1.0}))
+            .unwrap();
+        let sent: Vec<(i64, String, i64)> = (0..7)
+            .map(|_| {
+                let r = changes.try_recv().unwrap();
+                (r.id, r.state.clone(), r.rollouts)
+            })
+            .collect();
+        assert_eq!(sent[5], (1, "running".into(), 0));
+        assert_eq!(sent[6], (1, "running".into(), 7));
+        assert!(changes.try_recv().is_err(), "nothing more");
+        // Retention: job 1 ended long ago, job 2 just now; 3-5 are queued.
+        db.finish(1, Ok(("{}".into(), false))).unwrap();
+        db.cancel(2).unwrap();
+        db.conn()
+            .execute(
+                "UPDATE jobs SET finished_at = '2020-01-01T00:00:00.000Z' WHERE id = 1",
+                [],
+            )
+            .unwrap();
+        assert_eq!(db.prune(30).unwrap(), 1);
+        assert!(db.get(1).unwrap().is_none());
+        assert_eq!(db.get(2).unwrap().unwrap().state, "cancelled");
+        assert_eq!(db.list(None, 10).unwrap().len(), 4);
     }
 }

@@ -5,7 +5,6 @@
 
 use std::net::SocketAddr;
 use std::sync::Arc;
-use std::time::Duration;
 
 use axum::Router;
 use axum::body::Bytes;
@@ -240,24 +239,54 @@ impl App {
         }
     }
 
-    fn job(&self, id: &str) -> Result<JobRow, ApiError> {
+    /// Runs `f` on the store on tokio's blocking pool: SQLite's calls and
+    /// fsyncs block, and the async threads are two.
+    async fn store<T: Send + 'static>(
+        self: &Arc<Self>,
+        f: impl FnOnce(&Db) -> rusqlite::Result<T> + Send + 'static,
+    ) -> Result<T, ApiError> {
+        let app = self.clone();
+        tokio::task::spawn_blocking(move || f(&app.db))
+            .await
+            .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
+            .map_err(ApiError::from)
+    }
+
+    async fn job(self: &Arc<Self>, id: &str) -> Result<JobRow, ApiError> {
         let missing = || ApiError::new(StatusCode::NOT_FOUND, format!("no job {id:?}"));
         let n: i64 = id.parse().map_err(|_| missing())?;
-        self.db.get(n)?.ok_or_else(missing)
+        self.store(move |db| db.get(n)).await?.ok_or_else(missing)
     }
+}
+
+/// CPU work of a handler (a request's checks, a tuning's set-up) on
+/// tokio's blocking pool.
+async fn compute<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))
 }
 
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-/// A job as the API shows it.
+/// A job as `GET /v1/jobs/{id}` shows it: with its request.
 fn view(j: &JobRow) -> serde_json::Value {
+    let mut v = listed(j, crate::db::asks(&j.request));
+    v["request"] = j.request.clone();
+    v
+}
+
+/// A job as a listing and its event stream show it: what it asks
+/// (`asks`: suite, axis, method, budget, seed) instead of its request,
+/// which may be a scenario of up to 1 MiB.
+fn listed(j: &JobRow, asks: serde_json::Value) -> serde_json::Value {
     serde_json::json!({
         "id": j.id,
         "url": format!("/v1/jobs/{}", j.id),
         "state": j.state,
-        "request": j.request,
+        "asks": asks,
         "progress": {"rollouts": j.rollouts, "budget": j.budget, "best": j.best},
         "created_at": j.created_at,
         "started_at": j.started_at,
@@ -294,49 +323,76 @@ async fn submit(State(app): State<Arc<App>>, headers: HeaderMap, body: Bytes) ->
             "send the job as Content-Type: application/json",
         ));
     }
-    let request = JobRequest::parse(&body).map_err(|e| ApiError(StatusCode::BAD_REQUEST, e))?;
-    let tuning = request
-        .tuning()
-        .map_err(|e| ApiError(StatusCode::BAD_REQUEST, e))?;
-    let stored = request.to_value();
-    let id = app
-        .db
-        .submit(&stored, tuning.budget(), MAX_QUEUED)?
-        .ok_or_else(|| {
-            ApiError::new(
-                StatusCode::SERVICE_UNAVAILABLE,
-                format!("{MAX_QUEUED} jobs are queued already; submit again later"),
-            )
-        })?;
-    let job = app.db.get(id)?.expect("the job just stored");
+    let checked = compute(move || {
+        let request = JobRequest::parse(&body)?;
+        let budget = request.tuning()?.budget();
+        Ok::<_, Vec<String>>((request.to_value(), budget))
+    })
+    .await?;
+    let (stored, budget) = checked.map_err(|e| ApiError(StatusCode::BAD_REQUEST, e))?;
+    let submitted = app
+        .store(move |db| {
+            let Some(id) = db.submit(&stored, budget, MAX_QUEUED)? else {
+                return Ok(None);
+            };
+            Ok(db.get(id)?.map(|job| (id, job)))
+        })
+        .await?;
+    let (id, job) = submitted.ok_or_else(|| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!("{MAX_QUEUED} jobs are queued already; submit again later"),
+        )
+    })?;
     let mut reply = json(StatusCode::CREATED, view(&job));
     let location = format!("/v1/jobs/{id}").parse().expect("a header value");
     reply.headers_mut().insert(header::LOCATION, location);
     Ok(reply)
 }
 
-async fn list(State(app): State<Arc<App>>, headers: HeaderMap) -> Reply {
+/// `GET /v1/jobs`'s page: `limit` jobs (default 50, at most
+/// [`crate::db::MAX_PAGE`]) numbered below `before`, newest first.
+#[derive(serde::Deserialize)]
+struct Page {
+    before: Option<i64>,
+    limit: Option<usize>,
+}
+
+async fn list(State(app): State<Arc<App>>, headers: HeaderMap, Query(page): Query<Page>) -> Reply {
     app.authorize(&headers, false)?;
-    let jobs: Vec<serde_json::Value> = app.db.list()?.iter().map(view).collect();
-    Ok(json(StatusCode::OK, serde_json::json!({ "jobs": jobs })))
+    let limit = page.limit.unwrap_or(50).clamp(1, crate::db::MAX_PAGE);
+    let rows = app.store(move |db| db.list(page.before, limit)).await?;
+    let next = (rows.len() == limit)
+        .then(|| {
+            rows.last()
+                .map(|j| format!("/v1/jobs?before={}&limit={limit}", j.id))
+        })
+        .flatten();
+    let jobs: Vec<serde_json::Value> = rows.iter().map(|j| listed(j, j.request.clone())).collect();
+    Ok(json(
+        StatusCode::OK,
+        serde_json::json!({ "jobs": jobs, "next": next }),
+    ))
 }
 
 async fn show(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<String>) -> Reply {
     app.authorize(&headers, false)?;
-    Ok(json(StatusCode::OK, view(&app.job(&id)?)))
+    Ok(json(StatusCode::OK, view(&app.job(&id).await?)))
 }
 
+/// Cancels a queued or running job (202), or removes an ended one (200).
 async fn cancel(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<String>) -> Reply {
     app.authorize(&headers, true)?;
-    let job = app.job(&id)?;
-    match app.db.cancel(job.id)? {
+    let job = app.job(&id).await?;
+    let n = job.id;
+    match app.store(move |db| db.cancel(n)).await? {
         Cancel::Dequeued | Cancel::Running => {
-            let job = app.job(&id)?;
+            let job = app.job(&id).await?;
             Ok(json(StatusCode::ACCEPTED, view(&job)))
         }
-        Cancel::Ended => Err(ApiError::new(
-            StatusCode::CONFLICT,
-            format!("job {} has ended already ({})", job.id, job.state),
+        Cancel::Removed => Ok(json(
+            StatusCode::OK,
+            serde_json::json!({"id": n, "removed": true, "state": job.state}),
         )),
         Cancel::Missing => Err(ApiError::new(
             StatusCode::NOT_FOUND,
@@ -347,8 +403,9 @@ async fn cancel(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<
 
 async fn gains(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<String>) -> Reply {
     app.authorize(&headers, false)?;
-    let job = app.job(&id)?;
-    match app.db.gains(job.id)? {
+    let job = app.job(&id).await?;
+    let n = job.id;
+    match app.store(move |db| db.gains(n)).await? {
         Some(text) => Ok(([(header::CONTENT_TYPE, "application/json")], text).into_response()),
         None => Err(ApiError::new(
             StatusCode::CONFLICT,
@@ -365,8 +422,9 @@ fn tuning_of(job: &JobRow) -> Result<quadtune_tune::request::TuningRequest, ApiE
 }
 
 /// A finished job's gain file, read back.
-fn gain_file(app: &App, job: &JobRow) -> Result<GainFile, ApiError> {
-    let text = app.db.gains(job.id)?.ok_or_else(|| {
+async fn gain_file(app: &Arc<App>, job: &JobRow) -> Result<GainFile, ApiError> {
+    let n = job.id;
+    let text = app.store(move |db| db.gains(n)).await?.ok_or_else(|| {
         ApiError::new(
             StatusCode::CONFLICT,
             format!("job {} has no gain file yet ({})", job.id, job.state),
@@ -381,8 +439,8 @@ fn gain_file(app: &App, job: &JobRow) -> Result<GainFile, ApiError> {
 /// beside them.
 async fn report(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<String>) -> Reply {
     app.authorize(&headers, false)?;
-    let job = app.job(&id)?;
-    let file = gain_file(&app, &job)?;
+    let job = app.job(&id).await?;
+    let file = gain_file(&app, &job).await?;
     let score = file.score.as_ref().ok_or_else(|| {
         ApiError::new(
             StatusCode::INTERNAL_SERVER_ERROR,
@@ -427,8 +485,8 @@ async fn export(
     Query(q): Query<Format>,
 ) -> Reply {
     app.authorize(&headers, false)?;
-    let job = app.job(&id)?;
-    let file = gain_file(&app, &job)?;
+    let job = app.job(&id).await?;
+    let file = gain_file(&app, &job).await?;
     let ControlGains::Cascade(gains) = file.axes else {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
@@ -438,7 +496,8 @@ async fn export(
             ),
         ));
     };
-    let tuning = tuning_of(&job)?;
+    let stored = job.clone();
+    let tuning = compute(move || tuning_of(&stored)).await??;
     let vehicle = &tuning.scenario.vehicle;
     let comment = format!(
         "quadtune {} export of job {} for {} (scenario {})",
@@ -475,8 +534,8 @@ async fn plot(
     Path((id, name)): Path<(String, String)>,
 ) -> Reply {
     app.authorize(&headers, false)?;
-    let job = app.job(&id)?;
-    let file = gain_file(&app, &job)?;
+    let job = app.job(&id).await?;
+    let file = gain_file(&app, &job).await?;
     let missing = || ApiError::new(StatusCode::NOT_FOUND, format!("no picture {name:?}"));
     let stem = name.strip_suffix(".svg").ok_or_else(missing)?;
     let (axis_name, _) = stem.split_once('-').ok_or_else(missing)?;
@@ -489,8 +548,9 @@ async fn plot(
             match app.plots.get(key) {
                 Some(p) => p,
                 None => {
-                    let tuning = tuning_of(&job)?;
                     let computed = tokio::task::spawn_blocking(move || {
+                        let tuning = tuning_of(&job)
+                            .map_err(|e| quadtune_tune::Error::Content(e.1.join("; ")))?;
                         let log = file
                             .convergence
                             .as_ref()
@@ -524,37 +584,64 @@ async fn plot(
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg.clone()).into_response())
 }
 
-/// Server-Sent Events: the job each time it changes (`progress`), then its
-/// final state (`end`).
+/// Server-Sent Events: the job as a listing shows it each time it changes
+/// (`progress`), then its final state (`end`). The store sends each change
+/// once to every stream ([`Db::changes`]); a stream reads the store only to
+/// start and when it has fallen behind.
 async fn events(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
     Path(id): Path<String>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, std::convert::Infallible>>>, ApiError> {
+    use tokio::sync::broadcast::error::RecvError;
     app.authorize(&headers, false)?;
-    let job = app.job(&id)?;
-    let start = (app, job.id, None::<serde_json::Value>, false);
-    let stream = stream::unfold(start, |(app, id, last, ended)| async move {
-        if ended {
-            return None;
-        }
-        loop {
-            let Ok(Some(job)) = app.db.get(id) else {
+    // Listening before the first read: no change falls between the two.
+    let changes = app.db.changes();
+    let job = app.job(&id).await?;
+    let event = |job: &JobRow| {
+        let v = listed(job, crate::db::asks(&job.request));
+        let terminal = !matches!(job.state.as_str(), "queued" | "running");
+        let kind = if terminal { "end" } else { "progress" };
+        (
+            Event::default().event(kind).data(v.to_string()),
+            v,
+            terminal,
+        )
+    };
+    let first = event(&job);
+    let start = (
+        app,
+        job.id,
+        changes,
+        Some(first),
+        None::<serde_json::Value>,
+        false,
+    );
+    let stream = stream::unfold(
+        start,
+        move |(app, id, mut changes, pending, last, ended)| async move {
+            if ended {
                 return None;
-            };
-            let v = view(&job);
-            let terminal = !matches!(job.state.as_str(), "queued" | "running");
-            if terminal {
-                let event = Event::default().event("end").data(v.to_string());
-                return Some((Ok(event), (app, id, Some(v), true)));
             }
-            if last.as_ref() != Some(&v) {
-                let event = Event::default().event("progress").data(v.to_string());
-                return Some((Ok(event), (app, id, Some(v), false)));
+            let mut pending = pending;
+            loop {
+                if let Some((e, v, terminal)) = pending.take()
+                    && (terminal || last.as_ref() != Some(&v))
+                {
+                    return Some((Ok(e), (app, id, changes, None, Some(v), terminal)));
+                }
+                let row = match changes.recv().await {
+                    Ok(row) if row.id == id => Some(row),
+                    Ok(_) => None,
+                    Err(RecvError::Lagged(_)) => {
+                        app.store(move |db| db.get(id)).await.ok()?.map(Arc::new)
+                    }
+                    Err(RecvError::Closed) => return None,
+                };
+                pending = row.map(|r| event(&r));
             }
-            tokio::time::sleep(Duration::from_millis(200)).await;
-        }
-    });
+        },
+    );
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 

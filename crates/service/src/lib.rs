@@ -36,7 +36,12 @@ pub struct Config {
     /// address and `localhost` ([`http::Hosts`]): a name this server is
     /// reached by through DNS or a proxy.
     pub allowed_hosts: Vec<String>,
+    /// Days an ended job is kept before it is removed (None: for ever).
+    pub retain_days: Option<u32>,
 }
+
+/// How often the ended jobs past their retention are removed.
+const PRUNE_EVERY: std::time::Duration = std::time::Duration::from_secs(600);
 
 /// What can stop a server from starting.
 #[derive(Debug, thiserror::Error)]
@@ -68,6 +73,21 @@ pub fn serve(config: Config, ready: impl FnOnce(SocketAddr)) -> Result<(), Start
         source,
     })?);
     let stop = Arc::new(AtomicBool::new(false));
+    if let Some(days) = config.retain_days {
+        let (db, stop) = (db.clone(), stop.clone());
+        std::thread::Builder::new()
+            .name("quadtune-retention".into())
+            .spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    match db.prune(days) {
+                        Ok(0) => {}
+                        Ok(n) => eprintln!("quadtune: removed {n} jobs ended over {days} days ago"),
+                        Err(e) => eprintln!("quadtune: retention: the job store: {e}"),
+                    }
+                    std::thread::sleep(PRUNE_EVERY);
+                }
+            })?;
+    }
     let workers = worker::start(db.clone(), config.workers.max(1), stop.clone());
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
