@@ -7,7 +7,7 @@
 #   PLAN          the plan file (required)
 #   OUT           the shard directory, on a file system every node sees (required)
 #   SHARDS        N, the number of shards: shard I is task I. Without it,
-#                 quadtune takes I and N from SLURM_ARRAY_TASK_ID/_MIN/_COUNT,
+#                 quadtune takes I and N from SLURM_ARRAY_TASK_ID/_MIN/_STEP/_COUNT,
 #                 which is right only for a whole array such as --array=0-99.
 #   QUADTUNE_BIN  the quadtune binary (default: quadtune on PATH)
 #SBATCH --job-name=quadtune-sweep

@@ -58,8 +58,8 @@ impl ShardSpec {
     }
 
     /// The shard an array-job engine says this task is, from `env`: Slurm
-    /// (`SLURM_ARRAY_TASK_ID` less `SLURM_ARRAY_TASK_MIN`, of
-    /// `SLURM_ARRAY_TASK_COUNT`), a Kubernetes Indexed Job
+    /// (`SLURM_ARRAY_TASK_ID` less `SLURM_ARRAY_TASK_MIN`, over
+    /// `SLURM_ARRAY_TASK_STEP`, of `SLURM_ARRAY_TASK_COUNT`), a Kubernetes Indexed Job
     /// (`JOB_COMPLETION_INDEX`) or AWS Batch (`AWS_BATCH_JOB_ARRAY_INDEX`,
     /// of `AWS_BATCH_JOB_ARRAY_SIZE`); the count from `shards` (`--shards`)
     /// or `QUADTUNE_SHARDS` where the engine does not say it.
@@ -80,9 +80,16 @@ impl ShardSpec {
         let given = || -> Result<Option<u64>, String> { Ok(shards.or(number("QUADTUNE_SHARDS")?)) };
         let (engine, index, count) = if let Some(id) = number("SLURM_ARRAY_TASK_ID")? {
             let min = number("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
-            let index = id.checked_sub(min).ok_or_else(|| {
+            let step = number("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1);
+            let offset = id.checked_sub(min).ok_or_else(|| {
                 format!("SLURM_ARRAY_TASK_ID {id} is below SLURM_ARRAY_TASK_MIN {min}")
             })?;
+            if step == 0 || offset % step != 0 {
+                return Err(format!(
+                    "SLURM_ARRAY_TASK_ID {id} is not SLURM_ARRAY_TASK_MIN {min} plus a whole number of SLURM_ARRAY_TASK_STEP {step}"
+                ));
+            }
+            let index = offset / step;
             (
                 "Slurm",
                 index,
@@ -512,6 +519,18 @@ mod tests {
             ("SLURM_ARRAY_TASK_COUNT", "4"),
         ];
         assert_eq!(ShardSpec::from_env(env(&slurm), None), ShardSpec::new(2, 4));
+        // --array=10-40:10 is ids 10, 20, 30, 40, and its task 30 is shard 2 of 4.
+        let stepped = [
+            ("SLURM_ARRAY_TASK_ID", "30"),
+            ("SLURM_ARRAY_TASK_MIN", "10"),
+            ("SLURM_ARRAY_TASK_STEP", "10"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+        ];
+        assert_eq!(ShardSpec::from_env(env(&stepped), None), ShardSpec::new(2, 4));
+        let mut off = stepped;
+        off[0].1 = "25";
+        let e = ShardSpec::from_env(env(&off), None).unwrap_err();
+        assert!(e.contains("not SLURM_ARRAY_TASK_MIN 10 plus a whole number"), "{e}");
         let k8s = [("JOB_COMPLETION_INDEX", "5")];
         let e = ShardSpec::from_env(env(&k8s), None).unwrap_err();
         assert!(e.contains("Kubernetes") && e.contains("--shards"), "{e}");
