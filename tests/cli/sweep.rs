@@ -237,21 +237,37 @@ fn merge_refuses_a_missing_duplicated_foreign_or_cut_short_shard() {
     std::fs::write(d.join("cut.jsonl"), cut.join("\n") + "\n").unwrap();
     merge(&["s0.jsonl", "cut.jsonl", "s2.jsonl"])
         .assert_bad_input(&["cut.jsonl: cut short", "rerun shard 1/3"]);
+    // The plan's summary (its variants, gain sets) is in the header of the
+    // shard that holds item 0 alone: a header does not grow with the plan.
+    let lines: Vec<String> = text.lines().map(String::from).collect();
+    let first = std::fs::read_to_string(d.join("s0.jsonl")).unwrap();
+    let first: Vec<String> = first.lines().map(String::from).collect();
+    assert!(first[0].contains("\"summary\":") && !lines[0].contains("\"summary\""));
+    let with_lines = |header: &str, rest: &[String]| {
+        std::iter::once(header.to_string())
+            .chain(rest.iter().cloned())
+            .map(|l| format!("{l}\n"))
+            .collect::<String>()
+    };
+    let summary_at = first[0].find(",\"summary\"").unwrap();
+    let bare = format!("{}}}", &first[0][..summary_at]);
+    std::fs::write(d.join("bare.jsonl"), with_lines(&bare, &first[1..])).unwrap();
+    merge(&["bare.jsonl", "s1.jsonl", "s2.jsonl"])
+        .assert_bad_input(&["bare.jsonl: line 1: summary: missing"]);
+    let extra = format!(
+        "{}{}",
+        &lines[0][..lines[0].len() - 1],
+        &first[0][summary_at..]
+    );
+    std::fs::write(d.join("extra.jsonl"), with_lines(&extra, &lines[1..])).unwrap();
+    merge(&["s0.jsonl", "extra.jsonl", "s2.jsonl"])
+        .assert_bad_input(&["extra.jsonl: line 1: summary: only the shard that holds item 0"]);
     // A shard from somewhere else: a variant named as a path, a record that
     // is not the item its number says.
-    let lines: Vec<String> = text.lines().map(String::from).collect();
-    let traversal = lines[0].replacen("\"name\":\"v0\"", "\"name\":\"../../v0\"", 1);
-    assert_ne!(traversal, lines[0]);
-    std::fs::write(
-        d.join("path.jsonl"),
-        [traversal]
-            .iter()
-            .chain(&lines[1..])
-            .map(|l| format!("{l}\n"))
-            .collect::<String>(),
-    )
-    .unwrap();
-    merge(&["s0.jsonl", "path.jsonl", "s2.jsonl"]).assert_bad_input(&[
+    let traversal = first[0].replacen("\"name\":\"v0\"", "\"name\":\"../../v0\"", 1);
+    assert_ne!(traversal, first[0]);
+    std::fs::write(d.join("path.jsonl"), with_lines(&traversal, &first[1..])).unwrap();
+    merge(&["path.jsonl", "s1.jsonl", "s2.jsonl"]).assert_bad_input(&[
         "path.jsonl: line 1: summary: variant \"../../v0\" is not a file-name stem",
     ]);
     let moved = lines[1].replacen("\"draw\":0", "\"draw\":1", 1);

@@ -100,6 +100,7 @@ impl ShardFile {
     /// items of its range, in order, every one.
     fn each<T: Numbered>(
         &self,
+        summary: &PlanSummary,
         mut f: impl FnMut(T) -> Result<(), MergeError>,
     ) -> Result<(), MergeError> {
         let (h, path) = (&self.header, &self.path);
@@ -127,7 +128,7 @@ impl ShardFile {
                     }
                 )));
             }
-            if !r.placed(&h.summary) {
+            if !r.placed(summary) {
                 return Err(fail(format!(
                     "item {}: its variant, gain set, draw or restart, or its axes, are not item {}'s",
                     r.k(),
@@ -160,7 +161,19 @@ fn valid(h: &ShardHeader) -> Result<(), String> {
     if !name(&h.plan) {
         return Err(format!("plan: {:?} is not a file-name stem", h.plan));
     }
-    let s = &h.summary;
+    let s = match (&h.summary, h.carries_summary()) {
+        (Some(s), true) => s,
+        (None, false) => return Ok(()),
+        (None, true) => {
+            return Err(format!(
+                "summary: missing; the shard that holds item 0 carries the plan's (shard {}/{})",
+                h.shard, h.shards
+            ));
+        }
+        (Some(_), false) => {
+            return Err("summary: only the shard that holds item 0 carries one".into());
+        }
+    };
     if let Some(v) = s.variants.iter().find(|v| !name(&v.name)) {
         return Err(format!(
             "summary: variant {:?} is not a file-name stem",
@@ -397,12 +410,23 @@ pub fn merge(mut shards: Vec<ShardFile>) -> Result<Merged, MergeError> {
     check(&shards)?;
     shards.sort_by_key(|s| s.header.first);
     let h = shards[0].header.clone();
+    // Complete and disjoint, the shards hold item 0 (or shard 0 of a plan
+    // without items), whose header is the one with the summary.
+    let plan = shards
+        .iter()
+        .find_map(|s| s.header.summary.clone())
+        .ok_or_else(|| {
+            MergeError::Set(format!(
+                "plan {:?}: no shard carries its summary (shard 0/{} of a plan without items)",
+                h.plan, h.shards
+            ))
+        })?;
     let mut result = SweepResult {
         schema: RESULT_SCHEMA.into(),
         plan: h.plan.clone(),
         plan_hash: h.plan_hash.clone(),
         kind: h.kind,
-        scenario: h.summary.scenario.clone(),
+        scenario: plan.scenario.clone(),
         items: h.items,
         evaluations: Vec::new(),
         tunings: Vec::new(),
@@ -413,25 +437,25 @@ pub fn merge(mut shards: Vec<ShardFile>) -> Result<Merged, MergeError> {
             // One (variant, gain set)'s draws at a time.
             let mut group: Vec<EvaluateRecord> = Vec::new();
             for s in &shards {
-                s.each(|r: EvaluateRecord| {
+                s.each(&plan, |r: EvaluateRecord| {
                     let same =
                         |g: &EvaluateRecord| (g.variant, g.candidate) == (r.variant, r.candidate);
                     if group.first().is_some_and(|g| !same(g)) {
-                        result.evaluations.extend(evaluation_row(&group, &h));
+                        result.evaluations.extend(evaluation_row(&group, &plan));
                         group.clear();
                     }
                     group.push(r);
                     Ok(())
                 })?;
             }
-            result.evaluations.extend(evaluation_row(&group, &h));
+            result.evaluations.extend(evaluation_row(&group, &plan));
         }
         Kind::Tune | Kind::Restarts => {
             // One variant's best restart so far, and the restarts seen.
             let mut best: Option<(TuneRecord, usize)> = None;
             let mut rows = Vec::new();
             for s in &shards {
-                s.each(|r: TuneRecord| {
+                s.each(&plan, |r: TuneRecord| {
                     best = match best.take() {
                         // The lowest objective; the first restart of equals.
                         Some((b, n)) if b.variant == r.variant => {
@@ -439,7 +463,7 @@ pub fn merge(mut shards: Vec<ShardFile>) -> Result<Merged, MergeError> {
                         }
                         done => {
                             if let Some((b, n)) = done {
-                                rows.push(tuning_row(b, n, &h));
+                                rows.push(tuning_row(b, n, &h, &plan));
                             }
                             Some((r, 1))
                         }
@@ -448,7 +472,7 @@ pub fn merge(mut shards: Vec<ShardFile>) -> Result<Merged, MergeError> {
                 })?;
             }
             if let Some((b, n)) = best {
-                rows.push(tuning_row(b, n, &h));
+                rows.push(tuning_row(b, n, &h, &plan));
             }
             for (row, file) in rows {
                 result.tunings.push(row);
@@ -465,7 +489,7 @@ pub fn merge(mut shards: Vec<ShardFile>) -> Result<Merged, MergeError> {
 }
 
 /// The summary row of one (variant, gain set)'s draws, if any.
-fn evaluation_row(group: &[EvaluateRecord], h: &ShardHeader) -> Option<EvaluationRow> {
+fn evaluation_row(group: &[EvaluateRecord], s: &PlanSummary) -> Option<EvaluationRow> {
     let r0 = group.first()?;
     let costs: Vec<f64> = group.iter().map(|r| r.cost).collect();
     // The first of equal worst draws.
@@ -473,23 +497,28 @@ fn evaluation_row(group: &[EvaluateRecord], h: &ShardHeader) -> Option<Evaluatio
         .iter()
         .reduce(|a, b| if b.cost > a.cost { b } else { a })?;
     Some(EvaluationRow {
-        variant: h.summary.variants[r0.variant].name.clone(),
-        gains: h.summary.candidates[r0.candidate].clone(),
+        variant: s.variants[r0.variant].name.clone(),
+        gains: s.candidates[r0.candidate].clone(),
         draws: group.len(),
         mean: costs.iter().sum::<f64>() / costs.len() as f64,
         worst: worst.cost,
         worst_draw: worst.draw,
-        cvar: cvar(&costs, h.summary.cvar),
-        cvar_level: h.summary.cvar,
+        cvar: cvar(&costs, s.cvar),
+        cvar_level: s.cvar,
         diverged: group.iter().filter(|r| r.diverged).count(),
     })
 }
 
 /// The summary row of a variant's best of `restarts` tunings, and its gain
 /// file (name, text).
-fn tuning_row(best: TuneRecord, restarts: usize, h: &ShardHeader) -> (TuningRow, (String, String)) {
-    let variant = &h.summary.variants[best.variant];
-    let name = match h.summary.variants.len() == 1 && variant.name == "nominal" {
+fn tuning_row(
+    best: TuneRecord,
+    restarts: usize,
+    h: &ShardHeader,
+    s: &PlanSummary,
+) -> (TuningRow, (String, String)) {
+    let variant = &s.variants[best.variant];
+    let name = match s.variants.len() == 1 && variant.name == "nominal" {
         true => format!("{}-gains.json", h.plan),
         false => format!("{}-gains.json", variant.name),
     };

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::plan::{Item, Kind, Plan, Work};
 
 /// The `schema` of a shard file's header.
-pub const SHARD_SCHEMA: &str = "quadtune.shard/1";
+pub const SHARD_SCHEMA: &str = "quadtune.shard/2";
 
 /// Evaluate items flown in one call: enough to fill the lanes and both
 /// cores, few enough to keep a long shard's memory flat.
@@ -144,8 +144,18 @@ pub struct ShardHeader {
     pub first: u64,
     /// One past its last item.
     pub end: u64,
-    /// What the merge reports of the plan.
-    pub summary: PlanSummary,
+    /// What the merge reports of the plan (its variants, gain sets, axes):
+    /// written once, by the shard that holds item 0 (shard 0 of a plan
+    /// without items), so that a header does not grow with the plan.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub summary: Option<PlanSummary>,
+}
+
+impl ShardHeader {
+    /// Whether this shard's header carries the plan's summary.
+    pub fn carries_summary(&self) -> bool {
+        self.first == 0 && (self.end > 0 || (self.items == 0 && self.shard == 0))
+    }
 }
 
 /// The plan as a merge reports it.
@@ -273,7 +283,7 @@ pub fn fly(
     out: &mut dyn Write,
 ) -> io::Result<()> {
     let range = spec.range(plan.items());
-    let header = ShardHeader {
+    let mut header = ShardHeader {
         schema: SHARD_SCHEMA.into(),
         plan: plan.name.clone(),
         plan_hash: plan.hash.clone(),
@@ -283,8 +293,11 @@ pub fn fly(
         shards: spec.count,
         first: range.start,
         end: range.end,
-        summary: summary(plan),
+        summary: None,
     };
+    if header.carries_summary() {
+        header.summary = Some(summary(plan));
+    }
     out.write_all(line(&header).as_bytes())?;
     match &plan.work {
         Work::Evaluate { .. } => {
@@ -526,11 +539,17 @@ mod tests {
             ("SLURM_ARRAY_TASK_STEP", "10"),
             ("SLURM_ARRAY_TASK_COUNT", "4"),
         ];
-        assert_eq!(ShardSpec::from_env(env(&stepped), None), ShardSpec::new(2, 4));
+        assert_eq!(
+            ShardSpec::from_env(env(&stepped), None),
+            ShardSpec::new(2, 4)
+        );
         let mut off = stepped;
         off[0].1 = "25";
         let e = ShardSpec::from_env(env(&off), None).unwrap_err();
-        assert!(e.contains("not SLURM_ARRAY_TASK_MIN 10 plus a whole number"), "{e}");
+        assert!(
+            e.contains("not SLURM_ARRAY_TASK_MIN 10 plus a whole number"),
+            "{e}"
+        );
         let k8s = [("JOB_COMPLETION_INDEX", "5")];
         let e = ShardSpec::from_env(env(&k8s), None).unwrap_err();
         assert!(e.contains("Kubernetes") && e.contains("--shards"), "{e}");
