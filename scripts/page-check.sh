@@ -3,7 +3,9 @@
 # installed with apt-get when missing): starts `quadtune serve` on a free
 # loopback port with a fresh job store, submits a job, waits for it, loads
 # the page, and checks that it shows the finished job, its tuned-vs-paper
-# table and its plots; leaves the screenshot at target/page-check.png.
+# table and its plots; leaves the screenshot at target/page-check.png; then
+# serves the same store beyond loopback with a token and checks that the
+# page, given the token in its address, shows the job too.
 #
 #   scripts/page-check.sh [QUADTUNE_BIN]
 set -euo pipefail
@@ -57,3 +59,25 @@ mkdir -p "$root/target"
 size=$(stat -c %s "$root/target/page-check.png")
 ((size > 20000)) || { echo "page-check: the screenshot is only $size bytes" >&2; exit 1; }
 echo "page-check: the page shows job 1 done with its table and plots; screenshot target/page-check.png ($size bytes)"
+
+# Beyond loopback every request needs the token: the page takes it from
+# the address's fragment and sends it with each of its requests.
+kill "$server"
+wait "$server" 2>/dev/null || true
+echo "s3cret-page" >"$work/token"
+"$bin" serve --addr 0.0.0.0:0 --db "$work/jobs.db" --token-file "$work/token" 2>"$work/serve2.log" &
+server=$!
+for _ in $(seq 100); do
+  grep -q "listening on" "$work/serve2.log" 2>/dev/null && break
+  sleep 0.1
+done
+port=$(sed -n 's/^quadtune: listening on http:\/\/.*:\([0-9]*\)$/\1/p' "$work/serve2.log" | head -1)
+[[ -n $port ]] || { echo "page-check: the tokened server did not start:" >&2; cat "$work/serve2.log" >&2; exit 1; }
+tokened="http://127.0.0.1:$port"
+code=$(curl -s -o /dev/null -w '%{http_code}' "$tokened/v1/jobs")
+[[ $code == 401 ]] || { echo "page-check: a read without the token got $code, not 401" >&2; exit 1; }
+"${browser[@]}" --dump-dom "$tokened/#token=s3cret-page" 2>/dev/null >"$work/dom2.html"
+for want in 'data-state="done"' 'tuned against the paper gains' '<td>roll</td>'; do
+  grep -q "$want" "$work/dom2.html" || { echo "page-check: with the token, the page lacks $want" >&2; exit 1; }
+done
+echo "page-check: beyond loopback, the page shows job 1 with the token from its address"
