@@ -105,7 +105,7 @@ impl Hosts {
             .parse::<std::net::IpAddr>()
         {
             Ok(ip) => ip == self.bound.ip() || self.bound.ip().is_unspecified(),
-            Err(_) => self.names.iter().any(|n| *n == host),
+            Err(_) => self.names.contains(&host),
         }
     }
 

@@ -863,7 +863,7 @@ impl Observer for Trajectory {
     fn observe(&mut self, s: &Sample<'_>) {
         let k = self.seen;
         self.seen += 1;
-        if self.stride > 1 && k % self.stride != 0 && k != self.last {
+        if self.stride > 1 && !k.is_multiple_of(self.stride) && k != self.last {
             return;
         }
         self.rows.push(TrajectoryRow {

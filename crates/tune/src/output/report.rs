@@ -157,7 +157,7 @@ pub fn check(
         let axis = row.axis;
         let t = &row.candidate;
         let paper = &row.reference;
-        if row.tuned && !(t.cost < paper.cost) {
+        if row.tuned && (t.cost.is_nan() || paper.cost.is_nan() || t.cost >= paper.cost) {
             failures.push(format!(
                 "{name}: {axis}: tuned cost {:.6} is not below the paper gains' {:.6} \
                  (penalties left out: {:.6} and {:.6})",
@@ -166,7 +166,7 @@ pub fn check(
         }
         if row.tuned
             && let Some(limit) = max_ms
-            && !(t.ms <= limit)
+            && (t.ms.is_nan() || t.ms > limit)
         {
             failures.push(format!(
                 "{name}: {axis}: Ms {:.4} on the worst of {} draws breaks the limit {limit}",
@@ -210,7 +210,7 @@ pub fn differences(
                     y.as_f64().unwrap_or(f64::NAN),
                 );
                 let bound = CHECK_TOLERANCE * x.abs().max(y.abs()) + 1e-12;
-                if !((x - y).abs() <= bound) {
+                if x.is_nan() || y.is_nan() || (x - y).abs() > bound {
                     failures.push(format!(
                         "{path}: the file claims {x}, recomputed {y} (difference {:e})",
                         y - x
