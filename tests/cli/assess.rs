@@ -43,7 +43,7 @@ fn assess_reports_the_paper_gains_stable_with_their_margins() {
 }
 
 #[test]
-fn assess_exits_1_for_unstable_gains_and_2_for_bad_input() {
+fn assess_exits_1_for_unstable_gains_2_for_bad_input_and_3_for_a_missing_file() {
     let dir = tempfile::tempdir().unwrap();
     let unstable = PAPER_GAINS.replace(
         r#""kp": 1.0, "ki": 0.01, "kd": 1.2"#,
@@ -66,4 +66,13 @@ fn assess_exits_1_for_unstable_gains_and_2_for_bad_input() {
         .current_dir(dir.path())
         .run()
         .assert_io_failure(&["nope.json: cannot read"]);
+    std::fs::write(
+        dir.path().join("bad.json"),
+        "{\"schema\": \"quadtune.gains/1\"}",
+    )
+    .unwrap();
+    TestCommand::new(&["assess", "--gains", "bad.json"])
+        .current_dir(dir.path())
+        .run()
+        .assert_bad_input(&["bad.json: missing field `axes`"]);
 }
