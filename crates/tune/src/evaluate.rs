@@ -461,26 +461,23 @@ pub trait GiveUp: Sync {
     /// the cost floors of some of its rollouts of one `response` (its other
     /// rollouts may cost anything from 0 up).
     fn hopeless(&self, group: usize, response: Response, floors: &[f64]) -> bool;
-    /// Whether every rollout is to stop (a cancel), whatever its floors
-    /// (default never).
-    fn stopped(&self) -> bool {
-        false
-    }
 }
 
 /// [`evaluate_jobs`] where job i belongs to candidate `groups[i]` and
-/// `give_up` may cut a candidate's rollouts short. The outcomes of a
+/// `give_up` may cut a candidate's rollouts short, and a set `stop` cuts
+/// every rollout as [`evaluate_jobs_until`] does. The outcomes of a
 /// candidate it never cut are those of [`evaluate_jobs`], bit for bit.
 pub fn evaluate_jobs_cut(
     scenario: &Scenario,
     jobs: &[Job],
     groups: &[usize],
     give_up: &dyn GiveUp,
+    stop: Option<&AtomicBool>,
     seed: u64,
     weights: &CostWeights,
 ) -> Vec<CaseOutcome> {
     assert_eq!(jobs.len(), groups.len(), "a group for every job");
-    evaluate(scenario, jobs, Some((groups, give_up)), None, seed, weights)
+    evaluate(scenario, jobs, Some((groups, give_up)), stop, seed, weights)
 }
 
 type Groups<'a> = Option<(&'a [usize], &'a dyn GiveUp)>;
@@ -600,6 +597,7 @@ impl<'a> Batch<'a> {
                     groups: lanes.map(|j| groups[j]),
                     real: batch.len(),
                     give_up,
+                    stop: self.stop,
                     weights: self.weights,
                 };
                 let flown = run_batch_narrowing(&specs, &mut observer, &mut cut);
@@ -683,6 +681,7 @@ impl<'a> Batch<'a> {
             groups: from.map(|l| n.cut.groups[l]),
             real: n.flying.len(),
             give_up: n.cut.give_up,
+            stop: n.cut.stop,
             weights: n.cut.weights,
         };
         let flown = n.paused.narrowed(&from).resume(&mut observer, &mut cut);
@@ -712,12 +711,14 @@ impl<B, const L: usize> Cutoff<B, L> for Stop<'_> {
 /// The [`Cutoff`] of a batch whose lanes belong to candidates (`groups`):
 /// a candidate [`GiveUp::hopeless`] on its lanes' floors has all of them
 /// cut. Lanes from `real` on pad the batch (copies of lane `real - 1`):
-/// they follow it and their floors are not counted again. The batch
-/// narrows once half its lanes or fewer are real and still flying.
+/// they follow it and their floors are not counted again. A set `stop`
+/// cuts every lane. The batch narrows once half its lanes or fewer are
+/// real and still flying.
 struct GroupCut<'a, const L: usize> {
     groups: [usize; L],
     real: usize,
     give_up: &'a dyn GiveUp,
+    stop: Option<&'a AtomicBool>,
     weights: &'a CostWeights,
 }
 
@@ -732,7 +733,7 @@ impl<const L: usize> Cutoff<CaseLanes<L>, L> for GroupCut<'_, L> {
         flying: &[bool; L],
         saturated: &[usize; L],
     ) -> [bool; L] {
-        if self.give_up.stopped() {
+        if self.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             return [true; L];
         }
         let mut cut = [false; L];

@@ -937,7 +937,15 @@ impl AxisObjective {
                 evaluate_jobs_until(&self.scenario, &jobs, stop, seed, weights)
             }
             None if uncapped => evaluate_jobs(&self.scenario, &jobs, seed, weights),
-            _ => evaluate_jobs_cut(&self.scenario, &jobs, &groups, &give_up, seed, weights),
+            stop => evaluate_jobs_cut(
+                &self.scenario,
+                &jobs,
+                &groups,
+                &give_up,
+                stop,
+                seed,
+                weights,
+            ),
         };
         self.rollouts.fetch_add(us.len() * per, Ordering::Relaxed);
         let cut_short = outcomes
@@ -1020,10 +1028,6 @@ impl GiveUp for Caps<'_> {
 
     fn overshoot_penalty(&self, overshoot_pct: f64) -> f64 {
         self.objective.overshoot_limit_penalty(overshoot_pct)
-    }
-
-    fn stopped(&self) -> bool {
-        (self.objective.stop.as_deref()).is_some_and(|s| s.load(Ordering::Relaxed))
     }
 
     fn hopeless(&self, group: usize, response: Response, floors: &[f64]) -> bool {

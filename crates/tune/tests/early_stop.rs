@@ -286,7 +286,7 @@ fn a_narrowed_batchs_lanes_score_as_flown_whole() {
         at: at.clone(),
     };
     let whole = evaluate_jobs(&s, &jobs, 3, &weights);
-    let cut = evaluate_jobs_cut(&s, &jobs, &groups, &give_up, 3, &weights);
+    let cut = evaluate_jobs_cut(&s, &jobs, &groups, &give_up, None, 3, &weights);
     // The tuner's cutoff checks as often as the trait's default.
     let every = <quadtune_sim::NoCutoff as quadtune_sim::Cutoff<(), 1>>::EVERY;
     let ts = 1.0 / s.simulation.control_hz;
