@@ -640,7 +640,11 @@ fn gains_section(
         "\n## {name}\n\nSuite `{}`; {}; joint gains {} at hover.\n\n{}",
         scenario.name,
         report::provenance_line(&file.gains),
-        if c.stable { "stable" } else { "UNSTABLE" },
+        if c.assessment.stable {
+            "stable"
+        } else {
+            "UNSTABLE"
+        },
         report::table(&c, "paper", "tuned")
     );
     let perturbed = report::perturbation_check(&scenario, &settings, &file.gains.axes, &c);
@@ -747,7 +751,11 @@ pub fn run_compare(args: &CompareArgs) -> Result<ExitCode> {
     println!(
         "Suite `{}`: {la} (A) against {lb} (B); B {} at hover.\n",
         scenario.name,
-        if c.stable { "stable" } else { "UNSTABLE" }
+        if c.assessment.stable {
+            "stable"
+        } else {
+            "UNSTABLE"
+        }
     );
     print!("{}", report::table(&c, "A", "B"));
     if let Some(dir) = &args.plot {

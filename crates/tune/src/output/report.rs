@@ -56,13 +56,12 @@ pub struct Comparison {
     pub draws: usize,
     /// Whether the suite has draws of its own (else its figures are nominal).
     pub monte_carlo: bool,
-    /// Whether the candidate is stable at hover (continuous and sampled).
-    pub stable: bool,
     /// The Ms limit the objective holds (None: off).
     pub max_ms: Option<f64>,
     /// The seed gains' scores per measured axis, where they were scored.
     pub seed: Option<Vec<AxisScore>>,
-    /// The candidate's stability and margins at hover.
+    /// The candidate's stability (continuous and sampled: `stable`) and
+    /// margins at hover.
     pub assessment: AssessmentRecord,
 }
 
@@ -97,7 +96,6 @@ pub fn compare(
         rows,
         draws: suite.draws.len(),
         monte_carlo: scenario.monte_carlo.uncertainty.is_active(),
-        stable: suite.nominal.assess(candidate).is_stable(),
         max_ms: settings.max_ms,
         seed,
         assessment: assessment_record(&suite.nominal.assess(candidate)),
@@ -174,7 +172,7 @@ pub fn check(
             ));
         }
     }
-    if !c.stable {
+    if !c.assessment.stable {
         failures.push(format!(
             "{name}: the gains are not stable at hover (quadtune assess --gains {name})"
         ));
