@@ -39,16 +39,42 @@ pub struct ReportArgs {
     max_ms: Option<String>,
 }
 
-/// The Ms limit `report --check` holds: `--max-ms`, else the suite's own.
+/// The Ms limit `report --check` holds: `--max-ms` (read as `optimize`
+/// reads it), else the suite's own.
 fn gate_ms(args: &ReportArgs, scenario: &Scenario, path: &Path) -> Result<Option<f64>> {
-    match args.max_ms.as_deref() {
-        Some("none") => Ok(None),
-        Some(v) => match v.parse::<f64>() {
-            Ok(ms) if ms > 1.0 => Ok(Some(ms)),
-            _ => bail!("--max-ms: expected a number > 1 or none, got {v:?}"),
-        },
-        None => Ok(TuningSettings::of(scenario, path)?.max_ms),
+    let flags = crate::optimize::SettingFlags {
+        max_ms: args.max_ms.as_deref(),
+        ..Default::default()
+    };
+    let limit = crate::optimize::settings(TuningSettings::of(scenario, path)?, &flags)?.max_ms;
+    if let Some(ms) = limit.filter(|ms| ms.is_nan() || *ms <= 1.0) {
+        bail!("--max-ms: expected a number > 1 or none, got {ms}");
     }
+    Ok(limit)
+}
+
+/// A gain file's comparison on `scenario` (read from `scenario_path`)
+/// beside the suite's gains, with its seed's where the scenario holds
+/// them, and the failures of its claims against the gate ([`gate_ms`]).
+fn claims(
+    args: &ReportArgs,
+    path: &Path,
+    file: &GainFile,
+    scenario: &Arc<Scenario>,
+    scenario_path: &Path,
+) -> Result<(Comparison, Vec<String>)> {
+    let seed = seed_of(file, scenario);
+    let c = report::compare(
+        scenario,
+        report::recorded_settings(file),
+        &scenario.gains.into(),
+        &file.axes,
+        &file.tuned,
+        seed.as_ref(),
+    );
+    let limit = gate_ms(args, scenario, scenario_path)?;
+    let failures = report::check(path, file, &c, limit, seed.is_some());
+    Ok((c, failures))
 }
 
 /// The seed gains a file names in its provenance, where they are the
@@ -131,8 +157,8 @@ pub(crate) fn gain_file_scenario(
 }
 
 /// The pictures of `axes` into `dir`, written atomically, or with
-/// `check` compared with the files there (each one that differs or is
-/// missing a failure); returns their names.
+/// `check` compared with the files there ([`write_or_check`]); returns
+/// their names.
 #[allow(clippy::too_many_arguments)]
 fn write_pictures(
     dir: &Path,
@@ -143,9 +169,10 @@ fn write_pictures(
     candidate: &ControlGains,
     axes: &[Axis],
     file: Option<&GainFile>,
-    check: Option<&mut Vec<String>>,
+    check: bool,
+    failures: &mut Vec<String>,
 ) -> Result<Vec<(Axis, Vec<PathBuf>)>> {
-    let mut check = check;
+    let results = dir.parent().unwrap_or(dir);
     let mut names = Vec::new();
     for &axis in axes {
         let log = file
@@ -155,27 +182,12 @@ fn write_pictures(
         let pics = report::pictures(stem, scenario, settings, reference, candidate, axis, log)?;
         let mut files = Vec::new();
         for (name, svg) in pics {
-            match check.as_deref_mut() {
-                None => {
-                    output::write_atomically(&dir.join(&name), |w| w.write_all(svg.as_bytes()))?
-                }
-                Some(failures) => picture_check(&dir.join(&name), &svg, failures),
-            }
+            write_or_check(&dir.join(&name), &svg, check, results, failures)?;
             files.push(name);
         }
         names.push((axis, files));
     }
     Ok(names)
-}
-
-/// Adds to `failures` that the committed picture `path` is not `svg`.
-fn picture_check(path: &Path, svg: &str, failures: &mut Vec<String>) {
-    if std::fs::read_to_string(path).ok().as_deref() != Some(svg) {
-        failures.push(format!(
-            "{}: stale or missing; run quadtune report and commit it",
-            path.display()
-        ));
-    }
 }
 
 /// The subdirectories of `dir` that hold a merged sweep's results (a
@@ -297,17 +309,7 @@ fn sweep_section(
                 ));
             }
             let scenario = Arc::new(plan.scenario_of(v));
-            let seed = seed_of(&file, &scenario);
-            let c = report::compare(
-                &scenario,
-                report::recorded_settings(&file),
-                &scenario.gains.into(),
-                &file.axes,
-                &file.tuned,
-                seed.as_ref(),
-            );
-            let limit = gate_ms(args, &scenario, &summary_path)?;
-            problems.extend(report::check(&path, &file, &c, limit, seed.is_some()));
+            problems.extend(claims(args, &path, &file, &scenario, &summary_path)?.1);
             Ok(problems)
         })
         .collect();
@@ -621,17 +623,8 @@ fn gains_section(
     let path = &file.path;
     let (scenario, scenario_path) = scenario_of(file)?;
     let settings = report::recorded_settings(&file.gains);
-    let seed = seed_of(&file.gains, &scenario);
-    let c: Comparison = report::compare(
-        &scenario,
-        settings,
-        &scenario.gains.into(),
-        &file.gains.axes,
-        &file.gains.tuned,
-        seed.as_ref(),
-    );
-    let limit = gate_ms(args, &scenario, &scenario_path)?;
-    failures.extend(report::check(path, &file.gains, &c, limit, seed.is_some()));
+    let (c, claimed) = claims(args, path, &file.gains, &scenario, &scenario_path)?;
+    failures.extend(claimed);
     let name = file_name(path);
     let stem = path
         .file_stem()
@@ -665,7 +658,8 @@ fn gains_section(
         &file.gains.axes,
         &file.gains.tuned,
         Some(&file.gains),
-        check.then_some(&mut *failures),
+        check,
+        failures,
     )?;
     md += "\nPictures:\n\n";
     for (axis, names) in pics {
@@ -717,12 +711,8 @@ fn front_section(
     );
     md += "\nPictures:";
     for (picture, svg) in report::front_pictures(&front)? {
-        match check {
-            false => {
-                output::write_atomically(&plots.join(&picture), |w| w.write_all(svg.as_bytes()))?
-            }
-            true => picture_check(&plots.join(&picture), &svg, failures),
-        }
+        let results = plots.parent().unwrap_or(plots);
+        write_or_check(&plots.join(&picture), &svg, check, results, failures)?;
         md += &format!(" [{}](plots/{})", picture.display(), picture.display());
     }
     md += "\n";
@@ -769,7 +759,8 @@ pub fn run_compare(args: &CompareArgs) -> Result<ExitCode> {
             &b.gains.axes,
             &axes,
             Some(&b.gains),
-            None,
+            false,
+            &mut Vec::new(),
         )?;
         for (_, names) in pics {
             for n in names {
