@@ -30,14 +30,23 @@ cleanup() {
 }
 trap cleanup EXIT
 
-"$bin" serve --addr 127.0.0.1:0 --db "$work/jobs.db" 2>"$work/serve.log" &
-server=$!
-for _ in $(seq 100); do
-  grep -q "listening on" "$work/serve.log" 2>/dev/null && break
-  sleep 0.1
-done
-base=$(sed -n 's/^quadtune: listening on //p' "$work/serve.log" | head -1)
-[[ -n $base ]] || { echo "page-check: the server did not start:" >&2; cat "$work/serve.log" >&2; exit 1; }
+# serve LOG ARGS...: starts `quadtune serve ARGS` on the store, its stderr
+# in LOG; sets server and port once it listens.
+serve() {
+  local log=$1
+  shift
+  "$bin" serve --db "$work/jobs.db" "$@" 2>"$log" &
+  server=$!
+  for _ in $(seq 100); do
+    grep -q "listening on" "$log" 2>/dev/null && break
+    sleep 0.1
+  done
+  port=$(sed -n 's/^quadtune: listening on http:\/\/.*:\([0-9]*\)$/\1/p' "$log" | head -1)
+  [[ -n $port ]] || { echo "page-check: the server did not start:" >&2; cat "$log" >&2; exit 1; }
+}
+
+serve "$work/serve.log" --addr 127.0.0.1:0
+base="http://127.0.0.1:$port"
 
 curl -sf -X POST "$base/v1/jobs" -H 'Content-Type: application/json' \
   -d '{"scenario": "paper", "axis": "roll", "method": "pso+nm", "budget": 200, "seed": 5}' >"$work/job.json"
@@ -65,14 +74,7 @@ echo "page-check: the page shows job 1 done with its table and plots; screenshot
 kill "$server"
 wait "$server" 2>/dev/null || true
 echo "s3cret-page" >"$work/token"
-"$bin" serve --addr 0.0.0.0:0 --db "$work/jobs.db" --token-file "$work/token" 2>"$work/serve2.log" &
-server=$!
-for _ in $(seq 100); do
-  grep -q "listening on" "$work/serve2.log" 2>/dev/null && break
-  sleep 0.1
-done
-port=$(sed -n 's/^quadtune: listening on http:\/\/.*:\([0-9]*\)$/\1/p' "$work/serve2.log" | head -1)
-[[ -n $port ]] || { echo "page-check: the tokened server did not start:" >&2; cat "$work/serve2.log" >&2; exit 1; }
+serve "$work/serve2.log" --addr 0.0.0.0:0 --token-file "$work/token"
 tokened="http://127.0.0.1:$port"
 code=$(curl -s -o /dev/null -w '%{http_code}' "$tokened/v1/jobs")
 [[ $code == 401 ]] || { echo "page-check: a read without the token got $code, not 401" >&2; exit 1; }

@@ -97,44 +97,36 @@ fn a_pi_seed_for_the_cascade_is_refused_not_a_panic() {
     let pi = paper.replacen("\"kd\": 1.2", "\"kd\": 0", 1);
     assert_ne!(pi, paper);
     std::fs::write(dir.path().join("pi.json"), &pi).unwrap();
-    TestCommand::new(&[
-        "optimize",
-        "--axis",
-        "roll",
-        "--structure",
-        "cascade",
-        "--scenario",
-        "pi.json",
-        "--budget",
-        "50",
-    ])
-    .current_dir(dir.path())
-    .run()
-    .assert_bad_input(&[
+    let refused = |extra: &[&str], said: &str| {
+        let mut args = vec![
+            "optimize",
+            "--axis",
+            "roll",
+            "--structure",
+            "cascade",
+            "--scenario",
+            "pi.json",
+            "--budget",
+            "50",
+        ];
+        args.extend_from_slice(extra);
+        TestCommand::new(&args)
+            .current_dir(dir.path())
+            .run()
+            .assert_bad_input(&[said]);
+    };
+    refused(
+        &[],
         "--structure cascade: the scenario's gains.roll: the cascade's outer P is kp/kd = 1/0, which needs kp > 0 and kd > 0",
-    ]);
+    );
     let pi_gains = r#"{"schema": "quadtune.gains/1", "axes": {
         "roll": {"kp": 1, "ki": 0.1, "kd": 0}, "pitch": {"kp": 1, "ki": 0, "kd": 1},
         "yaw": {"kp": 1, "ki": 0, "kd": 1}, "altitude": {"kp": 1, "ki": 0, "kd": 1}}}"#;
     std::fs::write(dir.path().join("pi-gains.json"), pi_gains).unwrap();
-    TestCommand::new(&[
-        "optimize",
-        "--axis",
-        "roll",
-        "--structure",
-        "cascade",
-        "--seed-gains",
-        "pi-gains.json",
-        "--scenario",
-        "pi.json",
-        "--budget",
-        "50",
-    ])
-    .current_dir(dir.path())
-    .run()
-    .assert_bad_input(&[
+    refused(
+        &["--seed-gains", "pi-gains.json"],
         "--seed-gains: pi-gains.json: axes.roll: the cascade's outer P is kp/kd = 1/0",
-    ]);
+    );
     let cascade = pi.replacen(
         "\"controller\": {",
         "\"controller\": {\"structure\": \"cascade\",",

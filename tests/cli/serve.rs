@@ -110,6 +110,15 @@ fn wait_for(s: &Server, id: i64, secs: u64, done: impl Fn(&Value) -> bool) -> Va
 }
 
 /// The `axes` of the gain file `optimize` writes for these flags.
+/// Submits a flight-suite job long enough to be watched and cancelled
+/// (200,000 rollouts); returns its id.
+fn submit_long_job(s: &Server) -> i64 {
+    let body = r#"{"scenario": "flight", "axis": "all", "budget": 200000}"#;
+    let (status, job) = post(s, body, None);
+    assert_eq!(status, 201, "{job}");
+    job["id"].as_i64().unwrap()
+}
+
 fn optimize_axes(dir: &Path, flags: &[&str]) -> String {
     let out = dir.join(format!(
         "cli-{}.json",
@@ -320,12 +329,7 @@ fn fifty_concurrent_submissions_all_finish_once_each() {
 fn a_hundred_open_streams_leave_the_api_responsive() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(&dir.path().join("q.db"), 1, None);
-    let (_, job) = post(
-        &s,
-        r#"{"scenario": "flight", "axis": "all", "budget": 200000}"#,
-        None,
-    );
-    let id = job["id"].as_i64().unwrap();
+    let id = submit_long_job(&s);
     wait_for(&s, id, 60, |j| j["state"] == "running");
     let address = s.base.trim_start_matches("http://").to_string();
     let streams: Vec<BufReader<std::net::TcpStream>> = (0..100)
@@ -391,12 +395,7 @@ fn a_hundred_open_streams_leave_the_api_responsive() {
 fn a_cancelled_job_keeps_its_best_gains_marked_interrupted() {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start(&dir.path().join("q.db"), 1, None);
-    let (_, job) = post(
-        &s,
-        r#"{"scenario": "flight", "axis": "all", "budget": 200000}"#,
-        None,
-    );
-    let id = job["id"].as_i64().unwrap();
+    let id = submit_long_job(&s);
     wait_for(&s, id, 60, |j| j["progress"]["rollouts"].as_i64() > Some(0));
     let (status, _) = reply(agent().delete(&s.url(&format!("/v1/jobs/{id}"))).call());
     assert_eq!(status, 202);

@@ -49,15 +49,13 @@ pub const MAX_DESCRIPTION_CHARS: usize = 10_000;
 /// start a row of its own.
 fn validate_text(path: &str, text: &str, max: usize, multiline: bool, p: &mut Problems) {
     let allowed = |c: char| multiline && matches!(c, '\n' | '\t');
+    let chars = text.chars().count();
     if !multiline && text.trim().is_empty() {
         p.push(path, "must not be empty");
-    } else if text.chars().count() > max {
+    } else if chars > max {
         p.push(
             path,
-            format!(
-                "must be at most {max} characters, got {}",
-                text.chars().count()
-            ),
+            format!("must be at most {max} characters, got {chars}"),
         );
     } else if let Some(c) = text
         .chars()
