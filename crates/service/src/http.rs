@@ -51,18 +51,21 @@ pub struct Plots {
 }
 
 /// One (job, axis) pair's pictures: (file name, SVG).
-type PlotSet = ((i64, Axis), Arc<Vec<(std::path::PathBuf, String)>>);
+type PictureSet = Arc<Vec<(std::path::PathBuf, String)>>;
+
+/// A kept set and its (job, axis).
+type PlotSet = ((i64, Axis), PictureSet);
 
 impl Plots {
     /// Sets of pictures kept.
     pub const KEPT: usize = 16;
 
-    fn get(&self, key: (i64, Axis)) -> Option<Arc<Vec<(std::path::PathBuf, String)>>> {
+    fn get(&self, key: (i64, Axis)) -> Option<PictureSet> {
         let kept = self.kept.lock().unwrap_or_else(|e| e.into_inner());
         kept.iter().find(|(k, _)| *k == key).map(|(_, v)| v.clone())
     }
 
-    fn put(&self, key: (i64, Axis), set: Arc<Vec<(std::path::PathBuf, String)>>) {
+    fn put(&self, key: (i64, Axis), set: PictureSet) {
         let mut kept = self.kept.lock().unwrap_or_else(|e| e.into_inner());
         kept.retain(|(k, _)| *k != key);
         if kept.len() == Self::KEPT {
@@ -407,10 +410,7 @@ async fn gains(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<S
     let n = job.id;
     match app.store(move |db| db.gains(n)).await? {
         Some(text) => Ok(([(header::CONTENT_TYPE, "application/json")], text).into_response()),
-        None => Err(ApiError::new(
-            StatusCode::CONFLICT,
-            format!("job {} has no gain file yet ({})", job.id, job.state),
-        )),
+        None => Err(no_gain_file(&job)),
     }
 }
 
@@ -421,15 +421,21 @@ fn tuning_of(job: &JobRow) -> Result<quadtune_tune::request::TuningRequest, ApiE
         .map_err(|e| ApiError(StatusCode::INTERNAL_SERVER_ERROR, e))
 }
 
+/// The 409 of a job that has not finished with a gain file.
+fn no_gain_file(job: &JobRow) -> ApiError {
+    ApiError::new(
+        StatusCode::CONFLICT,
+        format!("job {} has no gain file yet ({})", job.id, job.state),
+    )
+}
+
 /// A finished job's gain file, read back.
 async fn gain_file(app: &Arc<App>, job: &JobRow) -> Result<GainFile, ApiError> {
     let n = job.id;
-    let text = app.store(move |db| db.gains(n)).await?.ok_or_else(|| {
-        ApiError::new(
-            StatusCode::CONFLICT,
-            format!("job {} has no gain file yet ({})", job.id, job.state),
-        )
-    })?;
+    let text = app
+        .store(move |db| db.gains(n))
+        .await?
+        .ok_or_else(|| no_gain_file(job))?;
     GainFile::from_json(&text, std::path::Path::new("gains"))
         .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))
 }
@@ -526,6 +532,45 @@ async fn export(
     Ok(([(header::CONTENT_TYPE, "text/plain; charset=utf-8")], text).into_response())
 }
 
+/// The pictures of finished `job`'s `axis`, computed on the blocking pool
+/// once (the first of several requests computes, the others wait and read
+/// what it kept) and kept in [`App::plots`].
+async fn computed_pictures(
+    app: &Arc<App>,
+    job: JobRow,
+    axis: Axis,
+) -> Result<PictureSet, ApiError> {
+    let key = (job.id, axis);
+    let _one = app.plots.computing.lock().await;
+    if let Some(p) = app.plots.get(key) {
+        return Ok(p);
+    }
+    let file = gain_file(app, &job).await?;
+    let computed = tokio::task::spawn_blocking(move || {
+        let tuning = tuning_of(&job).map_err(|e| quadtune_tune::Error::Content(e.1.join("; ")))?;
+        let log = file
+            .convergence
+            .as_ref()
+            .and_then(|c| c.get(&axis))
+            .cloned();
+        quadtune_tune::output::report::pictures(
+            "job",
+            &tuning.scenario,
+            &tuning.settings,
+            &ControlGains::Pid(tuning.scenario.gains),
+            &file.axes,
+            axis,
+            log.as_deref(),
+        )
+    })
+    .await
+    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
+    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+    let computed = Arc::new(computed);
+    app.plots.put(key, computed.clone());
+    Ok(computed)
+}
+
 /// `AXIS-KIND.svg` of a finished job: its tuned response beside the
 /// paper gains' (step, motors, envelope, gust, convergence).
 async fn plot(
@@ -535,46 +580,16 @@ async fn plot(
 ) -> Reply {
     app.authorize(&headers, false)?;
     let job = app.job(&id).await?;
-    let file = gain_file(&app, &job).await?;
+    if !job.has_gains {
+        return Err(no_gain_file(&job));
+    }
     let missing = || ApiError::new(StatusCode::NOT_FOUND, format!("no picture {name:?}"));
     let stem = name.strip_suffix(".svg").ok_or_else(missing)?;
     let (axis_name, _) = stem.split_once('-').ok_or_else(missing)?;
     let axis = Axis::from_name(axis_name).ok_or_else(missing)?;
-    let key = (job.id, axis);
-    let pictures = match app.plots.get(key) {
+    let pictures = match app.plots.get((job.id, axis)) {
         Some(p) => p,
-        None => {
-            let _one = app.plots.computing.lock().await;
-            match app.plots.get(key) {
-                Some(p) => p,
-                None => {
-                    let computed = tokio::task::spawn_blocking(move || {
-                        let tuning = tuning_of(&job)
-                            .map_err(|e| quadtune_tune::Error::Content(e.1.join("; ")))?;
-                        let log = file
-                            .convergence
-                            .as_ref()
-                            .and_then(|c| c.get(&axis))
-                            .cloned();
-                        quadtune_tune::output::report::pictures(
-                            "job",
-                            &tuning.scenario,
-                            &tuning.settings,
-                            &ControlGains::Pid(tuning.scenario.gains),
-                            &file.axes,
-                            axis,
-                            log.as_deref(),
-                        )
-                    })
-                    .await
-                    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
-                    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
-                    let computed = Arc::new(computed);
-                    app.plots.put(key, computed.clone());
-                    computed
-                }
-            }
-        }
+        None => computed_pictures(&app, job, axis).await?,
     };
     let wanted = format!("job-{stem}.svg");
     let (_, svg) = pictures
