@@ -112,8 +112,11 @@ pub fn seed_gains(
 ) -> Result<(ControlGains, String)> {
     let asked = asked.map(|s| Structure::from_name(s).expect("clap checked the structure"));
     // A one-loop PID without P or D has no cascade counterpart.
-    let mappable = |g: &quadtune_sim::Gains, flag: &str, field: &str| -> Result<()> {
-        let lines: Vec<String> = CascadeGains::unmappable(g)
+    let refuse = |unmappable: Vec<(quadtune_sim::Axis, String)>,
+                  flag: &str,
+                  field: &str|
+     -> Result<()> {
+        let lines: Vec<String> = unmappable
             .into_iter()
             .map(|(axis, why)| {
                 format!(
@@ -130,13 +133,11 @@ pub fn seed_gains(
     };
     let Some(p) = path else {
         let structure = asked.unwrap_or(scenario.controller.structure);
-        if structure == Structure::Cascade && scenario.cascade_gains.is_none() {
-            mappable(
-                &scenario.gains,
-                "--structure cascade",
-                "the scenario's gains",
-            )?;
-        }
+        refuse(
+            scenario.unmappable_seed(structure),
+            "--structure cascade",
+            "the scenario's gains",
+        )?;
         let label = match structure == scenario.controller.structure {
             true => "the scenario's seed gains".to_string(),
             false => format!("the scenario's seed gains of the {structure}"),
@@ -147,7 +148,11 @@ pub fn seed_gains(
     let label = p.display().to_string();
     Ok(match (file, asked.unwrap_or(file.structure())) {
         (ControlGains::Pid(g), Structure::Cascade) => {
-            mappable(&g, "--seed-gains", &format!("{label}: axes"))?;
+            refuse(
+                CascadeGains::unmappable(&g),
+                "--seed-gains",
+                &format!("{label}: axes"),
+            )?;
             (
                 ControlGains::Cascade(CascadeGains::mapped_pid(&g, &scenario.vehicle)),
                 format!("{label}, mapped onto the cascade"),

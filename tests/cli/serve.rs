@@ -500,6 +500,20 @@ fn bad_requests_get_the_right_4xx_and_a_message() {
     );
     assert_eq!(status, 400, "{v}");
     said(&v, "name: must not hold the control character");
+    // A PI seed mapped onto the cascade (outer P = kp/kd) is refused.
+    let mut pi = long.clone();
+    pi["cases"][0]["duration_s"] = json!(10.0);
+    pi["gains"]["roll"]["kd"] = json!(0.0);
+    let (status, v) = post(
+        &s,
+        &json!({"scenario": pi, "axis": "roll", "structure": "cascade", "budget": 10}).to_string(),
+        t,
+    );
+    assert_eq!(status, 400, "{v}");
+    said(
+        &v,
+        "structure: the cascade is seeded with the scenario's gains.roll mapped",
+    );
     let (status, v) = reply(
         agent()
             .post(&s.url("/v1/jobs"))

@@ -505,13 +505,11 @@ impl Scenario {
         );
         self.vehicle.validate("vehicle", &mut p);
         self.gains.validate("gains", &mut p);
-        if self.controller.structure == Structure::Cascade && self.cascade_gains.is_none() {
-            for (axis, why) in CascadeGains::unmappable(&self.gains) {
-                p.push(
-                    format!("gains.{}", axis.name()),
-                    format!("{why}; give cascade_gains to seed the cascade"),
-                );
-            }
+        for (axis, why) in self.unmappable_seed(self.controller.structure) {
+            p.push(
+                format!("gains.{}", axis.name()),
+                format!("{why}; give cascade_gains to seed the cascade"),
+            );
         }
         if let Some(c) = &self.cascade_gains {
             c.validate("cascade_gains", &mut p);
@@ -574,6 +572,16 @@ impl Scenario {
                     );
                 }
             }
+        }
+    }
+
+    /// The axes whose seed gains [`Scenario::seed_gains_of`] cannot give for
+    /// `structure`, each with why: for the cascade without `cascade_gains`,
+    /// those of `gains` that [`CascadeGains::unmappable`] names.
+    pub fn unmappable_seed(&self, structure: Structure) -> Vec<(Axis, String)> {
+        match (structure, &self.cascade_gains) {
+            (Structure::Cascade, None) => CascadeGains::unmappable(&self.gains),
+            _ => Vec::new(),
         }
     }
 

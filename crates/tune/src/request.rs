@@ -497,16 +497,14 @@ impl TuneOptions {
                 format!("expected a number > 1 or \"none\", got {other}"),
             ),
         }
-        if structure == Structure::Cascade && scenario.cascade_gains.is_none() {
-            for (axis, why) in quadtune_sim::CascadeGains::unmappable(&scenario.gains) {
-                p.push(
-                    "structure",
-                    format!(
-                        "the cascade is seeded with the scenario's gains.{} mapped, and {why}; give the scenario cascade_gains, or tune the pid structure",
-                        axis.name()
-                    ),
-                );
-            }
+        for (axis, why) in scenario.unmappable_seed(structure) {
+            p.push(
+                "structure",
+                format!(
+                    "the cascade is seeded with the scenario's gains.{} mapped, and {why}; give the scenario cascade_gains, or tune the pid structure",
+                    axis.name()
+                ),
+            );
         }
         let request = TuningRequest {
             seed_gains: scenario.seed_gains_of(structure),
