@@ -520,4 +520,59 @@ proptest::proptest! {
             }
         }
     }
+
+    /// The shipped flight suite with its name, description and substeps
+    /// mutated (any characters, controls and line separators among them,
+    /// up to 300 of them; substeps up to 4e9): the reader never panics,
+    /// accepts exactly what an independent oracle allows, and otherwise
+    /// names the field.
+    #[test]
+    fn a_flight_suite_with_a_mutated_name_description_or_substeps_is_read_or_refused(
+        name in proptest::collection::vec(
+            proptest::prop_oneof![
+                proptest::char::range(' ', '~'),
+                proptest::char::range('\u{0}', '\u{1f}'),
+                proptest::sample::select(vec!['\u{7f}', '\u{85}', '\u{2028}', '\u{2029}', 'é', '語']),
+            ],
+            0..300,
+        ),
+        description in proptest::collection::vec(
+            proptest::prop_oneof![
+                proptest::char::range(' ', '~'),
+                proptest::sample::select(vec!['\n', '\t', '\r', '\u{1b}', '\u{2028}']),
+            ],
+            0..40,
+        ),
+        substeps in proptest::prop_oneof![0u32..=120, 100u32..=u32::MAX],
+    ) {
+        let (name, description): (String, String) =
+            (name.into_iter().collect(), description.into_iter().collect());
+        let mut v: serde_json::Value =
+            serde_json::from_str(quadtune_sim::FLIGHT_SCENARIO_JSON).unwrap();
+        v["name"] = name.clone().into();
+        v["description"] = description.clone().into();
+        v["simulation"]["substeps"] = substeps.into();
+        let text = serde_json::to_string(&v).unwrap();
+        let bad = |c: char, multiline: bool| {
+            !(multiline && (c == '\n' || c == '\t'))
+                && (c.is_control() || c == '\u{2028}' || c == '\u{2029}')
+        };
+        let name_ok = !name.trim().is_empty()
+            && name.chars().count() <= 200
+            && !name.chars().any(|c| bad(c, false));
+        let description_ok = !description.chars().any(|c| bad(c, true));
+        let substeps_ok = (1..=100).contains(&substeps);
+        match Scenario::from_json(&text, Path::new("m.json")) {
+            Ok(_) => proptest::prop_assert!(
+                name_ok && description_ok && substeps_ok,
+                "accepted {name:?} {description:?} {substeps}"
+            ),
+            Err(e) => {
+                let e = e.to_string();
+                proptest::prop_assert_eq!(!name_ok, e.contains("name: must"), "{}", e);
+                proptest::prop_assert_eq!(!description_ok, e.contains("description: must"), "{}", e);
+                proptest::prop_assert_eq!(!substeps_ok, e.contains("simulation.substeps: must"), "{}", e);
+            }
+        }
+    }
 }
