@@ -213,6 +213,9 @@ pub struct CascadeLoop<const L: usize = 1> {
     scale: f64,
     ts: f64,
     anti_windup: bool,
+    /// The rate error at which PX4's integrator factor reaches 0
+    /// ([`CascadeLoop::with_integrator_factor`]; infinite: no factor).
+    i_zero: f64,
     /// The integrator I, in output units.
     integral: Lanes<L>,
     /// The filtered rate derivative.
@@ -246,10 +249,22 @@ impl<const L: usize> CascadeLoop<L> {
             scale,
             ts,
             anti_windup,
+            i_zero: f64::INFINITY,
             integral: Lanes::splat(0.0),
             rate_dot: Lanes::splat(0.0),
             last_rate: None,
         }
+    }
+
+    /// The loop with PX4's integrator factor, as `RateControl::updateIntegral`
+    /// applies it on the rate loops: the integration is scaled by
+    /// `i(e) = max(0, 1 - (e / zero_at)^2)`, `zero_at` = radians(400) there,
+    /// so that a large rate error (a flip) winds the integrator up less.
+    /// At e = 0 the factor is 1: the loop's linearisation at hover is the
+    /// same with it or without.
+    pub fn with_integrator_factor(mut self, zero_at: f64) -> Self {
+        self.i_zero = zero_at;
+        self
     }
 
     /// Lane i is lane `from[i]` of `self`, states and all.
@@ -266,6 +281,7 @@ impl<const L: usize> CascadeLoop<L> {
             scale: self.scale,
             ts: self.ts,
             anti_windup: self.anti_windup,
+            i_zero: self.i_zero,
             integral: self.integral.gather(from),
             rate_dot: self.rate_dot.gather(from),
             last_rate: self.last_rate.map(|r| r.gather(from)),
@@ -293,12 +309,18 @@ impl<const L: usize> CascadeLoop<L> {
         }
     }
 
-    /// Advances the integrator by `K I e_w Ts`, clamped to its limit, unless
-    /// anti-windup is on and the actuator falls short by `shortfall`
-    /// [N, N m] in the direction the error pushes.
+    /// Advances the integrator by `i(e_w) K I e_w Ts` (i = 1 without the
+    /// integrator factor), clamped to its limit, unless anti-windup is on
+    /// and the actuator falls short by `shortfall` [N, N m] in the
+    /// direction the error pushes.
     #[inline(always)]
     pub fn advance_integral_lanes(&mut self, rate_error: Lanes<L>, shortfall: Lanes<L>) {
-        let push = self.ki * rate_error;
+        let mut push = self.ki * rate_error;
+        if self.i_zero.is_finite() {
+            let r = rate_error * (1.0 / self.i_zero);
+            let factor = (Lanes::splat(1.0) - r * r).max(Lanes::splat(0.0));
+            push = factor * push;
+        }
         let held = lanes::windup_held(push, shortfall, self.anti_windup);
         let next = (self.integral + self.ts * push)
             .min(self.int_lim)
@@ -366,6 +388,37 @@ mod tests {
             c.integral.0[0], 0.3,
             "held: the error pushes into the shortfall"
         );
+    }
+
+    #[test]
+    fn px4s_integrator_factor_scales_the_integration_by_one_minus_the_squared_error_ratio() {
+        // updateIntegral: i = max(0, 1 - (e / radians(400))^2). At 200 deg/s
+        // of rate error 3/4 of K I e Ts is integrated; past 400 deg/s none.
+        let ts = 0.01;
+        let g = CascadeLoopGains {
+            int_lim: 10.0,
+            ..gains()
+        };
+        let zero_at = 400f64.to_radians();
+        for (e, factor) in [
+            (200f64.to_radians(), 0.75),
+            (-200f64.to_radians(), 0.75),
+            (0.5, 1.0 - (0.5 / zero_at).powi(2)),
+            (500f64.to_radians(), 0.0),
+        ] {
+            let mut c = CascadeLoop::lanes(&[g], 1.0, ts, true).with_integrator_factor(zero_at);
+            c.advance_integral_lanes(Lanes([e]), Lanes([0.0]));
+            let want = factor * 1.5 * 0.5 * e * ts;
+            assert!(
+                (c.integral.0[0] - want).abs() < 1e-15,
+                "e {e}: {} vs {want}",
+                c.integral.0[0]
+            );
+        }
+        // Without it (the altitude loop), the whole of K I e Ts.
+        let mut c = CascadeLoop::lanes(&[g], 1.0, ts, true);
+        c.advance_integral_lanes(Lanes([3.0]), Lanes([0.0]));
+        assert_eq!(c.integral.0[0], ts * (1.5 * 0.5 * 3.0));
     }
 
     #[test]

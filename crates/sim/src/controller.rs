@@ -65,8 +65,9 @@ impl Gains {
     }
 }
 
-/// Controller options that are readings of the paper, not gains.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+/// Controller options that are readings of the paper, not gains, and what
+/// a flight stack puts between the loops and the motors (spec section 7).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerSettings {
     /// What `optimize` tunes and a scenario's seed gains fly: `pid` (the
@@ -76,6 +77,15 @@ pub struct ControllerSettings {
     pub anti_windup: bool,
     /// Divide the thrust command by cos(phi) cos(theta) (default: off, as the paper).
     pub tilt_compensation: bool,
+    /// Transport delay from the controller's output to the motor commands
+    /// [s] (ESC, allocation), flown as whole control periods, rounded up
+    /// ([`ControllerSettings::delay_periods`]); default 0 (spec 7c).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub delay_s: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for ControllerSettings {
@@ -84,6 +94,34 @@ impl Default for ControllerSettings {
             structure: Structure::Pid,
             anti_windup: true,
             tilt_compensation: false,
+            delay_s: 0.0,
+        }
+    }
+}
+
+/// The rate error at which PX4's rate integrator stops integrating:
+/// radians(400) (`RateControl::updateIntegral`, docs/cascade.md section 1).
+pub const PX4_INTEGRATOR_ZERO_RAD_S: f64 = 400.0 * std::f64::consts::PI / 180.0;
+
+/// The longest transport delay a scenario may give [s].
+pub const MAX_DELAY_S: f64 = 0.5;
+
+impl ControllerSettings {
+    /// The delay in whole periods of a loop at `control_hz`, rounded up
+    /// (4 ms at 400 Hz is 2 periods); the tolerance keeps an exact multiple
+    /// of the period from rounding up past itself.
+    pub fn delay_periods(&self, control_hz: f64) -> usize {
+        (self.delay_s * control_hz - 1e-9).ceil().max(0.0) as usize
+    }
+
+    /// Adds every problem of these settings to `problems`, below `path`.
+    pub fn validate(&self, path: &str, problems: &mut Problems) {
+        let field = format!("{path}.delay_s");
+        if problems.finite(&field, self.delay_s) && !(0.0..=MAX_DELAY_S).contains(&self.delay_s) {
+            problems.push(
+                field,
+                format!("must be in [0, {MAX_DELAY_S}] s, got {}", self.delay_s),
+            );
         }
     }
 }
@@ -190,7 +228,11 @@ impl<const L: usize> FlightController<L> {
         let scale = authority(vehicle);
         let cascade = |axis: Axis| {
             let g: [CascadeLoopGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
-            CascadeLoop::lanes(&g, scale[axis.index()], ts, settings.anti_windup)
+            let rate_loop = CascadeLoop::lanes(&g, scale[axis.index()], ts, settings.anti_windup);
+            match axis {
+                Axis::Altitude => rate_loop,
+                _ => rate_loop.with_integrator_factor(PX4_INTEGRATOR_ZERO_RAD_S),
+            }
         };
         Self::with_loops(Loops::Cascade(Axis::ALL.map(cascade)), vehicle, settings)
     }

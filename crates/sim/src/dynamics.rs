@@ -141,7 +141,8 @@ pub struct PlantLanes<const L: usize> {
     iz_minus_ix_over_iy: Lanes<L>,
     ix_minus_iy_over_iz: Lanes<L>,
     i_rotor: Lanes<L>,
-    inv_tau_m: Lanes<L>,
+    inv_tau_up: Lanes<L>,
+    inv_tau_down: Lanes<L>,
     gyro: GyroModel,
 }
 
@@ -178,7 +179,8 @@ impl<const L: usize> PlantLanes<L> {
             iz_minus_ix_over_iy: lane(|v| (v.iz_kg_m2 - v.ix_kg_m2) / v.iy_kg_m2),
             ix_minus_iy_over_iz: lane(|v| (v.ix_kg_m2 - v.iy_kg_m2) / v.iz_kg_m2),
             i_rotor: lane(|v| v.i_rotor_kg_m2),
-            inv_tau_m: lane(|v| 1.0 / v.tau_m_s),
+            inv_tau_up: lane(|v| 1.0 / v.motor_time_constants().0),
+            inv_tau_down: lane(|v| 1.0 / v.motor_time_constants().1),
             gyro,
         }
     }
@@ -323,7 +325,7 @@ impl<const L: usize> PlantLanes<L> {
             (u[2] + ext.torque_n_m[1]) * self.inv_iy + self.iz_minus_ix_over_iy * r * p + gyro_y;
         d[RATE + 2] = (u[3] + ext.torque_n_m[2]) * self.inv_iz + self.ix_minus_iy_over_iz * q * p;
         for i in 0..4 {
-            d[OMEGA + i] = motor_rate(o[i], omega_cmd[i], self.inv_tau_m);
+            d[OMEGA + i] = motor_rate(o[i], omega_cmd[i], self.inv_tau_up, self.inv_tau_down);
         }
         (d, u[0] * self.inv_mass)
     }

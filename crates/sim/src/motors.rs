@@ -1,9 +1,10 @@
 //! Rotors and motors: the generalised forces that four rotor speeds produce
 //! (paper eqs. 23-26) and the first-order motor lag (eq. 9 as a lag with time
-//! constant tau_m).
+//! constant tau_m, or separate spin-up and spin-down ones: spec 7b).
 
 use std::ops::{Add, Mul, Sub};
 
+use crate::lanes::Lanes;
 use crate::vehicle::Vehicle;
 
 /// The rotor geometry and coefficients that turn squared rotor speeds into
@@ -48,13 +49,20 @@ impl<T: Copy> Rotors<T> {
     }
 }
 
-/// Motor speed rate of the first-order lag, `(Omega_cmd - Omega) / tau_m` [rad/s^2].
+/// Motor speed rate of the first-order lag, `(Omega_cmd - Omega) / tau`
+/// [rad/s^2], with `tau` the spin-up time constant where the command is
+/// above the speed and the spin-down one elsewhere (given as their
+/// reciprocals); one time constant when the two are equal.
 #[inline(always)]
-pub fn motor_rate<W>(omega: W, omega_cmd: W, inv_tau_m: W) -> W
-where
-    W: Sub<Output = W> + Mul<Output = W>,
-{
-    (omega_cmd - omega) * inv_tau_m
+pub fn motor_rate<const L: usize>(
+    omega: Lanes<L>,
+    omega_cmd: Lanes<L>,
+    inv_tau_up: Lanes<L>,
+    inv_tau_down: Lanes<L>,
+) -> Lanes<L> {
+    let gap = omega_cmd - omega;
+    let rising = gap.test(Lanes::splat(0.0), |a, b| a > b);
+    gap * Lanes::select(rising, inv_tau_up, inv_tau_down)
 }
 
 #[cfg(test)]

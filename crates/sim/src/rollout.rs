@@ -388,6 +388,7 @@ impl<'s, const L: usize> Paused<'s, L> {
             controller: f.controller.gathered(from),
             rngs: gather(&f.rngs, from),
             x: f.x.each_ref().map(|v| v.gather(from)),
+            delay: f.delay.gathered(from),
             saturated_samples: gather(&f.saturated_samples, from),
             ended: gather(&f.ended, from),
             next: f.next,
@@ -496,10 +497,55 @@ struct Flight<'s, const L: usize> {
     controller: FlightController<L>,
     rngs: [Xoshiro256PlusPlus; L],
     x: StateLanes<L>,
+    delay: DelayLine<L>,
     saturated_samples: [usize; L],
     ended: [Option<RolloutReport>; L],
     /// The next sample to fly.
     next: usize,
+}
+
+/// The transport delay (spec 7c): the rotor commands of the last `d`
+/// samples, lane by lane, in a ring filled once, so that the motors get
+/// the command of sample k - d at sample k. Empty, and a pass-through,
+/// when there is no delay.
+#[derive(Debug, Clone)]
+struct DelayLine<const L: usize> {
+    ring: Vec<[Lanes<L>; 4]>,
+    next: usize,
+}
+
+impl<const L: usize> DelayLine<L> {
+    /// `periods` samples of delay, the commands before the first sample
+    /// `hover` (what holds the vehicle where it starts).
+    fn new(periods: usize, hover: f64) -> Self {
+        Self {
+            ring: vec![[Lanes::splat(hover); 4]; periods],
+            next: 0,
+        }
+    }
+
+    /// Takes this sample's commands and gives those the motors get now.
+    #[inline(always)]
+    fn pass(&mut self, command: [Lanes<L>; 4]) -> [Lanes<L>; 4] {
+        let Some(slot) = self.ring.get_mut(self.next) else {
+            return command;
+        };
+        let out = std::mem::replace(slot, command);
+        self.next = (self.next + 1) % self.ring.len();
+        out
+    }
+
+    /// Lane i is lane `from[i]` of `self`.
+    fn gathered<const M: usize>(&self, from: &[usize; M]) -> DelayLine<M> {
+        DelayLine {
+            ring: self
+                .ring
+                .iter()
+                .map(|c| c.each_ref().map(|w| w.gather(from)))
+                .collect(),
+            next: self.next,
+        }
+    }
 }
 
 impl<'s, const L: usize> Flight<'s, L> {
@@ -527,7 +573,9 @@ impl<'s, const L: usize> Flight<'s, L> {
                 FlightController::cascade_lanes(&first.nominal, &cascade, &first.controller, ts)
             }
         };
-        let hover = Plant::hover_state(first.nominal.hover_omega_rad_s());
+        let omega0 = first.nominal.hover_omega_rad_s();
+        let hover = Plant::hover_state(omega0);
+        let delay = first.controller.delay_periods(first.sim.control_hz);
         Self {
             specs: *specs,
             each: std::array::from_fn(|l| Plant::new(&specs[l].plant)),
@@ -535,6 +583,7 @@ impl<'s, const L: usize> Flight<'s, L> {
             controller,
             rngs: std::array::from_fn(|l| Xoshiro256PlusPlus::seed_from_u64(specs[l].noise_seed)),
             x: hover.map(Lanes::splat),
+            delay: DelayLine::new(delay, omega0),
             saturated_samples: [0; L],
             ended: [None; L],
             next: 0,
@@ -556,6 +605,7 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
         mut controller,
         mut rngs,
         mut x,
+        mut delay,
         mut saturated_samples,
         mut ended,
         next,
@@ -650,6 +700,7 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
         if k == periods {
             break;
         }
+        let omega_cmd = delay.pass(control.omega_cmd);
         for j in 0..sim.substeps {
             // Disturbances change only on integrator steps, so RK4 never
             // straddles their edges.
@@ -659,7 +710,7 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             } else {
                 external_lanes(case, tj, t_d, &shifts)
             };
-            S::step(&plants, &each, &mut x, h, &control.omega_cmd, &ext);
+            S::step(&plants, &each, &mut x, h, &omega_cmd, &ext);
         }
         if check && pause && cutoff.narrows(&ended.map(|e| e.is_none())) {
             return Flown::Paused(Paused(Flight {
@@ -669,6 +720,7 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
                 controller,
                 rngs,
                 x,
+                delay,
                 saturated_samples,
                 ended,
                 next: k + 1,

@@ -401,6 +401,10 @@ impl Uncertainty {
             1.0 + f
         };
         let mut v = *nominal;
+        if k / 2 == 6 {
+            v.scale_motor_time(scale);
+            return v;
+        }
         let field = match k / 2 {
             0 => &mut v.mass_kg,
             1 => &mut v.ix_kg_m2,
@@ -408,7 +412,6 @@ impl Uncertainty {
             3 => &mut v.iz_kg_m2,
             4 => &mut v.thrust_coeff,
             5 => &mut v.drag_coeff,
-            6 => &mut v.tau_m_s,
             _ => &mut v.i_rotor_kg_m2,
         };
         *field *= scale;
@@ -445,7 +448,7 @@ impl Uncertainty {
         v.iz_kg_m2 *= scale(self.iz);
         v.thrust_coeff *= scale(self.thrust_coeff);
         v.drag_coeff *= scale(self.drag_coeff);
-        v.tau_m_s *= scale(self.tau_m);
+        v.scale_motor_time(scale(self.tau_m));
         v.i_rotor_kg_m2 *= scale(self.i_rotor);
         v
     }
@@ -514,6 +517,7 @@ impl Scenario {
         if let Some(c) = &self.cascade_gains {
             c.validate("cascade_gains", &mut p);
         }
+        self.controller.validate("controller", &mut p);
         let sim = &self.simulation;
         if p.finite("simulation.control_hz", sim.control_hz)
             && !(sim.control_hz > 0.0 && sim.control_hz <= MAX_CONTROL_HZ)

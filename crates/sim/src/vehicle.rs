@@ -57,6 +57,14 @@ pub struct Vehicle {
     /// Motor time constant tau_m [s] (Table 1's "t", read as in the
     /// nomenclature; spec section 1: 0.15).
     pub tau_m_s: f64,
+    /// Spin-up time constant [s] (Gazebo's MulticopterMotorModel
+    /// timeConstantUp), where the commanded speed is above the rotor's;
+    /// default `tau_m_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tau_up_s: Option<f64>,
+    /// Spin-down time constant [s] (timeConstantDown); default `tau_m_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tau_down_s: Option<f64>,
     /// Lowest rotor speed Omega_min [rad/s] (spec reading: 0, no reversing).
     #[serde(default)]
     pub omega_min_rad_s: f64,
@@ -92,6 +100,8 @@ impl Vehicle {
         drag_coeff: 7.5e-6,
         motor_kv_rad_s_per_v: 230.36,
         tau_m_s: 0.15,
+        tau_up_s: None,
+        tau_down_s: None,
         omega_min_rad_s: 0.0,
         omega_max_rad_s: 2557.0,
         gravity_m_s2: 9.81,
@@ -101,6 +111,27 @@ impl Vehicle {
     /// Rotor speed at hover, Omega_0 = sqrt(m g / (4 b)) [rad/s].
     pub fn hover_omega_rad_s(&self) -> f64 {
         (self.mass_kg * self.gravity_m_s2 / (4.0 * self.thrust_coeff)).sqrt()
+    }
+
+    /// The spin-up and spin-down time constants [s]: `tau_up_s` and
+    /// `tau_down_s`, each `tau_m_s` when absent.
+    pub fn motor_time_constants(&self) -> (f64, f64) {
+        (
+            self.tau_up_s.unwrap_or(self.tau_m_s),
+            self.tau_down_s.unwrap_or(self.tau_m_s),
+        )
+    }
+
+    /// Scales every motor time constant (tau_m and, where given, the
+    /// spin-up and spin-down ones) by `factor`: a faster or slower motor.
+    pub fn scale_motor_time(&mut self, factor: f64) {
+        self.tau_m_s *= factor;
+        if let Some(t) = &mut self.tau_up_s {
+            *t *= factor;
+        }
+        if let Some(t) = &mut self.tau_down_s {
+            *t *= factor;
+        }
     }
 
     /// The inertia J of an axis's generalised-force-to-output plant:
@@ -132,6 +163,11 @@ impl Vehicle {
         ];
         for (field, value) in positive {
             problems.positive(&format!("{path}.{field}"), value);
+        }
+        for (field, value) in [("tau_up_s", self.tau_up_s), ("tau_down_s", self.tau_down_s)] {
+            if let Some(v) = value {
+                problems.positive(&format!("{path}.{field}"), v);
+            }
         }
         problems.non_negative(&format!("{path}.i_rotor_kg_m2"), self.i_rotor_kg_m2);
         problems.non_negative(&format!("{path}.omega_min_rad_s"), self.omega_min_rad_s);

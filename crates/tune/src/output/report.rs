@@ -654,20 +654,20 @@ pub fn front_table(front: &Front) -> String {
 /// on the flight suite). (label, plant).
 pub fn perturbed_plants(v: &Vehicle) -> Vec<(String, Vehicle)> {
     let mut out = Vec::new();
-    type Field = fn(&mut Vehicle) -> &mut f64;
-    let knobs: [(&str, f64, Field); 7] = [
-        ("m", 0.03, |v| &mut v.mass_kg),
-        ("Ix", 0.03, |v| &mut v.ix_kg_m2),
-        ("Iy", 0.03, |v| &mut v.iy_kg_m2),
-        ("Iz", 0.03, |v| &mut v.iz_kg_m2),
-        ("b", 0.03, |v| &mut v.thrust_coeff),
-        ("d", 0.03, |v| &mut v.drag_coeff),
-        ("tau_m", 0.04, |v| &mut v.tau_m_s),
+    type Scale = fn(&mut Vehicle, f64);
+    let knobs: [(&str, f64, Scale); 7] = [
+        ("m", 0.03, |v, s| v.mass_kg *= s),
+        ("Ix", 0.03, |v, s| v.ix_kg_m2 *= s),
+        ("Iy", 0.03, |v, s| v.iy_kg_m2 *= s),
+        ("Iz", 0.03, |v, s| v.iz_kg_m2 *= s),
+        ("b", 0.03, |v, s| v.thrust_coeff *= s),
+        ("d", 0.03, |v, s| v.drag_coeff *= s),
+        ("tau_m", 0.04, Vehicle::scale_motor_time),
     ];
-    for (name, f, field) in knobs {
+    for (name, f, scale) in knobs {
         for sign in [-1.0, 1.0] {
             let mut p = *v;
-            *field(&mut p) *= 1.0 + sign * f;
+            scale(&mut p, 1.0 + sign * f);
             out.push((format!("{name} {:+.0} %", 100.0 * sign * f), p));
         }
     }
