@@ -46,12 +46,7 @@ impl CascadeLoopGains {
     /// AlphaFilter: `y += alpha (x - y)`, `alpha = ts / (ts + 1/(2 pi fc))`;
     /// 1 (no filter) when the cutoff is 0 or at or past the Nyquist rate.
     pub fn derivative_alpha(&self, ts: f64) -> f64 {
-        let fc = self.d_cutoff_hz;
-        if fc > 0.0 && fc < 0.5 / ts {
-            ts / (ts + 1.0 / (2.0 * std::f64::consts::PI * fc))
-        } else {
-            1.0
-        }
+        crate::filter::alpha(self.d_cutoff_hz, ts)
     }
 
     /// Adds every problem of these gains to `problems`, below `path`.

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::Axis;
+use crate::allocation::Px4Allocation;
 use crate::cascade::{CascadeGains, CascadeLoop, CascadeLoopGains, authority};
 use crate::lanes::{Lanes, Mask, and};
 use crate::mixer::Mixer;
@@ -82,6 +83,39 @@ pub struct ControllerSettings {
     /// ([`ControllerSettings::delay_periods`]); default 0 (spec 7c).
     #[serde(skip_serializing_if = "is_zero")]
     pub delay_s: f64,
+    /// Cutoff [Hz] of the gyro's second-order Butterworth low-pass on the
+    /// body rates the loops read (PX4's IMU_GYRO_CUTOFF, `LowPassFilter2p`);
+    /// 0, the default, is no filter.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub gyro_cutoff_hz: f64,
+    /// Cutoff [Hz] of the first-order low-pass on the yaw loop's output
+    /// (PX4's MC_YAW_TQ_CUTOFF); 0, the default, is no filter.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub yaw_torque_cutoff_hz: f64,
+    /// The rotors the flight stack's allocator assumes, in PX4's terms
+    /// (CA_ROTORn_PX, _PY, _KM, _CT; spec 7a): the cascade's normalised
+    /// outputs are then mixed by PX4's normalised pseudo-inverse and
+    /// desaturation. Absent, the default: the vehicle's own force map is
+    /// inverted, and the cascade's outputs are scaled by [`authority`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<[crate::allocation::AllocationRotor; 4]>")]
+    pub allocation: Option<Px4Allocation>,
+    /// With `allocation`, the rotor speeds [rad/s] of a motor command of 0
+    /// and of 1 (PX4's SIM_GZ_EC_MIN and _MAX); default the vehicle's
+    /// Omega_min and Omega_max.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motor_map: Option<MotorMap>,
+}
+
+/// How a normalised motor command u in [0, 1] becomes a rotor speed
+/// command: `omega_min + (omega_max - omega_min) u`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MotorMap {
+    /// The speed commanded at u = 0 [rad/s].
+    pub omega_min_rad_s: f64,
+    /// The speed commanded at u = 1 [rad/s].
+    pub omega_max_rad_s: f64,
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -95,6 +129,10 @@ impl Default for ControllerSettings {
             anti_windup: true,
             tilt_compensation: false,
             delay_s: 0.0,
+            gyro_cutoff_hz: 0.0,
+            yaw_torque_cutoff_hz: 0.0,
+            allocation: None,
+            motor_map: None,
         }
     }
 }
@@ -114,8 +152,50 @@ impl ControllerSettings {
         (self.delay_s * control_hz - 1e-9).ceil().max(0.0) as usize
     }
 
+    /// The rotor speeds [rad/s] of a motor command of 0 and 1 on `vehicle`.
+    pub fn motor_range(&self, vehicle: &Vehicle) -> (f64, f64) {
+        match &self.motor_map {
+            Some(m) => (m.omega_min_rad_s, m.omega_max_rad_s),
+            None => (vehicle.omega_min_rad_s, vehicle.omega_max_rad_s),
+        }
+    }
+
+    /// What one unit of each cascaded loop's output is, indexed by
+    /// [`Axis::index`]: on PX4's allocation the normalised torque itself
+    /// (1) and, for altitude, an acceleration of g moving the normalised
+    /// thrust by the hover thrust Th (PX4: thrust = Th (1 + a / g)); else
+    /// [`authority`] in N m and kg.
+    pub fn output_scale(&self, mixer: &Mixer, vehicle: &Vehicle) -> [f64; 4] {
+        if mixer.is_normalised() {
+            let th = mixer.hover_command(vehicle);
+            [1.0, 1.0, 1.0, th / vehicle.gravity_m_s2]
+        } else {
+            authority(vehicle)
+        }
+    }
+
     /// Adds every problem of these settings to `problems`, below `path`.
     pub fn validate(&self, path: &str, problems: &mut Problems) {
+        if let Some(m) = &self.motor_map {
+            let at = format!("{path}.motor_map");
+            problems.non_negative(&format!("{at}.omega_min_rad_s"), m.omega_min_rad_s);
+            problems.positive(&format!("{at}.omega_max_rad_s"), m.omega_max_rad_s);
+            if m.omega_max_rad_s <= m.omega_min_rad_s {
+                problems.push(
+                    format!("{at}.omega_max_rad_s"),
+                    format!(
+                        "must be above omega_min_rad_s ({}), got {}",
+                        m.omega_min_rad_s, m.omega_max_rad_s
+                    ),
+                );
+            }
+        }
+        for (name, v) in [
+            ("gyro_cutoff_hz", self.gyro_cutoff_hz),
+            ("yaw_torque_cutoff_hz", self.yaw_torque_cutoff_hz),
+        ] {
+            problems.non_negative(&format!("{path}.{name}"), v);
+        }
         let field = format!("{path}.delay_s");
         if problems.finite(&field, self.delay_s) && !(0.0..=MAX_DELAY_S).contains(&self.delay_s) {
             problems.push(
@@ -161,8 +241,12 @@ enum Loops<const L: usize> {
 pub struct FlightController<const L: usize = 1> {
     loops: Loops<L>,
     mixer: Mixer,
+    /// The collective command of hover: m g [N], or PX4's normalised thrust.
     hover_thrust_n: f64,
     tilt_compensation: bool,
+    /// The yaw torque low-pass's coefficient (None: off) and its output.
+    yaw_alpha: Option<f64>,
+    yaw_torque: Lanes<L>,
 }
 
 impl FlightController {
@@ -204,16 +288,29 @@ impl<const L: usize> FlightController<L> {
             let g: [PidGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
             Pid::lanes(&g, ts, settings.anti_windup)
         };
-        Self::with_loops(Loops::Pid(Axis::ALL.map(pid)), vehicle, settings)
+        Self::with_loops(Loops::Pid(Axis::ALL.map(pid)), vehicle, settings, ts)
     }
 
     /// The loops with the mixer and hover feed-forward of `vehicle`.
-    fn with_loops(loops: Loops<L>, vehicle: &Vehicle, settings: &ControllerSettings) -> Self {
+    fn with_loops(
+        loops: Loops<L>,
+        vehicle: &Vehicle,
+        settings: &ControllerSettings,
+        ts: f64,
+    ) -> Self {
+        let yaw_alpha = crate::filter::alpha(settings.yaw_torque_cutoff_hz, ts);
+        let structure = match loops {
+            Loops::Pid(_) => Structure::Pid,
+            Loops::Cascade(_) => Structure::Cascade,
+        };
+        let mixer = Mixer::of(vehicle, settings, structure);
         Self {
             loops,
-            mixer: Mixer::new(vehicle),
-            hover_thrust_n: vehicle.mass_kg * vehicle.gravity_m_s2,
+            hover_thrust_n: mixer.hover_command(vehicle),
+            mixer,
             tilt_compensation: settings.tilt_compensation,
+            yaw_alpha: (yaw_alpha < 1.0).then_some(yaw_alpha),
+            yaw_torque: Lanes::splat(0.0),
         }
     }
 
@@ -225,7 +322,8 @@ impl<const L: usize> FlightController<L> {
         settings: &ControllerSettings,
         ts: f64,
     ) -> Self {
-        let scale = authority(vehicle);
+        let scale =
+            settings.output_scale(&Mixer::of(vehicle, settings, Structure::Cascade), vehicle);
         let cascade = |axis: Axis| {
             let g: [CascadeLoopGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
             let rate_loop = CascadeLoop::lanes(&g, scale[axis.index()], ts, settings.anti_windup);
@@ -234,7 +332,12 @@ impl<const L: usize> FlightController<L> {
                 _ => rate_loop.with_integrator_factor(PX4_INTEGRATOR_ZERO_RAD_S),
             }
         };
-        Self::with_loops(Loops::Cascade(Axis::ALL.map(cascade)), vehicle, settings)
+        Self::with_loops(
+            Loops::Cascade(Axis::ALL.map(cascade)),
+            vehicle,
+            settings,
+            ts,
+        )
     }
 
     /// Lane i is lane `from[i]` of `self`, loop states and all.
@@ -247,6 +350,8 @@ impl<const L: usize> FlightController<L> {
             mixer: self.mixer,
             hover_thrust_n: self.hover_thrust_n,
             tilt_compensation: self.tilt_compensation,
+            yaw_alpha: self.yaw_alpha,
+            yaw_torque: self.yaw_torque.gather(from),
         }
     }
 
@@ -271,6 +376,12 @@ impl<const L: usize> FlightController<L> {
                     (out.u, out.rate_error)
                 }
             };
+        }
+        if let Some(alpha) = self.yaw_alpha {
+            // PX4's MC_YAW_TQ_CUTOFF: y += alpha (x - y) on the yaw output.
+            let yaw = &mut loop_output[Axis::Yaw.index()];
+            self.yaw_torque += alpha * (*yaw - self.yaw_torque);
+            *yaw = self.yaw_torque;
         }
         let mut thrust = self.hover_thrust_n + loop_output[Axis::Altitude.index()];
         if self.tilt_compensation {

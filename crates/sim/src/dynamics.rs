@@ -9,7 +9,7 @@
 use nalgebra::Matrix3;
 
 use crate::lanes::Lanes;
-use crate::motors::{Rotors, motor_rate};
+use crate::motors::{ForceMap, Rotors, motor_rate};
 use crate::trig;
 use crate::vehicle::{GyroModel, Vehicle};
 
@@ -131,7 +131,7 @@ impl Plant {
 /// constants lane by lane, and the fast RK4 step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantLanes<const L: usize> {
-    rotors: Rotors<Lanes<L>>,
+    rotors: ForceMap<Lanes<L>>,
     inv_mass: Lanes<L>,
     gravity: Lanes<L>,
     inv_ix: Lanes<L>,
@@ -163,13 +163,27 @@ impl<const L: usize> PlantLanes<L> {
             "the plants of a batch share one gyroscopic model"
         );
         let lane = |f: fn(&Vehicle) -> f64| Lanes::from_fn(|i| f(vehicles[i]));
-        let rotors: [Rotors; L] = std::array::from_fn(|i| Rotors::of(vehicles[i]));
+        let rotors = match vehicles[0].rotors {
+            None => ForceMap::Paper(Rotors {
+                b: lane(|v| v.thrust_coeff),
+                bl: lane(|v| v.thrust_coeff * v.arm_length_m),
+                d: lane(|v| v.drag_coeff),
+            }),
+            Some(_) => {
+                let maps = vehicles.map(|v| ForceMap::of(v).matrix());
+                ForceMap::General(std::array::from_fn(|j| {
+                    std::array::from_fn(|i| Lanes::from_fn(|l| maps[l][j][i]))
+                }))
+            }
+        };
+        assert!(
+            vehicles
+                .iter()
+                .all(|v| v.rotors.is_some() == vehicles[0].rotors.is_some()),
+            "the plants of a batch share one rotor layout"
+        );
         Self {
-            rotors: Rotors {
-                b: Lanes::from_fn(|i| rotors[i].b),
-                bl: Lanes::from_fn(|i| rotors[i].bl),
-                d: Lanes::from_fn(|i| rotors[i].d),
-            },
+            rotors,
             inv_mass: lane(|v| 1.0 / v.mass_kg),
             gravity: lane(|v| v.gravity_m_s2),
             inv_ix: lane(|v| 1.0 / v.ix_kg_m2),

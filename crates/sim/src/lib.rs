@@ -20,11 +20,13 @@
 
 #![deny(missing_docs)]
 
+mod allocation;
 mod axis;
 mod cascade;
 mod controller;
 mod dynamics;
 mod error;
+mod filter;
 mod integrator;
 mod lanes;
 mod linearise;
@@ -38,21 +40,26 @@ mod trig;
 mod validate;
 mod vehicle;
 
+pub use allocation::{Allocation, AllocationRotor, Px4Allocation};
 pub use axis::Axis;
 pub use cascade::{
     CascadeGains, CascadeLoop, CascadeLoopGains, CascadeOutput, authority, hover_thrust,
 };
-pub use controller::{ControlOutput, ControllerSettings, FlightController, Gains};
+pub use controller::{
+    ControlOutput, ControllerSettings, FlightController, Gains, MAX_DELAY_S, MotorMap,
+    PX4_INTEGRATOR_ZERO_RAD_S,
+};
 pub use dynamics::{
     External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx, rotation_matrix,
 };
 pub use error::{Error, parse_json, read_text, validated};
+pub use filter::{LowPass2p, LowPass2pState, alpha, alpha_response};
 pub use lanes::{Lanes, Mask};
 pub use linearise::{
     AxisPlant, CLOSED_LOOP_LEN, ClosedLoopState, HoverModel, UNCONTROLLED, eigenvalues,
 };
-pub use mixer::{Mixer, MixerOutput};
-pub use motors::{Rotors, motor_rate};
+pub use mixer::{Mixer, MixerOutput, invertible};
+pub use motors::{ForceMap, Rotors, motor_rate};
 pub use pid::{Derivative, Pid, PidGains, PidOutput};
 pub use rollout::{
     BatchObserver, BatchSample, Cutoff, DIVERGED_DISTANCE_M, Divergence, EachLane, Fast, Flown,
@@ -61,14 +68,15 @@ pub use rollout::{
     run_batch_observed, run_batch_with,
 };
 pub use scenario::{
-    Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, FLIGHT_SCENARIO_JSON,
-    MAX_CONTROL_HZ, MAX_DURATION_S, MAX_SAMPLES, MAX_SUBSTEPS, MonteCarlo, PAPER_SCENARIO_JSON,
-    ROBUST_SCENARIO_JSON, ReferenceStep, Regulation, SCENARIO_SCHEMA, Scenario, SensorNoise,
-    SimSettings, Source, Uncertainty, flight_scenario, mix_seed, paper_scenario,
+    Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, FLIGHT_SCENARIO_JSON, GyroTone,
+    MAX_CONTROL_HZ, MAX_DURATION_S, MAX_GYRO_NOISE, MAX_GYRO_TONES, MAX_SAMPLES, MAX_SUBSTEPS,
+    MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON, ReferenceStep, Regulation,
+    SCENARIO_SCHEMA, Scenario, SensorNoise, Sensors, SimSettings, Source, Uncertainty,
+    X500_SCENARIO_JSON, flight_scenario, mix_seed, paper_scenario, x500_scenario,
 };
 pub use structure::{ControlGains, LoopGains, Structure};
 pub use validate::{Problem, Problems};
-pub use vehicle::{GyroModel, Vehicle};
+pub use vehicle::{GyroModel, Rotor, Vehicle};
 
 /// Hooks for tests and benchmarks that hold the fast code to the reference:
 /// not part of the API.

@@ -78,10 +78,16 @@ impl HoverModel {
     /// are smooth at hover (no clamp is active there), so the truncation error
     /// is O(h^2) ~ 1e-12 relative.
     pub fn at_hover(plant: &Vehicle, nominal: &Vehicle) -> HoverModel {
+        Self::through(plant, nominal, &Mixer::new(nominal))
+    }
+
+    /// As [`HoverModel::at_hover`] through `mixer` (the one the controller
+    /// flies, [`Mixer::of`]): on PX4's allocation the inputs are its
+    /// normalised controls about the hover thrust.
+    pub fn through(plant: &Vehicle, nominal: &Vehicle, mixer: &Mixer) -> HoverModel {
         let dynamics = Plant::new(plant);
-        let mixer = Mixer::new(nominal);
         let omega0 = nominal.hover_omega_rad_s();
-        let hover_thrust = nominal.mass_kg * nominal.gravity_m_s2;
+        let hover_thrust = mixer.hover_command(nominal);
         let x0: State = Plant::hover_state(omega0);
         let f = |x: &State, u: &[f64; 4]| {
             let commanded = [

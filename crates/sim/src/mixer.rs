@@ -1,20 +1,44 @@
 //! The mixer (paper eqs. 27-30): turns the commanded generalised forces
 //! U1c..U4c into rotor speed commands, clamped to the motors' range, and
-//! reports what the clamped speeds deliver so the PID loops can stop winding up.
+//! reports what the clamped speeds deliver so the loops can stop winding
+//! up. On a flight stack's allocator (spec 7a) it is PX4's instead: the
+//! normalised commands through [`Allocation`] and the motor map.
 
 use std::ops::{Add, Mul, Sub};
 
+use crate::allocation::Allocation;
+use crate::controller::ControllerSettings;
 use crate::lanes::{self, Lanes, Mask};
-use crate::motors::Rotors;
+use crate::motors::ForceMap;
+use crate::structure::Structure;
 use crate::vehicle::Vehicle;
 
-/// Inverts eqs. 23-26 for a nominal vehicle and clamps to [Omega_min, Omega_max].
+/// How the commanded forces become rotor speed commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    /// Eqs. 27-30 as printed: the inverse of eqs. 23-26.
+    Paper {
+        inv_4b: f64,
+        inv_4bl: f64,
+        inv_4d: f64,
+    },
+    /// The inverse of a general force map, `W_i = sum_j inv[i][j] U_j`.
+    General { inv: [[f64; 4]; 4] },
+    /// PX4's allocator on normalised commands, then its motor map.
+    Px4 {
+        allocation: Allocation,
+        omega_min: f64,
+        omega_span: f64,
+    },
+}
+
+/// Inverts the nominal vehicle's force map (eqs. 27-30, or its rotors')
+/// and clamps to [Omega_min, Omega_max]; or, for a cascade on a flight
+/// stack's allocator, mixes normalised commands as PX4 does (spec 7a).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Mixer {
-    rotors: Rotors,
-    inv_4b: f64,
-    inv_4bl: f64,
-    inv_4d: f64,
+    kind: Kind,
+    forces: ForceMap,
     w_min: f64,
     w_max: f64,
 }
@@ -25,38 +49,118 @@ pub struct Mixer {
 pub struct MixerOutput<T = f64, M = bool> {
     /// Rotor speed commands Omega_i,cmd [rad/s].
     pub omega_cmd: [T; 4],
-    /// Generalised forces the clamped commands give back by eqs. 23-26.
+    /// What the clamped commands give back, in the units of the command
+    /// (generalised forces by eqs. 23-26, or PX4's normalised controls).
     pub delivered: [T; 4],
     /// Whether any rotor command was clamped.
     pub clamped: M,
 }
 
 impl Mixer {
-    /// The mixer of `vehicle` (the controller's nominal model).
+    /// The mixer of `vehicle` (the controller's nominal model) on
+    /// generalised forces: the inverse of its force map (for a singular
+    /// one, which a scenario refuses, the least-squares pseudo-inverse).
     pub fn new(vehicle: &Vehicle) -> Self {
-        let rotors = Rotors::of(vehicle);
+        let forces = ForceMap::of(vehicle);
+        let kind = match forces {
+            ForceMap::Paper(r) => Kind::Paper {
+                inv_4b: 1.0 / (4.0 * r.b),
+                inv_4bl: 1.0 / (4.0 * r.bl),
+                inv_4d: 1.0 / (4.0 * r.d),
+            },
+            ForceMap::General(g) => Kind::General { inv: inverse(&g) },
+        };
         Self {
-            rotors,
-            inv_4b: 1.0 / (4.0 * rotors.b),
-            inv_4bl: 1.0 / (4.0 * rotors.bl),
-            inv_4d: 1.0 / (4.0 * rotors.d),
+            kind,
+            forces,
             w_min: vehicle.omega_min_rad_s.powi(2),
             w_max: vehicle.omega_max_rad_s.powi(2),
         }
     }
 
-    /// Squared rotor speeds of eqs. 27-30 before clamping, for commanded
-    /// `u = [U1c, U2c, U3c, U4c]`.
+    /// The mixer a controller of `structure` flies on `vehicle` with
+    /// `settings`: PX4's allocation and motor map for a cascade on a suite
+    /// that gives `controller.allocation`, else [`Mixer::new`]'s (the
+    /// one-loop PID outputs generalised forces, which the vehicle's own
+    /// rotors invert).
+    pub fn of(vehicle: &Vehicle, settings: &ControllerSettings, structure: Structure) -> Self {
+        let mut mixer = Self::new(vehicle);
+        if let (Structure::Cascade, Some(a)) = (structure, &settings.allocation) {
+            let (lo, hi) = settings.motor_range(vehicle);
+            mixer.kind = Kind::Px4 {
+                allocation: *a.allocation(),
+                omega_min: lo,
+                omega_span: hi - lo,
+            };
+        }
+        mixer
+    }
+
+    /// Whether this mixer takes PX4's normalised controls.
+    pub fn is_normalised(&self) -> bool {
+        matches!(self.kind, Kind::Px4 { .. })
+    }
+
+    /// The collective command that holds `vehicle` (the nominal one) in
+    /// hover: its weight m g [N], or for PX4's allocation the normalised
+    /// thrust at which the rotors, all commanded alike by the thrust
+    /// column, carry it (what PX4's hover thrust estimator converges to).
+    pub fn hover_command(&self, vehicle: &Vehicle) -> f64 {
+        let weight = vehicle.mass_kg * vehicle.gravity_m_s2;
+        let Kind::Px4 {
+            allocation,
+            omega_min,
+            omega_span,
+        } = &self.kind
+        else {
+            return weight;
+        };
+        let column = allocation.matrix().map(|row| row[3]);
+        let thrust = |t: f64| {
+            let w = column.map(|m| (omega_min + omega_span * t * m).powi(2));
+            self.forces.generalised_forces(&w)[0]
+        };
+        // The thrust grows with t on [0, 1] (omega_min >= 0): bisection.
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if thrust(mid) < weight {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
+    /// Squared rotor speeds before clamping, for commanded
+    /// `u = [U1c, U2c, U3c, U4c]` (eqs. 27-30, or the general inverse; for
+    /// PX4's allocation the pseudo-inverse's actuator setpoints).
     #[inline(always)]
     pub fn unclamped<T>(&self, u: &[T; 4]) -> [T; 4]
     where
         T: Copy + Add<Output = T> + Sub<Output = T> + Mul<f64, Output = T>,
     {
-        let t = u[0] * self.inv_4b;
-        let r = u[1] * self.inv_4bl;
-        let p = u[2] * self.inv_4bl;
-        let y = u[3] * self.inv_4d;
-        [t + r + p - y, t - r + p + y, t - r - p - y, t + r - p + y]
+        match &self.kind {
+            Kind::Paper {
+                inv_4b,
+                inv_4bl,
+                inv_4d,
+            } => {
+                let t = u[0] * *inv_4b;
+                let r = u[1] * *inv_4bl;
+                let p = u[2] * *inv_4bl;
+                let y = u[3] * *inv_4d;
+                [t + r + p - y, t - r + p + y, t - r - p - y, t + r - p + y]
+            }
+            Kind::General { inv } => {
+                inv.map(|row| u[0] * row[0] + u[1] * row[1] + u[2] * row[2] + u[3] * row[3])
+            }
+            Kind::Px4 { allocation, .. } => {
+                let m = allocation.matrix();
+                m.map(|row| u[1] * row[0] + u[2] * row[1] + u[3] * row[2] + u[0] * row[3])
+            }
+        }
     }
 
     /// Mixes, clamps and reports the delivered generalised forces.
@@ -73,6 +177,14 @@ impl Mixer {
     /// [`Mixer::mix`] of each lane.
     #[inline(always)]
     pub fn mix_lanes<const L: usize>(&self, u: &[Lanes<L>; 4]) -> MixerOutput<Lanes<L>, Mask<L>> {
+        if let Kind::Px4 {
+            allocation,
+            omega_min,
+            omega_span,
+        } = &self.kind
+        {
+            return px4_mix(allocation, *omega_min, *omega_span, u);
+        }
         let mut w = self.unclamped(u);
         let mut clamped = [false; L];
         for wi in &mut w {
@@ -83,7 +195,10 @@ impl Mixer {
             clamped = lanes::or(clamped, c.test(*wi, |a, b| a != b));
             *wi = c;
         }
-        let forces = self.rotors.generalised_forces(&w);
+        let forces = match self.forces {
+            ForceMap::Paper(r) => r.generalised_forces(&w),
+            ForceMap::General(g) => ForceMap::General(g).generalised_forces(&w),
+        };
         let mut delivered = *u;
         for g in 0..4 {
             delivered[g] = Lanes::select(clamped, forces[g], u[g]);
@@ -96,9 +211,78 @@ impl Mixer {
     }
 }
 
+/// PX4's allocation of normalised `[thrust, roll, pitch, yaw]`, its motor
+/// map `omega_min + omega_span u`, and what the allocated setpoints deliver.
+#[inline(always)]
+fn px4_mix<const L: usize>(
+    allocation: &Allocation,
+    omega_min: f64,
+    omega_span: f64,
+    u: &[Lanes<L>; 4],
+) -> MixerOutput<Lanes<L>, Mask<L>> {
+    let c = [u[1], u[2], u[3], u[0]];
+    let raw = allocation.unclamped(&c);
+    let mut clamped = [false; L];
+    for r in &raw {
+        let inside = r.max(Lanes::splat(0.0)).min(Lanes::splat(1.0));
+        clamped = lanes::or(clamped, inside.test(*r, |a, b| a != b));
+    }
+    let set = allocation.allocate(&c);
+    let back = allocation.delivered(&set);
+    let delivered = [back[3], back[0], back[1], back[2]];
+    MixerOutput {
+        omega_cmd: set.map(|s| s * omega_span + Lanes::splat(omega_min)),
+        delivered: std::array::from_fn(|g| Lanes::select(clamped, delivered[g], u[g])),
+        clamped,
+    }
+}
+
+/// The inverse of a force map: the closed form `1 / (4 g_ji)` when every
+/// row's entries are equal in magnitude and the rows are orthogonal (a
+/// symmetric frame, the paper's among them, whose mixer is then eqs. 27-30
+/// bit for bit), else by LU, else (singular) the pseudo-inverse.
+fn inverse(g: &[[f64; 4]; 4]) -> [[f64; 4]; 4] {
+    let even = g
+        .iter()
+        .all(|row| row.iter().all(|v| v.abs() == row[0].abs() && *v != 0.0));
+    let orthogonal =
+        (0..4).all(|a| (a + 1..4).all(|b| (0..4).map(|i| g[a][i] * g[b][i]).sum::<f64>() == 0.0));
+    if even && orthogonal {
+        return std::array::from_fn(|i| std::array::from_fn(|j| 1.0 / (4.0 * g[j][i])));
+    }
+    let m = nalgebra::Matrix4::from_fn(|j, i| g[j][i]);
+    let inv = invertible(g)
+        .then(|| m.try_inverse())
+        .flatten()
+        .unwrap_or_else(|| {
+            m.pseudo_inverse(1e-12)
+                .unwrap_or_else(|_| nalgebra::Matrix4::zeros())
+        });
+    std::array::from_fn(|i| std::array::from_fn(|j| inv[(i, j)]))
+}
+
+/// Whether a force map has an inverse worth flying: its smallest singular
+/// value above 1e-9 of its largest (rotors that can thrust, roll, pitch and
+/// yaw apart).
+pub fn invertible(g: &[[f64; 4]; 4]) -> bool {
+    let m = nalgebra::Matrix4::from_fn(|j, i| g[j][i]);
+    if !m.iter().all(|v| v.is_finite()) {
+        return false;
+    }
+    // Rows differ in scale (b against b l), so compare the row-normalised map.
+    let scaled = nalgebra::Matrix4::from_fn(|j, i| {
+        let norm = (0..4).map(|k| m[(j, k)].powi(2)).sum::<f64>().sqrt();
+        if norm > 0.0 { m[(j, i)] / norm } else { 0.0 }
+    });
+    let sv = scaled.singular_values();
+    let (lo, hi) = (sv.min(), sv.max());
+    hi > 0.0 && lo > 1e-9 * hi
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::motors::Rotors;
 
     #[test]
     fn one_inversion_returns_the_command() {

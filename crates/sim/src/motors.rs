@@ -49,6 +49,66 @@ impl<T: Copy> Rotors<T> {
     }
 }
 
+/// The generalised forces U1..U4 as linear maps of the squared rotor
+/// speeds: paper eqs. 23-26 as printed ([`Rotors`], bit for bit the
+/// paper's rounding), or any four rotors (`vehicle.rotors`, spec 7a) as a
+/// matrix, row U_j, column rotor i.
+/// `T` is `f64`, or [`crate::lanes::Lanes`] for a batch of vehicles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ForceMap<T = f64> {
+    /// Eqs. 23-26.
+    Paper(Rotors<T>),
+    /// `U_j = sum_i g[j][i] W_i`: thrust b, roll -y b, pitch x b, yaw spin d.
+    General([[T; 4]; 4]),
+}
+
+impl ForceMap {
+    /// The force map of `vehicle`: its rotors, else the paper's equations.
+    pub fn of(vehicle: &Vehicle) -> Self {
+        let (b, d) = (vehicle.thrust_coeff, vehicle.drag_coeff);
+        match &vehicle.rotors {
+            None => ForceMap::Paper(Rotors::of(vehicle)),
+            Some(r) => ForceMap::General([
+                [b; 4],
+                r.map(|r| -r.y_m * b),
+                r.map(|r| r.x_m * b),
+                r.map(|r| r.spin * d),
+            ]),
+        }
+    }
+
+    /// The map as a matrix (the paper's written out).
+    pub fn matrix(&self) -> [[f64; 4]; 4] {
+        match self {
+            ForceMap::Paper(r) => [
+                [r.b; 4],
+                [r.bl, -r.bl, -r.bl, r.bl],
+                [r.bl, r.bl, -r.bl, -r.bl],
+                [-r.d, r.d, -r.d, r.d],
+            ],
+            ForceMap::General(g) => *g,
+        }
+    }
+}
+
+impl<T: Copy> ForceMap<T> {
+    /// `[U1, U2, U3, U4]` (N, N m, N m, N m) from the squared rotor speeds
+    /// `w = [Omega_1^2, .., Omega_4^2]`.
+    #[inline(always)]
+    pub fn generalised_forces<W>(&self, w: &[W; 4]) -> [W; 4]
+    where
+        W: Copy + Add<Output = W> + Sub<Output = W>,
+        T: Mul<W, Output = W>,
+    {
+        match self {
+            ForceMap::Paper(r) => r.generalised_forces(w),
+            ForceMap::General(g) => {
+                g.map(|row| row[0] * w[0] + row[1] * w[1] + row[2] * w[2] + row[3] * w[3])
+            }
+        }
+    }
+}
+
 /// Motor speed rate of the first-order lag, `(Omega_cmd - Omega) / tau`
 /// [rad/s^2], with `tau` the spin-up time constant where the command is
 /// above the speed and the spin-down one elsewhere (given as their

@@ -17,9 +17,10 @@ use crate::Axis;
 use crate::cascade::CascadeGains;
 use crate::controller::{ControlOutput, ControllerSettings, FlightController, Gains};
 use crate::dynamics::{External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx};
+use crate::filter::{LowPass2p, LowPass2pState};
 use crate::integrator::rk4_step;
 use crate::lanes::{Lanes, Mask, gather};
-use crate::scenario::{Case, Draw, Scenario, SimSettings};
+use crate::scenario::{Case, Draw, Scenario, Sensors, SimSettings};
 use crate::structure::ControlGains;
 use crate::vehicle::Vehicle;
 
@@ -41,6 +42,8 @@ pub struct RolloutSpec<'a> {
     pub sim: SimSettings,
     /// What to fly.
     pub case: &'a Case,
+    /// What the gyro adds to the rates the loops read.
+    pub sensors: &'a Sensors,
     /// Seed of this rollout's sensor noise.
     pub noise_seed: u64,
     /// How far [s] the case's later disturbances move in this draw
@@ -65,6 +68,7 @@ impl<'a> RolloutSpec<'a> {
             controller: scenario.controller,
             sim: scenario.simulation,
             case: &scenario.cases[case_index],
+            sensors: &scenario.sensors,
             noise_seed: scenario.noise_seed(case_index, draw, seed),
             disturbance_shift_s: scenario.disturbance_shift_s(draw, seed),
         }
@@ -369,7 +373,7 @@ impl<const L: usize> Flown<'_, L> {
 
 /// A batch stopped between two samples by [`run_batch_narrowing`].
 #[derive(Debug)]
-pub struct Paused<'s, const L: usize>(Flight<'s, L>);
+pub struct Paused<'s, const L: usize>(Box<Flight<'s, L>>);
 
 impl<'s, const L: usize> Paused<'s, L> {
     /// Each lane's report if it has ended (`None`: still flying).
@@ -382,18 +386,19 @@ impl<'s, const L: usize> Paused<'s, L> {
     pub fn narrowed<const M: usize>(&self, from: &[usize; M]) -> Paused<'s, M> {
         let f = &self.0;
         let specs = gather(&f.specs, from);
-        Paused(Flight {
+        Paused(Box::new(Flight {
             plants: PlantLanes::of(&specs.each_ref().map(|s| &s.plant)),
             each: gather(&f.each, from),
             controller: f.controller.gathered(from),
             rngs: gather(&f.rngs, from),
             x: f.x.each_ref().map(|v| v.gather(from)),
+            gyro: f.gyro.gathered(from),
             delay: f.delay.gathered(from),
             saturated_samples: gather(&f.saturated_samples, from),
             ended: gather(&f.ended, from),
             next: f.next,
             specs,
-        })
+        }))
     }
 
     /// Flies on from the pause, as [`run_batch_narrowing`]: `observer` and
@@ -403,7 +408,7 @@ impl<'s, const L: usize> Paused<'s, L> {
         observer: &mut B,
         cutoff: &mut C,
     ) -> Flown<'s, L> {
-        dispatch::<Fast, L, B, C>(self.0, observer, cutoff, true)
+        dispatch::<Fast, L, B, C>(*self.0, observer, cutoff, true)
     }
 }
 
@@ -497,11 +502,81 @@ struct Flight<'s, const L: usize> {
     controller: FlightController<L>,
     rngs: [Xoshiro256PlusPlus; L],
     x: StateLanes<L>,
+    gyro: GyroStage<L>,
     delay: DelayLine<L>,
     saturated_samples: [usize; L],
     ended: [Option<RolloutReport>; L],
     /// The next sample to fly.
     next: usize,
+}
+
+/// The gyro between the plant's body rates and the loops (spec 7d): white
+/// noise and tones added, then PX4's Butterworth low-pass, per rate axis
+/// and lane. The noise is drawn from each lane's own stream after the
+/// case's measurement noise. Nothing at all is done for a perfect gyro
+/// without a filter, so that a scenario without them flies as before.
+#[derive(Debug, Clone, Copy)]
+struct GyroStage<const L: usize> {
+    sigma: f64,
+    tones: bool,
+    filter: Option<LowPass2p>,
+    states: [LowPass2pState<L>; 3],
+}
+
+impl<const L: usize> GyroStage<L> {
+    fn new(sensors: &Sensors, controller: &ControllerSettings, control_hz: f64) -> Self {
+        Self {
+            sigma: sensors.gyro_sigma(control_hz),
+            tones: !sensors.gyro_tones.is_empty(),
+            filter: LowPass2p::new(control_hz, controller.gyro_cutoff_hz),
+            states: [LowPass2pState::default(); 3],
+        }
+    }
+
+    /// The rates the loops read at time `t` from the plant's `rates`
+    /// (roll, pitch, yaw; altitude's climb rate passes untouched).
+    #[inline(always)]
+    fn read(
+        &mut self,
+        rates: &mut [Lanes<L>; 4],
+        t: f64,
+        sensors: &Sensors,
+        rngs: &mut [Xoshiro256PlusPlus; L],
+    ) {
+        if self.sigma > 0.0 {
+            for (l, rng) in rngs.iter_mut().enumerate() {
+                for rate in &mut rates[..3] {
+                    let z: f64 = StandardNormal.sample(rng);
+                    rate.0[l] += self.sigma * z;
+                }
+            }
+        }
+        if self.tones {
+            let tone: f64 = sensors
+                .gyro_tones
+                .iter()
+                .map(|g| g.amplitude_rad_s * (std::f64::consts::TAU * g.freq_hz * t).sin())
+                .sum();
+            for rate in &mut rates[..3] {
+                *rate += Lanes::splat(tone);
+            }
+        }
+        if let Some(f) = &self.filter {
+            for (rate, state) in rates[..3].iter_mut().zip(&mut self.states) {
+                *rate = state.apply(f, *rate);
+            }
+        }
+    }
+
+    /// Lane i is lane `from[i]` of `self`.
+    fn gathered<const M: usize>(&self, from: &[usize; M]) -> GyroStage<M> {
+        GyroStage {
+            sigma: self.sigma,
+            tones: self.tones,
+            filter: self.filter,
+            states: self.states.each_ref().map(|s| s.gathered(from)),
+        }
+    }
 }
 
 /// The transport delay (spec 7c): the rotor commands of the last `d`
@@ -554,6 +629,7 @@ impl<'s, const L: usize> Flight<'s, L> {
         let first = &specs[0];
         assert!(
             specs.iter().all(|s| s.case == first.case
+                && s.sensors == first.sensors
                 && s.sim == first.sim
                 && s.controller == first.controller
                 && s.nominal == first.nominal
@@ -583,6 +659,7 @@ impl<'s, const L: usize> Flight<'s, L> {
             controller,
             rngs: std::array::from_fn(|l| Xoshiro256PlusPlus::seed_from_u64(specs[l].noise_seed)),
             x: hover.map(Lanes::splat),
+            gyro: GyroStage::new(first.sensors, &first.controller, first.sim.control_hz),
             delay: DelayLine::new(delay, omega0),
             saturated_samples: [0; L],
             ended: [None; L],
@@ -605,6 +682,7 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
         mut controller,
         mut rngs,
         mut x,
+        mut gyro,
         mut delay,
         mut saturated_samples,
         mut ended,
@@ -662,12 +740,13 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
                 }
             }
         }
-        // Rates are read without noise: the gyro and climb-rate channels are
-        // not modelled (a measured-rate derivative and the cascade read them).
+        // The body rates pass the gyro (noise, tones, low-pass: spec 7d);
+        // the climb rate is read as it is.
         let mut rates = [Lanes::splat(0.0); 4];
         for a in Axis::ALL {
             rates[a.index()] = x[a.rate_state_index()];
         }
+        gyro.read(&mut rates, t, first.sensors, &mut rngs);
         let control = controller.update_lanes(&reference_lanes, &measured, &rates);
         let mut flying_lanes = [false; L];
         for l in 0..L {
@@ -713,18 +792,19 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             S::step(&plants, &each, &mut x, h, &omega_cmd, &ext);
         }
         if check && pause && cutoff.narrows(&ended.map(|e| e.is_none())) {
-            return Flown::Paused(Paused(Flight {
+            return Flown::Paused(Paused(Box::new(Flight {
                 specs,
                 each,
                 plants,
                 controller,
                 rngs,
                 x,
+                gyro,
                 delay,
                 saturated_samples,
                 ended,
                 next: k + 1,
-            }));
+            })));
         }
     }
     Flown::Landed(std::array::from_fn(|l| {

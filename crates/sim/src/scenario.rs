@@ -95,6 +95,9 @@ pub struct Scenario {
     pub simulation: SimSettings,
     /// The cases, each run from hover at the origin.
     pub cases: Vec<Case>,
+    /// The gyro's noise and tones (spec 7d; default: a perfect gyro).
+    #[serde(default, skip_serializing_if = "Sensors::is_perfect")]
+    pub sensors: Sensors,
     /// Parameter uncertainty and the number of draws.
     #[serde(default)]
     pub monte_carlo: MonteCarlo,
@@ -275,6 +278,86 @@ impl SensorNoise {
     /// Whether any measurement is noisy.
     pub fn is_active(&self) -> bool {
         self.std_devs().iter().any(|&s| s > 0.0)
+    }
+}
+
+/// What the gyro adds to the body rates the loops read (spec 7d): white
+/// noise and tones, the same on roll, pitch and yaw, sampled at the
+/// controller rate and seeded per rollout with the cases' other noise.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sensors {
+    /// Noise density [rad/s/sqrt(Hz)]: per sample a standard deviation of
+    /// density sqrt(control_hz).
+    pub gyro_noise_rad_s_sqrt_hz: f64,
+    /// Sinusoids on every rate axis (a frame's vibration), phase 0 at t = 0.
+    pub gyro_tones: Vec<GyroTone>,
+}
+
+/// One vibration tone on the gyro.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct GyroTone {
+    /// Frequency [Hz], below the controller's Nyquist rate.
+    pub freq_hz: f64,
+    /// Amplitude [rad/s].
+    pub amplitude_rad_s: f64,
+}
+
+/// The most gyro tones a scenario may give.
+pub const MAX_GYRO_TONES: usize = 16;
+
+/// The largest gyro noise density a scenario may give [rad/s/sqrt(Hz)]
+/// (a gyro a hundred times noisier than a vibrating frame's).
+pub const MAX_GYRO_NOISE: f64 = 1.0;
+
+impl Sensors {
+    /// Whether the gyro adds nothing.
+    pub fn is_perfect(&self) -> bool {
+        self.gyro_noise_rad_s_sqrt_hz == 0.0 && self.gyro_tones.is_empty()
+    }
+
+    /// The per-sample standard deviation of the gyro noise at `control_hz`.
+    pub fn gyro_sigma(&self, control_hz: f64) -> f64 {
+        self.gyro_noise_rad_s_sqrt_hz * control_hz.sqrt()
+    }
+
+    fn validate(&self, control_hz: f64, p: &mut Problems) {
+        let density = self.gyro_noise_rad_s_sqrt_hz;
+        if p.finite("sensors.gyro_noise_rad_s_sqrt_hz", density)
+            && !(0.0..=MAX_GYRO_NOISE).contains(&density)
+        {
+            p.push(
+                "sensors.gyro_noise_rad_s_sqrt_hz",
+                format!("must be in [0, {MAX_GYRO_NOISE}], got {density}"),
+            );
+        }
+        if self.gyro_tones.len() > MAX_GYRO_TONES {
+            p.push(
+                "sensors.gyro_tones",
+                format!(
+                    "at most {MAX_GYRO_TONES} tones, got {}",
+                    self.gyro_tones.len()
+                ),
+            );
+            return;
+        }
+        for (i, tone) in self.gyro_tones.iter().enumerate() {
+            let path = format!("sensors.gyro_tones[{i}]");
+            let nyquist = control_hz / 2.0;
+            if p.finite(&format!("{path}.freq_hz"), tone.freq_hz)
+                && !(tone.freq_hz > 0.0 && tone.freq_hz < nyquist)
+            {
+                p.push(
+                    format!("{path}.freq_hz"),
+                    format!(
+                        "must be in (0, {nyquist}) Hz (below the loop's Nyquist rate), got {}",
+                        tone.freq_hz
+                    ),
+                );
+            }
+            p.non_negative(&format!("{path}.amplitude_rad_s"), tone.amplitude_rad_s);
+        }
     }
 }
 
@@ -519,6 +602,9 @@ impl Scenario {
         }
         self.controller.validate("controller", &mut p);
         let sim = &self.simulation;
+        if sim.control_hz.is_finite() && sim.control_hz > 0.0 {
+            self.sensors.validate(sim.control_hz, &mut p);
+        }
         if p.finite("simulation.control_hz", sim.control_hz)
             && !(sim.control_hz > 0.0 && sim.control_hz <= MAX_CONTROL_HZ)
         {
@@ -586,6 +672,17 @@ impl Scenario {
         match (structure, &self.cascade_gains) {
             (Structure::Cascade, None) => CascadeGains::unmappable(&self.gains),
             _ => Vec::new(),
+        }
+    }
+
+    /// The gains every result of this scenario is compared with (the
+    /// paper's Table 2 on the paper's suites): `cascade_gains` on a suite
+    /// whose structure is the cascade and gives them (PX4's defaults on
+    /// the x500), else `gains`.
+    pub fn baseline(&self) -> ControlGains {
+        match (self.controller.structure, &self.cascade_gains) {
+            (Structure::Cascade, Some(c)) => ControlGains::Cascade(*c),
+            _ => ControlGains::Pid(self.gains),
         }
     }
 
@@ -897,6 +994,16 @@ pub const ROBUST_SCENARIO_JSON: &str = include_str!("../../../scenarios/robust.j
 
 /// The flight suite, `scenarios/flight.json`, as compiled in.
 pub const FLIGHT_SCENARIO_JSON: &str = include_str!("../../../scenarios/flight.json");
+
+/// The x500 suite, `scenarios/x500.json`, as compiled in.
+pub const X500_SCENARIO_JSON: &str = include_str!("../../../scenarios/x500.json");
+
+/// The x500 suite of spec 7g: PX4's Gazebo x500 as PX4's SITL flies it,
+/// PX4's default gains its baseline.
+pub fn x500_scenario() -> Scenario {
+    Scenario::from_json(X500_SCENARIO_JSON, Path::new("scenarios/x500.json"))
+        .expect("the built-in x500 scenario is valid (tested)")
+}
 
 /// The flight suite of spec 4d: the paper's steps and the gust cases of 4c
 /// on a +/-5 % neighbourhood of 8 draws; the default of `optimize`.

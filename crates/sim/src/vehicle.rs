@@ -23,6 +23,51 @@ pub enum GyroModel {
     Off,
 }
 
+/// One rotor of the airframe (spec 7a), in the body frame (x forward, y
+/// right, z down): its thrust F = b Omega^2 gives a roll moment -y F, a
+/// pitch moment x F and a yaw moment spin (d / b) F.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Rotor {
+    /// Forward of the centre of mass [m].
+    pub x_m: f64,
+    /// Right of the centre of mass [m].
+    pub y_m: f64,
+    /// +1 for a rotor turning counter-clockwise seen from above (its
+    /// reaction yaws the body nose right), -1 for clockwise.
+    pub spin: f64,
+}
+
+impl Rotor {
+    /// The rotors that paper eqs. 23-26 describe, with arm length `l`:
+    /// U2 = b l (W1 - W2 - W3 + W4), U3 = b l (W1 + W2 - W3 - W4),
+    /// U4 = d (W2 + W4 - W1 - W3).
+    pub fn paper(l: f64) -> [Rotor; 4] {
+        [
+            Rotor {
+                x_m: l,
+                y_m: -l,
+                spin: -1.0,
+            },
+            Rotor {
+                x_m: l,
+                y_m: l,
+                spin: 1.0,
+            },
+            Rotor {
+                x_m: -l,
+                y_m: l,
+                spin: -1.0,
+            },
+            Rotor {
+                x_m: -l,
+                y_m: -l,
+                spin: 1.0,
+            },
+        ]
+    }
+}
+
 /// A quadrotor in the "+" layout of the paper, with first-order motors.
 ///
 /// Defaults are paper Table 1 plus the spec's readings where the paper is
@@ -75,6 +120,10 @@ pub struct Vehicle {
     /// Gyroscopic rotor terms (default: as printed in the paper).
     #[serde(default)]
     pub gyro: GyroModel,
+    /// The rotors as they sit on the airframe (spec 7a); absent, the
+    /// paper's eqs. 23-26 with `arm_length_m` (then not used).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotors: Option<[Rotor; 4]>,
 }
 
 fn paper_kv() -> f64 {
@@ -106,6 +155,7 @@ impl Vehicle {
         omega_max_rad_s: 2557.0,
         gravity_m_s2: 9.81,
         gyro: GyroModel::Paper,
+        rotors: None,
     };
 
     /// Rotor speed at hover, Omega_0 = sqrt(m g / (4 b)) [rad/s].
@@ -171,7 +221,28 @@ impl Vehicle {
         }
         problems.non_negative(&format!("{path}.i_rotor_kg_m2"), self.i_rotor_kg_m2);
         problems.non_negative(&format!("{path}.omega_min_rad_s"), self.omega_min_rad_s);
+        if let Some(rotors) = &self.rotors {
+            for (i, r) in rotors.iter().enumerate() {
+                let at = format!("{path}.rotors[{i}]");
+                problems.within(&format!("{at}.x_m"), r.x_m, -100.0, 100.0);
+                problems.within(&format!("{at}.y_m"), r.y_m, -100.0, 100.0);
+                if r.spin != 1.0 && r.spin != -1.0 {
+                    problems.push(
+                        format!("{at}.spin"),
+                        format!("must be 1 or -1, got {}", r.spin),
+                    );
+                }
+            }
+        }
         if !problems.is_empty() {
+            return;
+        }
+        if !crate::mixer::invertible(&crate::motors::ForceMap::of(self).matrix()) {
+            problems.push(
+                format!("{path}.rotors"),
+                "these rotors cannot make thrust, roll, pitch and yaw independently \
+                 (their force map is singular)",
+            );
             return;
         }
         let hover = self.hover_omega_rad_s();
