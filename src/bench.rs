@@ -61,6 +61,8 @@ pub fn run(args: &Args) -> Result<ExitCode> {
 
     note("one rollout: straightforward, fast, and batched");
     let rollout = bench::rollout(scenario, 0, &scenario.gains, n, reps);
+    note("one rollout batched, the flight stack's gyro noise, filters and delay on and off");
+    let flight_stack = bench::flight_stack(scenario, 0, n, reps);
     note("batches of 64 and 1,024 rollouts on 1 thread and on all");
     let parallel: Vec<_> = [64, 1024]
         .into_iter()
@@ -92,6 +94,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         instruction_set: bench::instruction_set(),
         threads,
         rollout,
+        flight_stack,
         parallel,
         candidate,
         memory,
@@ -130,6 +133,16 @@ fn table(r: &bench::BenchReport) -> String {
         ro.batched_speedup,
         ro.ns_per_step,
         ro.steps_per_s_per_core,
+    );
+    let f = &r.flight_stack;
+    out += &format!(
+        "flight stack ({}, cascade, {} lanes): {:.1} ns/step off, {:.1} ns/step with gyro \
+         noise, filters and delay on (x{:.2})\n\n",
+        f.case,
+        quadtune_tune::evaluate::LANES,
+        f.off_ns_per_step,
+        f.on_ns_per_step,
+        f.ratio
     );
     out += "batch    1 thread   all threads   speed-up   efficiency   rollouts/s\n";
     for p in &r.parallel {

@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::ProgressBar;
-use quadtune_sim::{Axis, ControlGains, Problems, Structure};
+use quadtune_sim::{Axis, Problems, Structure};
 use quadtune_tune::objective::{Aggregate, TuningSettings};
 use quadtune_tune::output::report::loop_gains_text;
 use quadtune_tune::request::{self, ConvexSettings, Search, SearchPlan, TuningRequest};
@@ -68,6 +68,11 @@ pub struct Args {
     /// closed-loop mode (default: the scenario's, else none).
     #[arg(long, value_name = "ZETA")]
     min_damping: Option<f64>,
+    /// Upper limit on each tuned loop's motor noise [% of full scale]
+    /// (default: the scenario's, else on a suite with gyro noise the
+    /// baseline gains' own noise).
+    #[arg(long, value_name = "PCT")]
+    max_noise: Option<f64>,
     /// How cases and draws combine: mean, worst, mean+worst or cvar:LEVEL.
     #[arg(long, value_name = "AGG")]
     aggregate: Option<String>,
@@ -100,7 +105,7 @@ pub fn parse_axes(s: &str) -> Result<Vec<Axis>> {
 
 /// The flag that sets a request field, for messages in the user's words.
 fn flag_of(path: &str) -> &str {
-    const FLAGS: [(&str, &str); 14] = [
+    const FLAGS: [(&str, &str); 15] = [
         ("axes", "--axis"),
         ("fixed", "--fix"),
         ("search.convex.ms", "--ms"),
@@ -111,6 +116,7 @@ fn flag_of(path: &str) -> &str {
         ("tuning.min_phase_margin_deg", "--min-phase-margin"),
         ("tuning.max_time_constant_s", "--max-time-constant"),
         ("tuning.min_damping_ratio", "--min-damping"),
+        ("tuning.max_noise_pct", "--max-noise"),
         ("tuning.aggregate", "--aggregate"),
         ("tuning.neighbourhood", "--neighbourhood"),
         ("tuning.budget", "--budget"),
@@ -148,6 +154,8 @@ pub struct SettingFlags<'a> {
     pub max_time_constant: Option<f64>,
     /// `--min-damping`.
     pub min_damping: Option<f64>,
+    /// `--max-noise` [%].
+    pub max_noise: Option<f64>,
     /// `--aggregate`.
     pub aggregate: Option<&'a str>,
     /// `--neighbourhood`: `FRACTION:DRAWS`, or `off`.
@@ -174,6 +182,9 @@ pub fn settings(mut s: TuningSettings, flags: &SettingFlags<'_>) -> Result<Tunin
     }
     if let Some(z) = flags.min_damping {
         s.min_damping_ratio = Some(z);
+    }
+    if let Some(n) = flags.max_noise {
+        s.max_noise_pct = Some(n);
     }
     if let Some(n) = flags.neighbourhood {
         s.neighbourhood = match n {
@@ -225,6 +236,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
             min_phase_margin: args.min_phase_margin,
             max_time_constant: args.max_time_constant,
             min_damping: args.min_damping,
+            max_noise: args.max_noise,
             aggregate: args.aggregate.as_deref(),
             neighbourhood: args.neighbourhood.as_deref(),
         },
@@ -293,7 +305,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
                 &stem,
                 &request.scenario,
                 &request.settings,
-                &request.scenario.gains.into(),
+                &request.scenario.baseline(),
                 &outcome.gains,
                 axis,
                 log,
@@ -351,7 +363,7 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
         o.tuning_draws
     );
     let num = |v: Option<f64>| v.map_or(format!("{:>8}", "-"), |x| format!("{x:>8.4}"));
-    let paper = ControlGains::Pid(request.scenario.gains);
+    let paper = request.scenario.baseline();
     let seed = o.seed_scores.as_deref();
     for (i, (t, p)) in o.scores.iter().zip(&o.paper_scores).enumerate() {
         if !request.axes.contains(&t.axis) {

@@ -67,7 +67,7 @@ fn claims(
     let c = report::compare(
         scenario,
         report::recorded_settings(file),
-        &scenario.gains.into(),
+        &scenario.baseline(),
         &file.axes,
         &file.tuned,
         seed.as_ref(),
@@ -654,7 +654,7 @@ fn gains_section(
         &stem,
         &scenario,
         &settings,
-        &scenario.gains.into(),
+        &scenario.baseline(),
         &file.gains.axes,
         &file.gains.tuned,
         Some(&file.gains),

@@ -101,6 +101,62 @@ fn per_rollout(n: usize, mut f: impl FnMut() -> usize) -> f64 {
     start.elapsed().as_secs_f64() / n as f64
 }
 
+/// What spec 7's flight stack costs a plant step, measured in one run:
+/// the same case and cascade flown batched with the gyro's noise, its
+/// Butterworth, the yaw torque low-pass and a delay of two periods on, and
+/// with them off.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlightStackBench {
+    /// The case flown.
+    pub case: String,
+    /// Nanoseconds per control step without the flight stack, batched.
+    pub off_ns_per_step: f64,
+    /// With gyro noise, filters and delay on.
+    pub on_ns_per_step: f64,
+    /// `on / off`.
+    pub ratio: f64,
+}
+
+/// Times case `case_index` of `scenario` under its seed cascade, with the
+/// flight stack off (as the scenario has it, its noise and filters and
+/// delay removed) and on (PX4's x500 figures: 0.003 rad/s/sqrt(Hz), 40 Hz
+/// gyro cutoff, 2 Hz yaw torque cutoff, two periods of delay).
+pub fn flight_stack(
+    scenario: &Scenario,
+    case_index: usize,
+    n: usize,
+    reps: usize,
+) -> FlightStackBench {
+    let mut off = scenario.clone();
+    off.sensors = Default::default();
+    off.controller.delay_s = 0.0;
+    off.controller.gyro_cutoff_hz = 0.0;
+    off.controller.yaw_torque_cutoff_hz = 0.0;
+    let mut on = off.clone();
+    on.sensors.gyro_noise_rad_s_sqrt_hz = 0.003;
+    on.controller.gyro_cutoff_hz = 40f64.min(0.2 * scenario.simulation.control_hz);
+    on.controller.yaw_torque_cutoff_hz = 2.0;
+    on.controller.delay_s = 2.0 * scenario.simulation.control_period_s();
+    let gains = scenario.seed_gains_of(quadtune_sim::Structure::Cascade);
+    let off_spec = RolloutSpec::new(&off, case_index, gains, Draw::Nominal, 0);
+    let on_spec = RolloutSpec::new(&on, case_index, gains, Draw::Nominal, 0);
+    let (mut a, mut b) = (f64::INFINITY, f64::INFINITY);
+    let blocks = n.div_ceil(LANES);
+    for _ in 0..reps.max(1) {
+        a = a.min(per_rollout(blocks, || fly_scored::<LANES>(&off_spec)) / LANES as f64);
+        b = b.min(per_rollout(blocks, || fly_scored::<LANES>(&on_spec)) / LANES as f64);
+    }
+    let steps = scenario
+        .simulation
+        .periods(scenario.cases[case_index].duration_s) as f64;
+    FlightStackBench {
+        case: scenario.cases[case_index].name.clone(),
+        off_ns_per_step: 1e9 * a / steps,
+        on_ns_per_step: 1e9 * b / steps,
+        ratio: b / a,
+    }
+}
+
 /// `rollouts` jobs: the scenario's cases in turn, its seed gains, the
 /// nominal plant.
 pub fn cycling_jobs(scenario: &Scenario, rollouts: usize) -> Vec<Job> {
@@ -409,6 +465,9 @@ pub struct BenchReport {
     pub threads: usize,
     /// One rollout.
     pub rollout: RolloutBench,
+    /// A plant step with the flight stack's noise, filters and delay on
+    /// and off.
+    pub flight_stack: FlightStackBench,
     /// Batches on one thread and on all.
     pub parallel: Vec<ParallelBench>,
     /// One candidate on every case and draw.

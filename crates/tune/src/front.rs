@@ -145,7 +145,7 @@ pub fn budget_per_point(template: &mut TuningRequest, asked: Option<usize>) -> u
 /// Scores the paper gains (the scenario's) on `axis` as the front states them.
 pub fn paper_score(template: &TuningRequest, axis: Axis) -> FrontScore {
     let request = limited(template, axis, template.settings.max_ms.unwrap_or(2.0));
-    let paper = request.scenario.gains.into();
+    let paper = request.scenario.baseline();
     let suite = request.suite();
     FrontScore::of(&suite.score_axis(axis, &paper), paper.axis(axis))
 }

@@ -21,6 +21,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::assess::LoopModel;
+use crate::analysis::noise::noise_pct;
 use crate::evaluate::{
     AxisOutcome, CaseOutcome, GiveUp, Job, Response, evaluate_jobs, evaluate_jobs_cut,
     evaluate_jobs_until,
@@ -160,6 +161,12 @@ pub struct TuningSettings {
     /// loop whose integral action takes longer than this to remove a trim
     /// offset is refused however it scores on the cases' horizon.
     pub max_time_constant_s: Option<f64>,
+    /// Limit on each tuned loop's motor noise [% of full scale] (spec 7f):
+    /// beyond it, 100 (noise / limit - 1) is added. Default: on a suite with
+    /// gyro noise, the baseline gains' own noise (a tune may not run the
+    /// motors hotter than the gains it replaces); elsewhere none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_noise_pct: Option<f64>,
     /// Limit on the damping ratio -Re/|lambda| of each tuned loop's least
     /// damped closed-loop mode, worst over the draws' loops (default none):
     /// a lightly damped loop rings, and a response that rings parks its
@@ -247,6 +254,7 @@ impl Default for TuningSettings {
             min_phase_margin_deg: None,
             max_time_constant_s: None,
             min_damping_ratio: None,
+            max_noise_pct: None,
             bounds_decades: 2.0,
             budget: None,
             neighbourhood: Some(Neighbourhood::default()),
@@ -310,6 +318,9 @@ impl TuningSettings {
         }
         if let Some(z) = self.min_damping_ratio {
             p.within("tuning.min_damping_ratio", z, 0.0, 1.0);
+        }
+        if let Some(n) = self.max_noise_pct {
+            p.positive("tuning.max_noise_pct", n);
         }
         p.within("tuning.bounds_decades", self.bounds_decades, 0.1, 6.0);
         if self.budget == Some(0) {
@@ -647,6 +658,8 @@ pub struct Breakdown {
     /// Phase margin [deg], the worst over the draws' loops; `None` if some
     /// loop has no crossover.
     pub phase_margin_deg: Option<f64>,
+    /// Motor noise of this axis [% of full scale] ([`noise_pct`]).
+    pub noise_pct: f64,
     /// The linear closed loop of this axis is stable on every draw.
     pub stable: bool,
     /// Every rollout, case-major.
@@ -694,6 +707,9 @@ pub struct AxisObjective {
     /// Set, every rollout still flying ends at its next check, its
     /// candidate valued `+inf` (a search's cancel, [`crate::search::tune_axis`]).
     pub stop: Option<Arc<AtomicBool>>,
+    /// The motor-noise limit of this axis [%], resolved
+    /// ([`TuningSettings::max_noise_pct`]); `None`: noise is not limited.
+    pub noise_limit: Option<f64>,
 }
 
 impl AxisObjective {
@@ -796,7 +812,13 @@ impl AxisObjective {
                 penalty += LIMIT_PENALTY * (1.0 - pm / min).min(1e3) + LIMIT_STEP;
             }
         }
-        (penalty, ms, phase_margin_deg, stable)
+        let noise = noise_pct(&self.scenario, gains)[self.axis.index()];
+        if let Some(limit) = self.noise_limit {
+            // Spec 7f: like Ms's, without the step (a limit that is the
+            // baseline's own noise sits where a search starts).
+            penalty += LIMIT_PENALTY * (noise / limit - 1.0).clamp(0.0, 1e3);
+        }
+        (penalty, ms, phase_margin_deg, noise, stable)
     }
 
     /// Scores complete gains (e.g. the seed's) in full, without counting
@@ -844,7 +866,7 @@ impl AxisObjective {
     /// (`outcomes` left empty).
     fn summarise(
         &self,
-        (robust_penalty, ms, phase_margin_deg, stable): Robustness,
+        (robust_penalty, ms, phase_margin_deg, noise_pct, stable): Robustness,
         outside: f64,
         outcomes: &[CaseOutcome],
     ) -> Breakdown {
@@ -877,6 +899,7 @@ impl AxisObjective {
             penalty: if penalty.is_finite() { penalty } else { 1e6 },
             ms,
             phase_margin_deg,
+            noise_pct,
             stable,
             outcomes: Vec::new(),
         }
@@ -1004,7 +1027,7 @@ fn above(value: f64, cap: f64) -> bool {
 
 /// The robustness penalty and what it was computed from: Ms and phase
 /// margin worst over the draws' loops, stability on all.
-type Robustness = (f64, f64, Option<f64>, bool);
+type Robustness = (f64, f64, Option<f64>, f64, bool);
 
 /// [`GiveUp`] for [`AxisObjective::evaluate_capped`]: candidate `group`'s
 /// objective is at least its penalty floor plus each response's aggregate

@@ -12,6 +12,7 @@ use std::sync::atomic::AtomicUsize;
 use quadtune_sim::{Axis, ControlGains, Draw, MonteCarlo, Scenario};
 
 use crate::analysis::assess::LoopModel;
+use crate::analysis::noise::noise_pct;
 use crate::evaluate::{AxisOutcome, Response, Spread, evaluate_suite};
 use crate::objective::{AxisObjective, SearchSpace, TuningSettings};
 use crate::output::gain_file::ResponseRecord;
@@ -101,7 +102,23 @@ impl Suite {
             rollouts: Arc::new(AtomicUsize::new(0)),
             spared: Arc::new(AtomicUsize::new(0)),
             stop: None,
+            noise_limit: self.noise_limit(axis),
         }
+    }
+
+    /// The motor-noise limit of `axis` (spec 7f): `tuning.max_noise_pct` if
+    /// given, else on a suite with gyro noise the baseline gains' own noise
+    /// ([`Scenario::baseline`]) on a rate loop (the altitude loop reads no
+    /// gyro: its noise is reported, not limited); else none.
+    pub fn noise_limit(&self, axis: Axis) -> Option<f64> {
+        if let Some(limit) = self.settings.max_noise_pct {
+            return Some(limit);
+        }
+        if self.given.sensors.is_perfect() || axis == Axis::Altitude {
+            return None;
+        }
+        let baseline = self.given.baseline();
+        Some(noise_pct(&self.given, &baseline)[axis.index()]).filter(|n| *n > 0.0)
     }
 
     /// Every axis some case measures, scored with [`Suite::score_axis`],
@@ -168,6 +185,7 @@ impl Suite {
             penalty: b.penalty,
             ms: b.ms,
             phase_margin_deg: b.phase_margin_deg,
+            noise_pct: b.noise_pct,
             step: response(Response::Step),
             regulation: response(Response::Regulation),
         }
@@ -279,6 +297,9 @@ pub struct AxisScore {
     pub ms: f64,
     /// Phase margin [deg], the worst over the tuning draws' loops.
     pub phase_margin_deg: Option<f64>,
+    /// Motor noise [% of full scale] on the nominal vehicle (spec 7f; 0
+    /// with a perfect gyro).
+    pub noise_pct: f64,
     /// The step case, nominal and over the suite's draws.
     pub step: Option<ResponseScore>,
     /// The regulation case, nominal and over the suite's draws.

@@ -115,7 +115,7 @@ pub fn run(
         .run(request, &suite, &mut tunings, progress, stop)?;
     }
     let gains = combined(&request.seed_gains, &tunings);
-    let paper = ControlGains::Pid(request.scenario.gains);
+    let paper = request.scenario.baseline();
     Ok(TuningOutcome {
         scores: suite.score(gains).0,
         paper_scores: suite.score(paper).0,
@@ -169,6 +169,7 @@ impl TuningOutcome {
             score: Some(score_record(
                 &request.axes,
                 self.tuning_draws,
+                !request.scenario.sensors.is_perfect(),
                 &self.scores,
                 &self.paper_scores,
                 self.seed_scores.as_deref(),
@@ -191,6 +192,7 @@ impl TuningOutcome {
 pub fn score_record(
     tuned: &[Axis],
     draws: usize,
+    noisy: bool,
     scores: &[AxisScore],
     paper: &[AxisScore],
     seed: Option<&[AxisScore]>,
@@ -215,6 +217,8 @@ pub fn score_record(
                 paper_ms: p.ms,
                 phase_margin_deg: t.phase_margin_deg,
                 paper_phase_margin_deg: p.phase_margin_deg,
+                noise_pct: noisy.then_some(t.noise_pct),
+                paper_noise_pct: noisy.then_some(p.noise_pct),
                 step: t.step.as_ref().map(ResponseScore::record),
                 paper_step: p.step.as_ref().map(ResponseScore::record),
                 regulation: t.regulation.as_ref().map(ResponseScore::record),

@@ -8,8 +8,11 @@
 //! exactly (the matrix is block triangular) and reported as uncontrolled,
 //! so the verdict is about the loops alone.
 
-use nalgebra::{Complex, DMatrix};
-use quadtune_sim::{Axis, AxisPlant, ControlGains, HoverModel, Scenario, Vehicle, idx};
+use nalgebra::{Complex, DMatrix, DVector};
+use quadtune_sim::{
+    Axis, AxisPlant, CascadeLoopGains, ControlGains, HoverModel, LowPass2p, Mixer, Scenario,
+    Structure, Vehicle, idx,
+};
 use quadtune_sim::{ClosedLoopState, eigenvalues};
 use serde_json::{Value, json};
 
@@ -33,9 +36,166 @@ pub struct LoopModel {
     grid: FrequencyGrid,
     /// P(jw) on the grid, per axis.
     plant: [Vec<Complex<f64>>; 4],
+    /// The cascade's own linearisation where its mixer differs from the
+    /// PID's (PX4's allocation: normalised inputs), else `None`.
+    cascade: Option<Box<CascadeLinear>>,
     /// The unit of each cascaded loop's output, from the controller's
-    /// (nominal) vehicle.
+    /// (nominal) vehicle ([`quadtune_sim::ControllerSettings::output_scale`]).
     authority: [f64; 4],
+    /// The cascade as the flight stack flies it (spec 7e), where the
+    /// scenario has a flight stack's delay, filters or allocation.
+    flown: Option<Box<Flown>>,
+}
+
+/// The plant seen through the cascade's mixer.
+#[derive(Debug, Clone)]
+struct CascadeLinear {
+    model: HoverModel,
+    axis_plants: [AxisPlant; 4],
+    plant: [Vec<Complex<f64>>; 4],
+}
+
+/// The loop as flown (spec 7e): each axis's plant sampled with a
+/// zero-order hold at the control rate, the transport delay in whole
+/// periods, the gyro's Butterworth on the rate, the derivative's and the
+/// yaw torque's first-order low-passes; its frequency response on the
+/// grid below the Nyquist rate.
+#[derive(Debug, Clone)]
+struct Flown {
+    delay: i32,
+    gyro: Option<LowPass2p>,
+    yaw_alpha: f64,
+    sampled: [SampledPlant; 4],
+    grid: FrequencyGrid,
+    /// (angle, rate) responses to the held plant input on `grid`, per axis.
+    plant: [Vec<(Complex<f64>, Complex<f64>)>; 4],
+}
+
+/// An axis plant under zero-order hold: x+ = Phi x + Gamma u, its angle
+/// c x and rate c A x read at the samples.
+#[derive(Debug, Clone)]
+struct SampledPlant {
+    phi: DMatrix<f64>,
+    gamma: DVector<f64>,
+    c: DVector<f64>,
+    ca: DVector<f64>,
+}
+
+impl SampledPlant {
+    fn of(p: &AxisPlant, ts: f64) -> Self {
+        let n = p.a.nrows();
+        let mut aug = DMatrix::zeros(n + 1, n + 1);
+        aug.view_mut((0, 0), (n, n)).copy_from(&(&p.a * ts));
+        for i in 0..n {
+            aug[(i, n)] = p.b[i] * ts;
+        }
+        let e = aug.exp();
+        let ca = (p.c.transpose() * &p.a).transpose();
+        Self {
+            phi: e.view((0, 0), (n, n)).into_owned(),
+            gamma: DVector::from_fn(n, |i, _| e[(i, n)]),
+            c: p.c.clone(),
+            ca,
+        }
+    }
+
+    /// (angle, rate) per unit of held input at z = exp(j w ts).
+    fn response(&self, w: f64, ts: f64) -> (Complex<f64>, Complex<f64>) {
+        let n = self.phi.nrows();
+        let z = Complex::from_polar(1.0, w * ts);
+        let m = DMatrix::from_fn(n, n, |i, j| {
+            let diag = if i == j { z } else { Complex::new(0.0, 0.0) };
+            diag - Complex::new(self.phi[(i, j)], 0.0)
+        });
+        let rhs = DVector::from_fn(n, |i, _| Complex::new(self.gamma[i], 0.0));
+        let nan = Complex::new(f64::NAN, f64::NAN);
+        match m.lu().solve(&rhs) {
+            Some(x) => {
+                let dot = |v: &DVector<f64>| {
+                    (0..n).fold(Complex::new(0.0, 0.0), |acc, i| acc + x[i] * v[i])
+                };
+                (dot(&self.c), dot(&self.ca))
+            }
+            None => (nan, nan),
+        }
+    }
+}
+
+impl Flown {
+    /// The flown loop of `scenario`'s controller on these axis plants, or
+    /// `None` for a scenario without a flight stack (its margins stay the
+    /// continuous loop's, as before spec 7).
+    fn of(scenario: &Scenario, axis_plants: &[AxisPlant; 4]) -> Option<Self> {
+        let c = &scenario.controller;
+        let flight_stack = c.delay_s > 0.0
+            || c.gyro_cutoff_hz > 0.0
+            || c.yaw_torque_cutoff_hz > 0.0
+            || c.allocation.is_some()
+            || !scenario.sensors.is_perfect();
+        if !flight_stack {
+            return None;
+        }
+        let hz = scenario.simulation.control_hz;
+        let ts = 1.0 / hz;
+        let nyquist = std::f64::consts::PI * hz;
+        let standard = FrequencyGrid::standard();
+        let grid = FrequencyGrid {
+            w: standard
+                .w
+                .into_iter()
+                .filter(|&w| w < 0.999 * nyquist)
+                .collect(),
+        };
+        let sampled = axis_plants.each_ref().map(|p| SampledPlant::of(p, ts));
+        let plant = sampled
+            .each_ref()
+            .map(|p| grid.w.iter().map(|&w| p.response(w, ts)).collect());
+        Some(Self {
+            delay: c.delay_periods(hz) as i32,
+            gyro: LowPass2p::new(hz, c.gyro_cutoff_hz),
+            yaw_alpha: quadtune_sim::alpha(c.yaw_torque_cutoff_hz, ts),
+            sampled,
+            grid,
+            plant,
+        })
+    }
+
+    /// L(e^{j w ts}) of the cascade `g` on `axis`, its output unit `unit`,
+    /// from the plant's (angle, rate) response `p`: with r = 0 the rollout's
+    /// controller gives `u = -A F_yaw (C_y y + C_w w_f)`, `w_f = F_g w`,
+    /// `C_y = (K P + I(z) + FF) P_out`,
+    /// `C_w = K P + I(z) + K D alpha (1 - z^-1) / (ts (1 - (1 - alpha) z^-1))`,
+    /// `I(z) = K i ts z^-1 / (1 - z^-1)` (the integrator of the previous
+    /// sample), and the motors get it `delay` samples late.
+    fn cascade_loop(
+        &self,
+        g: &CascadeLoopGains,
+        unit: f64,
+        axis: Axis,
+        w: f64,
+        p: (Complex<f64>, Complex<f64>),
+        ts: f64,
+    ) -> Complex<f64> {
+        let one = Complex::new(1.0, 0.0);
+        let z1 = Complex::from_polar(1.0, -w * ts);
+        let integral = g.k * g.i * ts * z1 / (one - z1);
+        let alpha = g.derivative_alpha(ts);
+        let derivative = g.k * g.d * alpha * (one - z1) / (ts * (one - (1.0 - alpha) * z1));
+        // The gyro's filter is on the body rates, not the climb rate.
+        let gyro = match (self.gyro, axis) {
+            (Some(f), Axis::Roll | Axis::Pitch | Axis::Yaw) => f.response(w, ts),
+            _ => one,
+        };
+        let c_y = (g.k * g.p + integral + g.ff) * g.outer_p;
+        let c_w = (g.k * g.p + integral + derivative) * gyro;
+        let yaw = if axis == Axis::Yaw {
+            quadtune_sim::alpha_response(self.yaw_alpha, w, ts)
+        } else {
+            one
+        };
+        let delay = z1.powi(self.delay);
+        unit * yaw * delay * (c_y * p.0 + c_w * p.1)
+    }
 }
 
 /// What [`LoopModel::axis_modes`] reads off an axis's modes.
@@ -242,19 +402,53 @@ impl LoopModel {
     }
 
     fn build(scenario: &Scenario, plant: &Vehicle, grid: FrequencyGrid) -> Self {
-        let model = HoverModel::at_hover(plant, &scenario.vehicle);
-        let axis_plants = Axis::ALL.map(|a| model.axis_plant(a));
-        let plant = Axis::ALL.map(|a| {
-            let p = &axis_plants[a.index()];
-            grid.w.iter().map(|&w| p.response(w)).collect()
+        let nominal = &scenario.vehicle;
+        let linear = |mixer: &Mixer| {
+            let model = HoverModel::through(plant, nominal, mixer);
+            let axis_plants = Axis::ALL.map(|a| model.axis_plant(a));
+            let on_grid = Axis::ALL.map(|a| {
+                let p = &axis_plants[a.index()];
+                grid.w.iter().map(|&w| p.response(w)).collect()
+            });
+            (model, axis_plants, on_grid)
+        };
+        let settings = &scenario.controller;
+        let (model, axis_plants, plant) = linear(&Mixer::of(nominal, settings, Structure::Pid));
+        let mixer = Mixer::of(nominal, settings, Structure::Cascade);
+        let cascade = mixer.is_normalised().then(|| {
+            let (model, axis_plants, plant) = linear(&mixer);
+            Box::new(CascadeLinear {
+                model,
+                axis_plants,
+                plant,
+            })
         });
+        let flown = Flown::of(
+            scenario,
+            cascade.as_ref().map_or(&axis_plants, |c| &c.axis_plants),
+        )
+        .map(Box::new);
         Self {
             model,
             axis_plants,
             ts: scenario.simulation.control_period_s(),
             grid,
             plant,
-            authority: quadtune_sim::authority(&scenario.vehicle),
+            authority: settings.output_scale(&mixer, nominal),
+            cascade,
+            flown,
+        }
+    }
+
+    /// The linearisation a structure's loops see: the PID's, or the
+    /// cascade's through its own mixer.
+    fn linear(
+        &self,
+        structure: Structure,
+    ) -> (&HoverModel, &[AxisPlant; 4], &[Vec<Complex<f64>>; 4]) {
+        match (&self.cascade, structure) {
+            (Some(c), Structure::Cascade) => (&c.model, &c.axis_plants, &c.plant),
+            _ => (&self.model, &self.axis_plants, &self.plant),
         }
     }
 
@@ -271,8 +465,20 @@ impl LoopModel {
         axis: Axis,
         w: f64,
     ) -> Complex<f64> {
-        self.controller_response(&gains.into(), axis, w)
-            * self.axis_plants[axis.index()].response(w)
+        let gains = gains.into();
+        if let (Some(f), ControlGains::Cascade(g)) = (&self.flown, &gains) {
+            let p = f.sampled[axis.index()].response(w, self.ts);
+            return f.cascade_loop(
+                g.axis(axis),
+                self.authority[axis.index()],
+                axis,
+                w,
+                p,
+                self.ts,
+            );
+        }
+        let (_, plants, _) = self.linear(gains.structure());
+        self.controller_response(&gains, axis, w) * plants[axis.index()].response(w)
     }
 
     /// C(jw) of one axis, the loop broken at the plant input: the PID, or
@@ -286,37 +492,55 @@ impl LoopModel {
         }
     }
 
-    /// P(jw) of one axis at hover.
+    /// P(jw) of one axis at hover (through the PID's mixer).
     pub fn plant_response(&self, axis: Axis, w: f64) -> Complex<f64> {
         self.axis_plants[axis.index()].response(w)
     }
 
-    /// L(jw) of one axis's loop on the grid, from the cached plant response.
-    fn loop_on_grid(&self, gains: &ControlGains, axis: Axis) -> Vec<Complex<f64>> {
-        self.grid
+    /// Whether the cascade's margins are those of the loop as flown
+    /// (sampled, delayed, filtered: spec 7e) rather than the continuous one.
+    pub fn flown(&self) -> bool {
+        self.flown.is_some()
+    }
+
+    /// The grid an axis's margins are found on, and L on it, from the
+    /// cached plant response.
+    fn loop_on_grid(&self, gains: &ControlGains, axis: Axis) -> (&[f64], Vec<Complex<f64>>) {
+        if let (Some(f), ControlGains::Cascade(g)) = (&self.flown, gains) {
+            let (g, unit) = (g.axis(axis), self.authority[axis.index()]);
+            let values = f
+                .grid
+                .w
+                .iter()
+                .zip(&f.plant[axis.index()])
+                .map(|(&w, &p)| f.cascade_loop(g, unit, axis, w, p, self.ts))
+                .collect();
+            return (&f.grid.w, values);
+        }
+        let (_, _, plant) = self.linear(gains.structure());
+        let values = self
+            .grid
             .w
             .iter()
-            .zip(&self.plant[axis.index()])
+            .zip(&plant[axis.index()])
             .map(|(&w, &p)| self.controller_response(gains, axis, w) * p)
-            .collect()
+            .collect();
+        (&self.grid.w, values)
     }
 
     /// The margins of one axis's loop, for either structure.
     pub fn margins(&self, gains: impl Into<ControlGains>, axis: Axis) -> Margins {
         let gains = gains.into();
-        margins_on(&self.grid.w, &self.loop_on_grid(&gains, axis), &|w| {
-            self.loop_response(gains, axis, w)
-        })
+        let (grid, values) = self.loop_on_grid(&gains, axis);
+        margins_on(grid, &values, &|w| self.loop_response(gains, axis, w))
     }
 
     /// Ms of one axis's loop: [`Margins::ms`] of [`LoopModel::margins`],
     /// without the crossings (what a search needs, at a fraction of the cost).
     pub fn ms(&self, gains: impl Into<ControlGains>, axis: Axis) -> f64 {
         let gains = gains.into();
-        sensitivity_peak(&self.grid.w, &self.loop_on_grid(&gains, axis), &|w| {
-            self.loop_response(gains, axis, w)
-        })
-        .1
+        let (grid, values) = self.loop_on_grid(&gains, axis);
+        sensitivity_peak(grid, &values, &|w| self.loop_response(gains, axis, w)).1
     }
 
     /// Whether `axis`'s continuous closed loop is stable (its own small
@@ -355,7 +579,7 @@ impl LoopModel {
         gains: &ControlGains,
         axis: Axis,
     ) -> (Option<Vec<Complex<f64>>>, Vec<f64>) {
-        let plant = &self.axis_plants[axis.index()];
+        let plant = &self.linear(gains.structure()).1[axis.index()];
         let m = match gains {
             ControlGains::Pid(g) => plant.closed_loop(g.axis(axis)),
             ControlGains::Cascade(g) => {
@@ -378,11 +602,13 @@ impl LoopModel {
                 self.model.closed_loop(g),
                 self.model.sampled_closed_loop(g, self.ts),
             ),
-            ControlGains::Cascade(g) => (
-                self.model.cascade_closed_loop(g, &self.authority),
-                self.model
-                    .sampled_cascade_closed_loop(g, &self.authority, self.ts),
-            ),
+            ControlGains::Cascade(g) => {
+                let model = self.linear(Structure::Cascade).0;
+                (
+                    model.cascade_closed_loop(g, &self.authority),
+                    model.sampled_cascade_closed_loop(g, &self.authority, self.ts),
+                )
+            }
         };
         let continuous = mixer_coordinates(&continuous);
         let (controlled, uncontrolled) = split_uncontrolled(&continuous);

@@ -176,6 +176,12 @@ pub struct AxisScoreRecord {
     pub phase_margin_deg: Option<f64>,
     /// The paper gains' phase margin.
     pub paper_phase_margin_deg: Option<f64>,
+    /// Motor noise [% of full scale] (spec 7f), on a suite with gyro noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_pct: Option<f64>,
+    /// The paper gains' motor noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper_noise_pct: Option<f64>,
     /// The step case: nominal cost, spread and metrics.
     pub step: Option<ResponseRecord>,
     /// The paper gains' step case.

@@ -56,6 +56,8 @@ pub struct Comparison {
     pub draws: usize,
     /// Whether the suite has draws of its own (else its figures are nominal).
     pub monte_carlo: bool,
+    /// Whether the suite's gyro is noisy (motor noise is then stated).
+    pub noisy: bool,
     /// The Ms limit the objective holds (None: off).
     pub max_ms: Option<f64>,
     /// The seed gains' scores per measured axis, where they were scored.
@@ -96,6 +98,7 @@ pub fn compare(
         rows,
         draws: suite.draws.len(),
         monte_carlo: scenario.monte_carlo.uncertainty.is_active(),
+        noisy: !scenario.sensors.is_perfect(),
         max_ms: settings.max_ms,
         seed,
         assessment: assessment_record(&suite.nominal.assess(candidate)),
@@ -129,7 +132,14 @@ pub fn check(
     let mut failures = Vec::new();
     let scores: Vec<AxisScore> = c.rows.iter().map(|r| r.candidate.clone()).collect();
     let paper: Vec<AxisScore> = c.rows.iter().map(|r| r.reference.clone()).collect();
-    let recomputed = score_record(&file.tuned, c.draws, &scores, &paper, c.seed.as_deref());
+    let recomputed = score_record(
+        &file.tuned,
+        c.draws,
+        c.noisy,
+        &scores,
+        &paper,
+        c.seed.as_deref(),
+    );
     match &file.score {
         None => failures.push(format!("{name}: the file claims no score")),
         Some(claimed) => {

@@ -1,0 +1,114 @@
+//! The x500 suite and what spec 7 adds to judging gains, each against an
+//! independent figure: PX4's defaults settle every step (as PX4 flies the
+//! airframe in SITL), the margins see the delay and the sampling, and the
+//! motor noise is the gyro's alone.
+
+use quadtune_sim::{Axis, GyroTone, Scenario, Structure, flight_scenario, x500_scenario};
+use quadtune_tune::analysis::assess::LoopModel;
+use quadtune_tune::analysis::noise::noise_pct;
+use quadtune_tune::evaluate::{draws, evaluate_suite};
+use quadtune_tune::metrics::cost::CostWeights;
+use quadtune_tune::output::gain_file::GainFile;
+
+#[test]
+fn px4s_defaults_settle_every_step_of_the_x500_suite() {
+    let s = x500_scenario();
+    let gains = s.seed_gains_of(Structure::Cascade);
+    let cases: Vec<usize> = (0..s.cases.len()).collect();
+    let outcomes = evaluate_suite(&s, &cases, gains, &draws(None), 1, &CostWeights::default());
+    for o in &outcomes {
+        for a in &o.axes {
+            if let Some(step) = s.cases[o.case_index].step(a.axis) {
+                let settled = a.metrics.settling_time_s.as_ref();
+                assert!(
+                    settled.is_ok_and(|t| *t < 10.0 - step.time_s),
+                    "{}: {settled:?}",
+                    s.cases[o.case_index].name
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn adding_20_ms_of_delay_raises_the_reported_roll_ms() {
+    let s = x500_scenario();
+    let gains = s.seed_gains_of(Structure::Cascade);
+    let mut late = s.clone();
+    late.controller.delay_s += 0.020;
+    let (before, after) = (LoopModel::new(&s), LoopModel::new(&late));
+    assert!(before.flown() && after.flown());
+    let (a, b) = (before.ms(gains, Axis::Roll), after.ms(gains, Axis::Roll));
+    assert!(b > 1.5 * a, "roll Ms {a} -> {b}");
+}
+
+#[test]
+fn the_sampled_loop_without_delay_or_filters_tends_to_the_continuous_one() {
+    // The flight suite flagged as a flight stack's (a gyro tone of zero
+    // amplitude) but with no delay and no filter: the flown loop is the
+    // continuous one as the controller samples it (hold, backward
+    // differences, forward-Euler integrator), which tends to the
+    // continuous loop as the rate grows: Ms within 2 % at 1 kHz, and at
+    // 10 kHz at least five times closer.
+    let file = "../../results/flight-cascade-gains.json";
+    let gains = GainFile::from_file(file.as_ref()).unwrap().axes;
+    let at = |hz: f64| {
+        let mut s = flight_scenario();
+        s.simulation.control_hz = hz;
+        let plain = LoopModel::new(&s);
+        s.sensors.gyro_tones.push(GyroTone {
+            freq_hz: 50.0,
+            amplitude_rad_s: 0.0,
+        });
+        let flown = LoopModel::new(&s);
+        assert!(!plain.flown() && flown.flown());
+        Axis::ALL.map(|axis| (plain.ms(gains, axis), flown.ms(gains, axis)))
+    };
+    let (slow, fast) = (at(1000.0), at(10_000.0));
+    for axis in Axis::ALL {
+        let (c, d) = slow[axis.index()];
+        let (c10, d10) = fast[axis.index()];
+        assert!((d / c - 1.0).abs() < 0.02, "{axis}: {c} vs {d} at 1 kHz");
+        assert!(
+            (d10 / c10 - 1.0).abs() < 0.2 * (d / c - 1.0).abs(),
+            "{axis}: {c10} vs {d10} at 10 kHz, {c} vs {d} at 1 kHz"
+        );
+    }
+}
+
+#[test]
+fn motor_noise_is_zero_without_gyro_noise_and_doubles_with_its_density() {
+    let s = x500_scenario();
+    let gains = s.seed_gains_of(Structure::Cascade);
+    // A gyro that adds nothing (a zero tone) flies both hovers: they agree
+    // to the bit.
+    let mut quiet = s.clone();
+    quiet.sensors.gyro_noise_rad_s_sqrt_hz = 0.0;
+    quiet.sensors.gyro_tones = vec![GyroTone {
+        freq_hz: 50.0,
+        amplitude_rad_s: 0.0,
+    }];
+    assert_eq!(noise_pct(&quiet, &gains), [0.0; 4]);
+    let once = noise_pct(&s, &gains);
+    let mut twice = s.clone();
+    twice.sensors.gyro_noise_rad_s_sqrt_hz *= 2.0;
+    let doubled = noise_pct(&twice, &gains);
+    for axis in [Axis::Roll, Axis::Pitch, Axis::Yaw] {
+        let i = axis.index();
+        assert!(once[i] > 0.1, "{axis}: {}", once[i]);
+        // The same draws twice as large through loops that stay linear at
+        // hover: twice the noise, to the loops' nonlinearity.
+        assert!(
+            (doubled[i] / once[i] - 2.0).abs() < 0.02,
+            "{axis}: {} -> {}",
+            once[i],
+            doubled[i]
+        );
+    }
+}
+
+#[test]
+fn the_x500s_suite_is_read_from_its_file_as_compiled_in() {
+    let from_file = Scenario::from_file("../../scenarios/x500.json".as_ref()).unwrap();
+    assert_eq!(from_file, x500_scenario());
+}
