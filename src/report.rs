@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
-use quadtune_sim::{Axis, ControlGains, Gains, Scenario, Structure};
+use quadtune_sim::{Axis, ControlGains, Gains, Scenario, Structure, Vehicle};
 use quadtune_sweep::Plan;
 use quadtune_tune::front::{FRONT_SCHEMA, Front, FrontFile};
 use quadtune_tune::objective::TuningSettings;
@@ -404,12 +404,16 @@ pub fn run_report(args: &ReportArgs) -> Result<ExitCode> {
     };
     md += &row("paper (Table 2)", &Gains::PAPER.into());
     for f in &files {
-        if let ResultFile::Gains(file) = f {
+        // Gains tuned for another vehicle (the x500) do not fly the paper's.
+        if let ResultFile::Gains(file) = f
+            && scenario_of(file)?.0.vehicle == Vehicle::PAPER
+        {
             md += &row(&file_name(&file.path), &file.gains.axes);
         }
     }
     let mut failures = Vec::new();
     md += &cascade_sections(dir, &files, args.check, &mut failures)?;
+    md += &baseline_sections(dir, &files, args.check, &mut failures)?;
     for f in &files {
         match f {
             ResultFile::Gains(file) => {
@@ -497,6 +501,11 @@ fn cascade_sections(
     let mut md = String::new();
     for cascade in gain_files().filter(|f| f.gains.structure == Structure::Cascade) {
         let name = file_name(&cascade.path);
+        // A suite whose baseline is a cascade (the x500's PX4 defaults) is
+        // compared with that in its own section, not with a one-loop PID.
+        if matches!(scenario_of(cascade)?.0.baseline(), ControlGains::Cascade(_)) {
+            continue;
+        }
         let pid = gain_files().find(|f| {
             f.gains.structure == Structure::Pid && suite(f).is_some() && suite(f) == suite(cascade)
         });
@@ -553,33 +562,120 @@ fn cascade_sections(
                 ));
             }
         }
+        md += &exports(dir, cascade, &["px4", "ardupilot"], check, failures)?;
+    }
+    Ok(md)
+}
+
+/// The sections of the cascade files tuned on a suite whose baseline is a
+/// cascade (the x500 and PX4's defaults): what the tuned loops do against
+/// it (each file's own section recomputes the numbers), and the PX4
+/// export, which `--check` fails on if it warns.
+fn baseline_sections(
+    dir: &Path,
+    files: &[ResultFile],
+    check: bool,
+    failures: &mut Vec<String>,
+) -> Result<String> {
+    let mut md = String::new();
+    for f in files {
+        let ResultFile::Gains(cascade) = f else {
+            continue;
+        };
         let (scenario, _) = scenario_of(cascade)?;
-        let stem = cascade
-            .path
-            .file_stem()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-        let exports = dir.join("export");
-        if !check {
-            std::fs::create_dir_all(&exports)
-                .with_context(|| format!("{}: cannot create", exports.display()))?;
-        }
-        md += "\nIts parameter files (`quadtune export`), and the values outside each stack's \
-               documented range:\n\n";
-        for (format, ext) in [("px4", "params"), ("ardupilot", "parm")] {
-            let (text, warnings) =
-                crate::stacks::export_text(&cascade.path, &cascade.gains, &scenario, format)?;
-            let out = exports.join(format!("{stem}.{ext}"));
-            let link = format!("export/{stem}.{ext}");
-            write_or_check(&out, &text, check, dir, failures)?;
+        let (ControlGains::Cascade(baseline), Some(score)) =
+            (scenario.baseline(), cascade.gains.score.as_ref())
+        else {
+            continue;
+        };
+        let name = file_name(&cascade.path);
+        md += &format!(
+            "\n## The cascade against its suite's baseline: {name}\n\n\
+             Suite `{}` (`{}`). Tuned against the suite's baseline \
+             gains (`cascade_gains`), each figure over the tuning draws, penalties left out; \
+             motor noise is the RMS of each loop's command over a 5 s hover caused by the gyro \
+             alone, in % of full scale (spec 7f), limited by the baseline's own.\n\n\
+             | axis | baseline J_step | tuned J_step | baseline J_reg | tuned J_reg | baseline Ms | tuned Ms | baseline noise % | tuned noise % | rate D (baseline; tuned) |\n\
+             |---|---|---|---|---|---|---|---|---|---|\n",
+            scenario.name,
+            cascade
+                .gains
+                .provenance
+                .as_ref()
+                .map_or("?", |p| p.scenario.as_str()),
+        );
+        for (axis, a) in &score.axes {
+            let opt = |v: Option<f64>, p: usize| v.map_or("-".into(), |x| format!("{x:.p$}"));
+            let d = |g: &quadtune_sim::CascadeGains| g.axis(*axis).d;
+            let tuned_d = match &cascade.gains.axes {
+                ControlGains::Cascade(g) => d(g),
+                ControlGains::Pid(_) => f64::NAN,
+            };
             md += &format!(
-                "- [{link}]({link}): {}\n",
-                if warnings.is_empty() {
-                    "none".to_string()
-                } else {
-                    warnings.join("; ")
-                }
+                "| {axis} | {:.4} | {:.4} | {} | {} | {:.3} | {:.3} | {} | {} | {:.5}; {:.5} |\n",
+                a.paper_step_cost,
+                a.step_cost,
+                opt(a.paper_regulation_cost, 4),
+                opt(a.regulation_cost, 4),
+                a.paper_ms,
+                a.ms,
+                opt(a.paper_noise_pct, 3),
+                opt(a.noise_pct, 3),
+                d(&baseline),
+                tuned_d,
             );
         }
+        md += &exports(dir, cascade, &["px4"], check, failures)?;
+        let (_, warnings) =
+            crate::stacks::export_text(&cascade.path, &cascade.gains, &scenario, "px4")?;
+        failures.extend(
+            warnings
+                .into_iter()
+                .map(|w| format!("{name}: its PX4 export warns: {w}")),
+        );
+    }
+    Ok(md)
+}
+
+/// A cascade file's parameter files in `formats` (px4, ardupilot), written
+/// to (with `check`, compared with) `dir/export/STEM.params` and `.parm`,
+/// as a list with each file's out-of-range values.
+fn exports(
+    dir: &Path,
+    cascade: &Loaded,
+    formats: &[&str],
+    check: bool,
+    failures: &mut Vec<String>,
+) -> Result<String> {
+    let (scenario, _) = scenario_of(cascade)?;
+    let stem = cascade
+        .path
+        .file_stem()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let exports = dir.join("export");
+    if !check {
+        std::fs::create_dir_all(&exports)
+            .with_context(|| format!("{}: cannot create", exports.display()))?;
+    }
+    let mut md = String::from(
+        "\nIts parameter files (`quadtune export`), and the values outside each stack's \
+         documented range:\n\n",
+    );
+    for &format in formats {
+        let ext = if format == "px4" { "params" } else { "parm" };
+        let (text, warnings) =
+            crate::stacks::export_text(&cascade.path, &cascade.gains, &scenario, format)?;
+        let out = exports.join(format!("{stem}.{ext}"));
+        let link = format!("export/{stem}.{ext}");
+        write_or_check(&out, &text, check, dir, failures)?;
+        md += &format!(
+            "- [{link}]({link}): {}\n",
+            if warnings.is_empty() {
+                "none".to_string()
+            } else {
+                warnings.join("; ")
+            }
+        );
     }
     Ok(md)
 }
@@ -603,6 +699,15 @@ fn extra_limits(s: &TuningSettings) -> String {
     match limits.is_empty() {
         true => String::new(),
         false => format!(" It was tuned with {} as well.", limits.join(", and ")),
+    }
+}
+
+/// What a suite's baseline is called in its tables: the paper's Table 2,
+/// or the `cascade_gains` a cascade suite gives (PX4's defaults on the x500).
+fn baseline_label(scenario: &Scenario) -> &'static str {
+    match scenario.baseline() {
+        ControlGains::Pid(_) => "paper",
+        ControlGains::Cascade(_) => "baseline",
     }
 }
 
@@ -638,7 +743,7 @@ fn gains_section(
         } else {
             "UNSTABLE"
         },
-        report::table(&c, "paper", "tuned")
+        report::table(&c, baseline_label(&scenario), "tuned")
     );
     let perturbed = report::perturbation_check(&scenario, &settings, &file.gains.axes, &c);
     md += &format!(

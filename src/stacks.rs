@@ -87,12 +87,13 @@ pub fn export_text(
     let refused = |e: String| anyhow!("{}: {e}", path.display());
     Ok(match format {
         "px4" => {
-            let e = quadtune_px4::export(&gains, vehicle).map_err(refused)?;
+            let e = quadtune_px4::export(&gains, vehicle, &scenario.controller).map_err(refused)?;
             let text = quadtune_px4::ParamFile::of(&e.params).to_text(&comment);
             (text, e.warnings)
         }
         _ => {
-            let e = quadtune_ardupilot::export(&gains, vehicle).map_err(refused)?;
+            let e = quadtune_ardupilot::export(&gains, vehicle, &scenario.controller)
+                .map_err(refused)?;
             let text = quadtune_ardupilot::ParmFile::of(&e.params).to_text(&comment);
             (text, e.warnings)
         }
@@ -134,7 +135,9 @@ pub fn run_import(args: &ImportArgs) -> Result<ExitCode> {
         "px4" => {
             let f = quadtune_px4::ParamFile::parse(&text, path)?;
             let g = quadtune_px4::import(&f, path, scenario.vehicle.gravity_m_s2)?;
-            for w in quadtune_px4::import_warnings(&f, path) {
+            for w in
+                quadtune_px4::import_warnings(&f, path, scenario.controller.yaw_torque_cutoff_hz)
+            {
                 eprintln!("quadtune: warning: {w}");
             }
             (g, f.unmodelled())

@@ -298,6 +298,7 @@ const CM: f64 = 100.0;
 pub fn export(
     gains: &quadtune_sim::CascadeGains,
     vehicle: &quadtune_sim::Vehicle,
+    controller: &quadtune_sim::ControllerSettings,
 ) -> Result<Export, String> {
     let z = &gains.altitude;
     if z.k != 1.0 || z.ff != 0.0 {
@@ -306,7 +307,7 @@ pub fn export(
             z.k, z.ff
         ));
     }
-    let hover = quadtune_sim::hover_thrust(vehicle);
+    let hover = controller.hover_thrust(vehicle);
     let deg = f64::to_degrees;
     let mut params = Vec::new();
     for (n, g) in ATTITUDE.iter().zip([&gains.roll, &gains.pitch, &gains.yaw]) {
@@ -473,7 +474,7 @@ mod tests {
         let v = quadtune_sim::Vehicle::PAPER;
         for k in [1.0, 1.25] {
             let gains = a_cascade(k);
-            let out = export(&gains, &v).unwrap();
+            let out = export(&gains, &v, &Default::default()).unwrap();
             let text = ParmFile::of(&out.params).to_text("quadtune export");
             let back = import(
                 &ParmFile::parse(&text, Path::new("v.parm")).unwrap(),
@@ -510,7 +511,7 @@ mod tests {
     #[test]
     fn the_hover_throttle_and_the_acceleration_stage_are_named_when_out_of_range() {
         let v = quadtune_sim::Vehicle::PAPER;
-        let out = export(&a_cascade(1.0), &v).unwrap();
+        let out = export(&a_cascade(1.0), &v, &Default::default()).unwrap();
         let get = |n: &str| out.params.iter().find(|(m, _)| *m == n).unwrap().1;
         let hover = get("MOT_THST_HOVER");
         assert!((hover - 0.16214).abs() < 1e-5);
@@ -525,7 +526,11 @@ mod tests {
         }
         let mut g = a_cascade(1.0);
         g.altitude.ff = 0.2;
-        assert!(export(&g, &v).unwrap_err().starts_with("cascade.altitude:"));
+        assert!(
+            export(&g, &v, &Default::default())
+                .unwrap_err()
+                .starts_with("cascade.altitude:")
+        );
     }
 
     #[test]

@@ -30,7 +30,7 @@ const LIMITS: &str = "src/modules/mc_pos_control/multicopter_position_control_li
 /// loops, the rate PIDs (P, I, D, the gain K that scales P, I and D, the
 /// feed-forward FF, the integrator limits, the rate limits), the rate
 /// derivative's low-pass, and the altitude position-velocity cascade.
-pub const PARAMS: [ParamDef; 33] = [
+pub const PARAMS: [ParamDef; 34] = [
     D::new("MC_ROLL_P", "(rad/s)/rad", 4.0, 0.0, Some(12.0), ATT),
     D::new("MC_PITCH_P", "(rad/s)/rad", 4.0, 0.0, Some(12.0), ATT),
     D::new("MC_YAW_P", "(rad/s)/rad", 2.8, 0.0, Some(5.0), ATT),
@@ -52,9 +52,10 @@ pub const PARAMS: [ParamDef; 33] = [
     D::new("MC_YAWRATE_K", "", 1.0, 0.01, Some(5.0), RATE),
     D::new("MC_YAWRATE_FF", "1/(rad/s)", 0.0, 0.0, None, RATE),
     D::new("MC_YR_INT_LIM", "normalised torque", 0.3, 0.0, None, RATE),
-    // The yaw torque's low-pass, which quadtune's cascade does not have:
-    // exported 0 (off, as PX4 documents), warned of on import otherwise.
+    // The yaw torque's low-pass: the scenario's (controller.yaw_torque_cutoff_hz,
+    // 0 = off where it has none), warned of on import where it differs.
     D::new("MC_YAW_TQ_CUTOFF", "Hz", 2.0, 0.0, Some(10.0), RATE),
+    D::new("IMU_GYRO_CUTOFF", "Hz", 40.0, 0.0, Some(1000.0), GYRO),
     D::new("MC_ROLLRATE_MAX", "deg/s", 220.0, 0.0, Some(1800.0), ATT),
     D::new("MC_PITCHRATE_MAX", "deg/s", 220.0, 0.0, Some(1800.0), ATT),
     D::new("MC_YAWRATE_MAX", "deg/s", 200.0, 0.0, Some(1800.0), ATT),
@@ -381,14 +382,17 @@ pub fn range_warnings(params: &[(&str, f64)]) -> Vec<String> {
 /// (`docs/cascade.md`), so the map is one to one: the attitude gains as
 /// they are, rate limits in deg/s, one derivative cutoff for all three axes
 /// (IMU_DGYRO_CUTOFF), the altitude loop's gains in PX4's acceleration units
-/// (its output is an acceleration), and MPC_THR_HOVER = m g / (4 b
-/// Omega_max^2), the hover thrust of a thrust linear in the command.
+/// (its output is an acceleration), MPC_THR_HOVER the hover thrust of the
+/// scenario's `controller` ([`quadtune_sim::ControllerSettings::hover_thrust`]),
+/// and the filters it flies: MC_YAW_TQ_CUTOFF (0, off, where it has none)
+/// and, where it has one, IMU_GYRO_CUTOFF.
 /// Refused (naming the field): cascades PX4 cannot fly, with different
 /// derivative cutoffs per axis, or an altitude K other than 1, FF other
 /// than 0 or integrator limit other than g.
 pub fn export(
     gains: &quadtune_sim::CascadeGains,
     vehicle: &quadtune_sim::Vehicle,
+    controller: &quadtune_sim::ControllerSettings,
 ) -> Result<Export, String> {
     let (r, p, y, z) = (&gains.roll, &gains.pitch, &gains.yaw, &gains.altitude);
     if r.d_cutoff_hz != p.d_cutoff_hz || r.d_cutoff_hz != y.d_cutoff_hz {
@@ -423,7 +427,7 @@ pub fn export(
             (fixed(n.int_lim), g.int_lim),
         ]);
     }
-    params.push(("MC_YAW_TQ_CUTOFF", 0.0));
+    params.push(("MC_YAW_TQ_CUTOFF", controller.yaw_torque_cutoff_hz));
     params.extend(
         names
             .iter()
@@ -438,19 +442,23 @@ pub fn export(
         (z_names.d, z.d),
         (z_names.rate_max, z.rate_max),
         ("MPC_Z_VEL_MAX_DN", z.rate_max),
-        ("MPC_THR_HOVER", quadtune_sim::hover_thrust(vehicle)),
+        ("MPC_THR_HOVER", controller.hover_thrust(vehicle)),
     ]);
+    if controller.gyro_cutoff_hz > 0.0 {
+        params.push(("IMU_GYRO_CUTOFF", controller.gyro_cutoff_hz));
+    }
     let warnings = range_warnings(&params);
     Ok(Export { params, warnings })
 }
 
-/// What a PX4 parameter file sets that quadtune's cascade does not fly,
-/// one warning each: a yaw torque low-pass (MC_YAW_TQ_CUTOFF > 0), which
-/// the imported yaw loop is then scored without.
-pub fn import_warnings(file: &ParamFile, origin: &Path) -> Vec<String> {
+/// What a PX4 parameter file sets that the scenario's cascade does not
+/// fly, one warning each: a yaw torque low-pass (MC_YAW_TQ_CUTOFF) other
+/// than the scenario's `yaw_cutoff_hz` (controller.yaw_torque_cutoff_hz),
+/// which the imported yaw loop is then scored with instead.
+pub fn import_warnings(file: &ParamFile, origin: &Path, yaw_cutoff_hz: f64) -> Vec<String> {
     match file.get("MC_YAW_TQ_CUTOFF") {
-        Some(f) if f > 0.0 => vec![format!(
-            "{}: MC_YAW_TQ_CUTOFF = {f} Hz: quadtune's cascade has no yaw torque low-pass, so the yaw loop is scored without it (0 switches it off on the vehicle)",
+        Some(f) if f != yaw_cutoff_hz => vec![format!(
+            "{}: MC_YAW_TQ_CUTOFF = {f} Hz, but the scenario's yaw torque low-pass is {yaw_cutoff_hz} Hz (controller.yaw_torque_cutoff_hz; 0: none), so the yaw loop is scored with the scenario's",
             origin.display()
         )],
         _ => Vec::new(),
@@ -501,6 +509,33 @@ pub fn import(
 mod tests {
     use super::*;
 
+    #[test]
+    fn the_x500s_defaults_export_with_its_filters_and_hover_thrust_and_no_warning() {
+        // PX4's own defaults on the x500 suite come back as PX4 has them,
+        // with the scenario's filters, and MPC_THR_HOVER the motor command
+        // that holds 2.0 kg: (sqrt(m g / (4 b)) - 150) / 850, by hand.
+        let s = quadtune_sim::x500_scenario();
+        let quadtune_sim::ControlGains::Cascade(g) = s.baseline() else {
+            panic!("the x500's baseline is a cascade");
+        };
+        let e = export(&g, &s.vehicle, &s.controller).unwrap();
+        assert!(e.warnings.is_empty(), "{:?}", e.warnings);
+        let get = |n: &str| e.params.iter().find(|p| p.0 == n).map(|p| p.1);
+        assert_eq!(get("MC_YAW_TQ_CUTOFF"), Some(2.0));
+        assert_eq!(get("IMU_GYRO_CUTOFF"), Some(40.0));
+        assert_eq!(get("IMU_DGYRO_CUTOFF"), Some(20.0));
+        let omega0 = (2.0f64 * 9.80665 / (4.0 * 8.54858e-6)).sqrt();
+        let hover = get("MPC_THR_HOVER").unwrap();
+        assert!((hover - (omega0 - 150.0) / 850.0).abs() < 1e-9, "{hover}");
+        for (name, want) in [
+            ("MC_ROLLRATE_P", 0.15),
+            ("MC_YAWRATE_I", 0.1),
+            ("MC_ROLL_P", 6.5),
+        ] {
+            assert_eq!(get(name), Some(want), "{name}");
+        }
+    }
+
     /// The names, exactly as PX4 spells them; each from the YAML file given
     /// beside its definition (PX4-Autopilot main, 2026-08).
     #[test]
@@ -533,6 +568,8 @@ mod tests {
                 "MC_YAWRATE_FF",
                 "MC_YR_INT_LIM",
                 "MC_YAW_TQ_CUTOFF",
+                // imu_gyro_parameters.c
+                "IMU_GYRO_CUTOFF",
                 // mc_att_control_params.yaml
                 "MC_ROLLRATE_MAX",
                 "MC_PITCHRATE_MAX",
@@ -609,7 +646,7 @@ mod tests {
     fn export_then_import_gives_back_the_same_gains() {
         let v = quadtune_sim::Vehicle::PAPER;
         let gains = a_cascade();
-        let Export { params, warnings } = export(&gains, &v).unwrap();
+        let Export { params, warnings } = export(&gains, &v, &Default::default()).unwrap();
         assert!(warnings.is_empty(), "{warnings:?}");
         let text = ParamFile::of(&params).to_text("quadtune export");
         let file = ParamFile::parse(&text, Path::new("v.params")).unwrap();
@@ -658,16 +695,20 @@ mod tests {
         let mut g = a_cascade();
         g.yaw.d_cutoff_hz = 30.0;
         assert!(
-            export(&g, &v)
+            export(&g, &v, &Default::default())
                 .unwrap_err()
                 .starts_with("cascade.roll/pitch/yaw.d_cutoff_hz")
         );
         let mut g = a_cascade();
         g.altitude.ff = 0.1;
-        assert!(export(&g, &v).unwrap_err().starts_with("cascade.altitude:"));
+        assert!(
+            export(&g, &v, &Default::default())
+                .unwrap_err()
+                .starts_with("cascade.altitude:")
+        );
         let mut g = a_cascade();
         g.roll.p = 0.9;
-        let warnings = export(&g, &v).unwrap().warnings;
+        let warnings = export(&g, &v, &Default::default()).unwrap().warnings;
         assert!(
             warnings[0].starts_with("MC_ROLLRATE_P = 0.9"),
             "{warnings:?}"

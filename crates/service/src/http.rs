@@ -515,11 +515,13 @@ async fn export(
     let refused = |e: String| ApiError::new(StatusCode::CONFLICT, e);
     let text = match q.format.as_str() {
         "px4" => {
-            let e = quadtune_px4::export(&gains, vehicle).map_err(refused)?;
+            let e = quadtune_px4::export(&gains, vehicle, &tuning.scenario.controller)
+                .map_err(refused)?;
             quadtune_px4::ParamFile::of(&e.params).to_text(&comment)
         }
         "ardupilot" => {
-            let e = quadtune_ardupilot::export(&gains, vehicle).map_err(refused)?;
+            let e = quadtune_ardupilot::export(&gains, vehicle, &tuning.scenario.controller)
+                .map_err(refused)?;
             quadtune_ardupilot::ParmFile::of(&e.params).to_text(&comment)
         }
         other => {

@@ -160,6 +160,20 @@ impl ControllerSettings {
         }
     }
 
+    /// The normalised collective thrust of hover of the cascade on
+    /// `vehicle` (PX4's MPC_THR_HOVER, ArduPilot's MOT_THST_HOVER): on
+    /// PX4's allocation the motor command that holds it
+    /// ([`Mixer::hover_command`]), else [`crate::hover_thrust`], for a
+    /// thrust linear in the command.
+    pub fn hover_thrust(&self, vehicle: &Vehicle) -> f64 {
+        let mixer = Mixer::of(vehicle, self, Structure::Cascade);
+        if mixer.is_normalised() {
+            mixer.hover_command(vehicle)
+        } else {
+            crate::cascade::hover_thrust(vehicle)
+        }
+    }
+
     /// What one unit of each cascaded loop's output is, indexed by
     /// [`Axis::index`]: on PX4's allocation the normalised torque itself
     /// (1) and, for altitude, an acceleration of g moving the normalised

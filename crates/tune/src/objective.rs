@@ -167,6 +167,13 @@ pub struct TuningSettings {
     /// motors hotter than the gains it replaces); elsewhere none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_noise_pct: Option<f64>,
+    /// Hold each tuned loop's J_step and J_reg, apart, at or below the
+    /// suite's baseline gains' ([`quadtune_sim::Scenario::baseline`]):
+    /// beyond, 100 (J / J_baseline - 1) is added for each (default off). A
+    /// tune then beats the gains it replaces on tracking and on gusts, not
+    /// on their sum.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub beat_baseline: bool,
     /// Limit on the damping ratio -Re/|lambda| of each tuned loop's least
     /// damped closed-loop mode, worst over the draws' loops (default none):
     /// a lightly damped loop rings, and a response that rings parks its
@@ -255,6 +262,7 @@ impl Default for TuningSettings {
             max_time_constant_s: None,
             min_damping_ratio: None,
             max_noise_pct: None,
+            beat_baseline: false,
             bounds_decades: 2.0,
             budget: None,
             neighbourhood: Some(Neighbourhood::default()),
@@ -710,9 +718,24 @@ pub struct AxisObjective {
     /// The motor-noise limit of this axis [%], resolved
     /// ([`TuningSettings::max_noise_pct`]); `None`: noise is not limited.
     pub noise_limit: Option<f64>,
+    /// The baseline's (J_step, J_reg) on this axis that each part may not
+    /// exceed ([`TuningSettings::beat_baseline`]); `None`: not held.
+    pub baseline_parts: Option<(f64, Option<f64>)>,
 }
 
 impl AxisObjective {
+    /// This objective holding each of J_step and J_reg at or below those of
+    /// `baseline` where [`TuningSettings::beat_baseline`] asks for it
+    /// (scored on the same cases and draws, without counting against the
+    /// budget).
+    pub fn holding_baseline(mut self, baseline: &ControlGains) -> Self {
+        if self.settings.beat_baseline {
+            let b = self.breakdown_of(baseline, 0.0);
+            self.baseline_parts = Some((b.step_cost, b.regulation_cost));
+        }
+        self
+    }
+
     /// Rollouts per candidate.
     pub fn rollouts_per_candidate(&self) -> usize {
         self.cases.len() * self.draws.len()
@@ -883,7 +906,16 @@ impl AxisObjective {
                 if c.is_finite() { c } else { 2000.0 }
             })
         };
+        let step_cost = aggregate(Response::Step).unwrap_or(0.0);
+        let regulation_cost = aggregate(Response::Regulation);
         let mut penalty = robust_penalty + OUTSIDE_PENALTY * outside;
+        if let Some((step, regulation)) = self.baseline_parts {
+            let over = |part: f64, base: f64| LIMIT_PENALTY * (part / base - 1.0).clamp(0.0, 1e3);
+            penalty += over(step_cost, step);
+            if let (Some(r), Some(b)) = (regulation_cost, regulation) {
+                penalty += over(r, b);
+            }
+        }
         if self.settings.max_overshoot_pct.is_some() {
             let overshoot: Vec<f64> = outcomes
                 .iter()
@@ -894,8 +926,8 @@ impl AxisObjective {
             }
         }
         Breakdown {
-            step_cost: aggregate(Response::Step).unwrap_or(0.0),
-            regulation_cost: aggregate(Response::Regulation),
+            step_cost,
+            regulation_cost,
             penalty: if penalty.is_finite() { penalty } else { 1e6 },
             ms,
             phase_margin_deg,

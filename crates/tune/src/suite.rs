@@ -103,7 +103,9 @@ impl Suite {
             spared: Arc::new(AtomicUsize::new(0)),
             stop: None,
             noise_limit: self.noise_limit(axis),
+            baseline_parts: None,
         }
+        .holding_baseline(&self.given.baseline())
     }
 
     /// The motor-noise limit of `axis` (spec 7f): `tuning.max_noise_pct` if

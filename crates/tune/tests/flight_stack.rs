@@ -112,3 +112,48 @@ fn the_x500s_suite_is_read_from_its_file_as_compiled_in() {
     let from_file = Scenario::from_file("../../scenarios/x500.json".as_ref()).unwrap();
     assert_eq!(from_file, x500_scenario());
 }
+
+#[test]
+fn beat_baseline_adds_100_per_unit_of_each_part_above_the_baselines() {
+    // The flight suite's roll loop with its Ki a hundredfold: scored with
+    // and without the limit, the penalties differ by exactly
+    // 100 (J / J_baseline - 1) for each part above the paper gains' own,
+    // those taken from the baseline's separate score.
+    use quadtune_tune::objective::TuningSettings;
+    use quadtune_tune::suite::Suite;
+    let s = std::sync::Arc::new(flight_scenario());
+    let mut gains = s.baseline();
+    if let quadtune_sim::ControlGains::Pid(g) = &mut gains {
+        g.roll.ki = 1.0;
+        g.roll.kd = 0.4;
+    }
+    let free = Suite::for_tuning(s.clone(), TuningSettings::default());
+    let held = Suite::for_tuning(
+        s.clone(),
+        TuningSettings {
+            beat_baseline: true,
+            ..TuningSettings::default()
+        },
+    );
+    let base = free.score_axis(Axis::Roll, &s.baseline());
+    let (a, b) = (
+        free.score_axis(Axis::Roll, &gains),
+        held.score_axis(Axis::Roll, &gains),
+    );
+    assert_eq!(a.cost, b.cost);
+    let over = |j: f64, jb: f64| 100.0 * (j / jb - 1.0).max(0.0);
+    let want = over(a.step_cost, base.step_cost)
+        + over(a.regulation_cost.unwrap(), base.regulation_cost.unwrap());
+    assert!(want > 0.0, "the candidate is worse on a part");
+    assert!(
+        (b.penalty - a.penalty - want).abs() < 1e-9,
+        "{} - {} vs {want}",
+        b.penalty,
+        a.penalty
+    );
+    // The baseline itself is never above itself.
+    assert_eq!(
+        held.score_axis(Axis::Roll, &s.baseline()).penalty,
+        base.penalty
+    );
+}

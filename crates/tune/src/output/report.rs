@@ -281,11 +281,16 @@ fn num(v: Option<f64>, prec: usize) -> String {
 /// the objective (cost, penalty, Ms on the tuning draws), the nominal step
 /// and regulation figures, and the spread over the suite's draws.
 pub fn table(c: &Comparison, a: &str, b: &str) -> String {
+    // Motor noise (spec 7f) stands beside Ms where the suite's gyro is noisy.
+    let (noise_head, noise_rule) = match c.noisy {
+        true => (" motor noise % |", "---|"),
+        false => ("", ""),
+    };
     let mut s = format!(
         "Objective over {} draws per case (cost = J_step + J_reg, penalties beside it, \
          Ms and phase margin the worst over the draws' loops):\n\n\
-         | axis | gains | J_step | J_reg | cost | ratio | penalty | Ms | PM deg |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
+         | axis | gains | J_step | J_reg | cost | ratio | penalty | Ms | PM deg |{noise_head}\n\
+         |---|---|---|---|---|---|---|---|---|{noise_rule}\n",
         c.draws
     );
     for row in &c.rows {
@@ -295,9 +300,13 @@ pub fn table(c: &Comparison, a: &str, b: &str) -> String {
             } else {
                 String::new()
             };
+            let noise = match c.noisy {
+                true => format!(" {} |", num(Some(sc.noise_pct), 3)),
+                false => String::new(),
+            };
             let _ = writeln!(
                 s,
-                "| {} | {label} | {} | {} | {} | {ratio} | {} | {} | {} |",
+                "| {} | {label} | {} | {} | {} | {ratio} | {} | {} | {} |{noise}",
                 row.axis,
                 num(Some(sc.step_cost), 4),
                 num(sc.regulation_cost, 4),
