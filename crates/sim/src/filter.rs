@@ -45,6 +45,11 @@ impl LowPass2p {
         })
     }
 
+    /// `(b0, b1, b2, a1, a2)`: `d0 = x - a1 d1 - a2 d2`, `y = b0 d0 + b1 d1 + b2 d2`.
+    pub fn coefficients(&self) -> (f64, f64, f64, f64, f64) {
+        (self.b0, self.b1, self.b2, self.a1, self.a2)
+    }
+
     /// H(z) at `z = exp(j w ts)`: `(b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + a2 z^-2)`.
     pub fn response(&self, w: f64, ts: f64) -> Complex<f64> {
         let z1 = Complex::from_polar(1.0, -w * ts);

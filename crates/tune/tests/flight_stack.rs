@@ -157,3 +157,30 @@ fn beat_baseline_adds_100_per_unit_of_each_part_above_the_baselines() {
         base.penalty
     );
 }
+
+#[test]
+fn the_flown_loops_state_space_goes_unstable_where_its_frequency_response_says() {
+    // Two independent computations of the x500's roll loop as flown: the
+    // gain margin of its frequency response (hold, delay, filters) and the
+    // eigenvalues of its sampled closed loop. Scaling K (P, I and D; FF is
+    // 0) a little below the upper gain margin keeps it stable, a little
+    // above makes it unstable.
+    let s = x500_scenario();
+    let model = LoopModel::new(&s);
+    let quadtune_sim::ControlGains::Cascade(base) = s.baseline() else {
+        panic!("a cascade baseline");
+    };
+    let gm = model
+        .margins(base, Axis::Roll)
+        .gain_margin_upper
+        .expect("the roll loop has an upper gain margin");
+    assert!(gm > 1.5 && gm < 10.0, "{gm}");
+    let scaled = |f: f64| {
+        let mut g = base;
+        g.roll.k *= f;
+        model.assess(g).discrete_stable
+    };
+    assert!(scaled(1.0));
+    assert!(scaled(0.97 * gm), "stable below the gain margin {gm}");
+    assert!(!scaled(1.03 * gm), "unstable above the gain margin {gm}");
+}

@@ -122,6 +122,112 @@ impl SampledPlant {
 }
 
 impl Flown {
+    /// The sampled closed loop of the cascade `g` on `axis` as the rollout
+    /// flies it, reference zero: the ZOH plant, the gyro Butterworth's two
+    /// delay elements (direct form II), the previous filtered rate, the
+    /// derivative filter, the integrator, the yaw torque filter and the
+    /// delay line, each sample's update as a matrix on that state.
+    fn closed_loop(&self, g: &CascadeLoopGains, unit: f64, axis: Axis, ts: f64) -> DMatrix<f64> {
+        let p = &self.sampled[axis.index()];
+        let n = p.phi.nrows();
+        let gyro = self.gyro.filter(|_| axis != Axis::Altitude);
+        let yaw = (axis == Axis::Yaw && self.yaw_alpha < 1.0).then_some(self.yaw_alpha);
+        let delay = self.delay.max(0) as usize;
+        // The state's layout.
+        let (d1, d2) = (n, n + 1);
+        let at = n + 2 * usize::from(gyro.is_some());
+        let (prev, zf, integral) = (at, at + 1, at + 2);
+        let yt = at + 3;
+        let q0 = yt + usize::from(yaw.is_some());
+        let size = q0 + delay;
+        let row = || DVector::<f64>::zeros(size);
+        // Rows over the state of this sample's signals.
+        let mut w = row();
+        for i in 0..n {
+            w[i] = p.ca[i];
+        }
+        let (mut d0, mut wf) = (w.clone(), w.clone());
+        if let Some(f) = gyro {
+            let (b0, b1, b2, a1, a2) = f.coefficients();
+            d0[d1] -= a1;
+            d0[d2] -= a2;
+            wf = &d0 * b0;
+            wf[d1] += b1;
+            wf[d2] += b2;
+        }
+        let mut raw = &wf * (1.0 / ts);
+        raw[prev] -= 1.0 / ts;
+        let alpha = g.derivative_alpha(ts);
+        let mut z = &raw * alpha;
+        z[zf] += 1.0 - alpha;
+        let mut y = row();
+        for i in 0..n {
+            y[i] = p.c[i];
+        }
+        let e = &y * (-g.outer_p) - &wf;
+        let mut u = (&e * (g.k * g.p) - &z * (g.k * g.d) - &y * (g.ff * g.outer_p)) * unit;
+        u[integral] += unit;
+        let out = match yaw {
+            Some(a) => {
+                let mut o = &u * a;
+                o[yt] += 1.0 - a;
+                o
+            }
+            None => u,
+        };
+        let applied = if delay > 0 {
+            let mut r = row();
+            r[q0 + delay - 1] = 1.0;
+            r
+        } else {
+            out.clone()
+        };
+        let mut m = DMatrix::zeros(size, size);
+        for i in 0..n {
+            for j in 0..n {
+                m[(i, j)] = p.phi[(i, j)];
+            }
+            for k in 0..size {
+                m[(i, k)] += p.gamma[i] * applied[k];
+            }
+        }
+        let mut set = |r: usize, v: &DVector<f64>| {
+            for k in 0..size {
+                m[(r, k)] = v[k];
+            }
+        };
+        if gyro.is_some() {
+            set(d1, &d0);
+            let mut keep = row();
+            keep[d1] = 1.0;
+            set(d2, &keep);
+        }
+        set(prev, &wf);
+        set(zf, &z);
+        let mut next_i = &e * (g.k * g.i * ts);
+        next_i[integral] += 1.0;
+        set(integral, &next_i);
+        if yaw.is_some() {
+            set(yt, &out);
+        }
+        if delay > 0 {
+            set(q0, &out);
+            for j in 1..delay {
+                let mut shift = row();
+                shift[q0 + j - 1] = 1.0;
+                set(q0 + j, &shift);
+            }
+        }
+        m
+    }
+
+    /// Whether the flown loop of `g` on `axis` is stable: every eigenvalue
+    /// of [`Flown::closed_loop`] inside the unit circle.
+    fn stable(&self, g: &CascadeLoopGains, unit: f64, axis: Axis, ts: f64) -> bool {
+        eigenvalues(&self.closed_loop(g, unit, axis, ts))
+            .is_some_and(|ls| ls.iter().all(|z| z.norm() < 1.0 - DISCRETE_TOLERANCE))
+    }
+
     /// The flown loop of `scenario`'s controller on these axis plants, or
     /// `None` for a scenario without a flight stack (its margins stay the
     /// continuous loop's, as before spec 7).
@@ -644,7 +750,16 @@ impl LoopModel {
         let discrete_spectral_radius = d_lambdas.iter().map(|z| z.norm()).fold(0.0, |a: f64, b| {
             if b.is_nan() { f64::NAN } else { a.max(b) }
         });
+        // As flown (spec 7e), each cascaded loop with its delay and filters
+        // must be stable too.
+        let flown_stable = match (&self.flown, &gains) {
+            (Some(f), ControlGains::Cascade(g)) => Axis::ALL
+                .iter()
+                .all(|&a| f.stable(g.axis(a), self.authority[a.index()], a, self.ts)),
+            _ => true,
+        };
         let discrete_stable = discrete_spectral_radius < 1.0 - DISCRETE_TOLERANCE
+            && flown_stable
             && d_uncontrolled
                 .iter()
                 .all(|&(_, z)| z.abs() <= 1.0 + DISCRETE_TOLERANCE);
