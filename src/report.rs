@@ -611,8 +611,9 @@ fn baseline_sections(
                 ControlGains::Cascade(g) => d(g),
                 ControlGains::Pid(_) => f64::NAN,
             };
+            let untuned = if a.tuned { "" } else { " (not tuned)" };
             md += &format!(
-                "| {axis} | {:.4} | {:.4} | {} | {} | {:.3} | {:.3} | {} | {} | {:.5}; {:.5} |\n",
+                "| {axis}{untuned} | {:.4} | {:.4} | {} | {} | {:.3} | {:.3} | {} | {} | {:.5}; {:.5} |\n",
                 a.paper_step_cost,
                 a.step_cost,
                 opt(a.paper_regulation_cost, 4),
