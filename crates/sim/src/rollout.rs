@@ -1,8 +1,10 @@
 //! One rollout: a case flown from hover by the controller at `control_hz` with
-//! zero-order hold, the plant integrated by RK4. Samples go to an
-//! [`Observer`] (a metric accumulator, a [`Trajectory`] recorder, or both), so
-//! a rollout keeps only what its observer asks for. The step loop allocates
-//! nothing. Rollouts that share a case fly in batches, lane by lane in
+//! zero-order hold, the plant integrated by RK4; where the scenario asks,
+//! the body rates pass a gyro (noise, tones, PX4's low-pass) on their way to
+//! the loops, and the motor commands a delay line on theirs (spec 7).
+//! Samples go to an [`Observer`] (a metric accumulator, a [`Trajectory`]
+//! recorder, or both), so a rollout keeps only what its observer asks for.
+//! The step loop allocates nothing (the delay line's ring is filled once). Rollouts that share a case fly in batches, lane by lane in
 //! lock-step ([`run_batch`]), so that the arithmetic vectorises across them;
 //! a batch may have one [`BatchObserver`] for all its lanes and a
 //! [`Cutoff`] that stops lanes whose outcome is already settled

@@ -44,7 +44,7 @@ pub struct LoopModel {
     authority: [f64; 4],
     /// The cascade as the flight stack flies it (spec 7e), where the
     /// scenario has a flight stack's delay, filters or allocation.
-    flown: Option<Box<Flown>>,
+    flown: Option<Box<FlownLoop>>,
 }
 
 /// The plant seen through the cascade's mixer.
@@ -61,7 +61,7 @@ struct CascadeLinear {
 /// yaw torque's first-order low-passes; its frequency response on the
 /// grid below the Nyquist rate.
 #[derive(Debug, Clone)]
-struct Flown {
+struct FlownLoop {
     delay: i32,
     gyro: Option<LowPass2p>,
     yaw_alpha: f64,
@@ -121,7 +121,7 @@ impl SampledPlant {
     }
 }
 
-impl Flown {
+impl FlownLoop {
     /// The sampled closed loop of the cascade `g` on `axis` as the rollout
     /// flies it, reference zero: the ZOH plant, the gyro Butterworth's two
     /// delay elements (direct form II), the previous filtered rate, the
@@ -222,7 +222,7 @@ impl Flown {
     }
 
     /// Whether the flown loop of `g` on `axis` is stable: every eigenvalue
-    /// of [`Flown::closed_loop`] inside the unit circle.
+    /// of [`FlownLoop::closed_loop`] inside the unit circle.
     fn stable(&self, g: &CascadeLoopGains, unit: f64, axis: Axis, ts: f64) -> bool {
         eigenvalues(&self.closed_loop(g, unit, axis, ts))
             .is_some_and(|ls| ls.iter().all(|z| z.norm() < 1.0 - DISCRETE_TOLERANCE))
@@ -529,7 +529,7 @@ impl LoopModel {
                 plant,
             })
         });
-        let flown = Flown::of(
+        let flown = FlownLoop::of(
             scenario,
             cascade.as_ref().map_or(&axis_plants, |c| &c.axis_plants),
         )
