@@ -87,7 +87,7 @@ impl HoverModel {
     pub fn through(plant: &Vehicle, nominal: &Vehicle, mixer: &Mixer) -> HoverModel {
         let dynamics = Plant::new(plant);
         let omega0 = nominal.hover_omega_rad_s();
-        let hover_thrust = mixer.hover_command(nominal);
+        let hover_thrust = mixer.hover_command();
         let x0: State = Plant::hover_state(omega0);
         let f = |x: &State, u: &[f64; 4]| {
             let commanded = [

@@ -41,6 +41,8 @@ pub struct Mixer {
     forces: ForceMap,
     w_min: f64,
     w_max: f64,
+    /// [`Mixer::hover_command`].
+    hover: f64,
 }
 
 /// What the mixer commands and what that delivers (`T` is `f64`, or
@@ -75,6 +77,7 @@ impl Mixer {
             forces,
             w_min: vehicle.omega_min_rad_s.powi(2),
             w_max: vehicle.omega_max_rad_s.powi(2),
+            hover: vehicle.mass_kg * vehicle.gravity_m_s2,
         }
     }
 
@@ -92,6 +95,7 @@ impl Mixer {
                 omega_min: lo,
                 omega_span: hi - lo,
             };
+            mixer.hover = mixer.px4_hover(mixer.hover);
         }
         mixer
     }
@@ -101,12 +105,18 @@ impl Mixer {
         matches!(self.kind, Kind::Px4 { .. })
     }
 
-    /// The collective command that holds `vehicle` (the nominal one) in
-    /// hover: its weight m g [N], or for PX4's allocation the normalised
-    /// thrust at which the rotors, all commanded alike by the thrust
-    /// column, carry it (what PX4's hover thrust estimator converges to).
-    pub fn hover_command(&self, vehicle: &Vehicle) -> f64 {
-        let weight = vehicle.mass_kg * vehicle.gravity_m_s2;
+    /// The collective command that holds the vehicle the mixer was built
+    /// on (the nominal one) in hover: its weight m g [N], or for PX4's
+    /// allocation the normalised thrust at which the rotors, all commanded
+    /// alike by the thrust column, carry it (what PX4's hover thrust
+    /// estimator converges to).
+    pub fn hover_command(&self) -> f64 {
+        self.hover
+    }
+
+    /// The normalised thrust of [`Mixer::hover_command`] on PX4's
+    /// allocation, by bisection (`weight` itself for a force mixer).
+    fn px4_hover(&self, weight: f64) -> f64 {
         let Kind::Px4 {
             allocation,
             omega_min,
@@ -195,10 +205,7 @@ impl Mixer {
             clamped = lanes::or(clamped, c.test(*wi, |a, b| a != b));
             *wi = c;
         }
-        let forces = match self.forces {
-            ForceMap::Paper(r) => r.generalised_forces(&w),
-            ForceMap::General(g) => ForceMap::General(g).generalised_forces(&w),
-        };
+        let forces = self.forces.generalised_forces(&w);
         let mut delivered = *u;
         for g in 0..4 {
             delivered[g] = Lanes::select(clamped, forces[g], u[g]);

@@ -415,7 +415,7 @@ fn px4s_allocation_holds_hover_and_mixes_normalised_torque() {
     let mixer = Mixer::of(&v, &settings, Structure::Cascade);
     assert!(mixer.is_normalised());
     let omega0 = (2.0f64 * 9.80665 / (4.0 * 8.54858e-6)).sqrt();
-    let th = mixer.hover_command(&v);
+    let th = mixer.hover_command();
     assert!((th - (omega0 - 150.0) / 850.0).abs() < 1e-12, "{th}");
     let hover = mixer.mix(&[th, 0.0, 0.0, 0.0]);
     for w in hover.omega_cmd {
