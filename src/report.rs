@@ -562,7 +562,7 @@ fn cascade_sections(
                 ));
             }
         }
-        md += &exports(dir, cascade, &["px4", "ardupilot"], check, failures)?;
+        md += &exports(dir, cascade, &["px4", "ardupilot"], check, failures)?.0;
     }
     Ok(md)
 }
@@ -626,9 +626,8 @@ fn baseline_sections(
                 tuned_d,
             );
         }
-        md += &exports(dir, cascade, &["px4"], check, failures)?;
-        let (_, warnings) =
-            crate::stacks::export_text(&cascade.path, &cascade.gains, &scenario, "px4")?;
+        let (list, warnings) = exports(dir, cascade, &["px4"], check, failures)?;
+        md += &list;
         failures.extend(
             warnings
                 .into_iter()
@@ -640,14 +639,15 @@ fn baseline_sections(
 
 /// A cascade file's parameter files in `formats` (px4, ardupilot), written
 /// to (with `check`, compared with) `dir/export/STEM.params` and `.parm`,
-/// as a list with each file's out-of-range values.
+/// as a list with each file's out-of-range values; and those values'
+/// warnings, every format's.
 fn exports(
     dir: &Path,
     cascade: &Loaded,
     formats: &[&str],
     check: bool,
     failures: &mut Vec<String>,
-) -> Result<String> {
+) -> Result<(String, Vec<String>)> {
     let (scenario, _) = scenario_of(cascade)?;
     let stem = cascade
         .path
@@ -662,6 +662,7 @@ fn exports(
         "\nIts parameter files (`quadtune export`), and the values outside each stack's \
          documented range:\n\n",
     );
+    let mut all = Vec::new();
     for &format in formats {
         let ext = if format == "px4" { "params" } else { "parm" };
         let (text, warnings) =
@@ -677,8 +678,9 @@ fn exports(
                 warnings.join("; ")
             }
         );
+        all.extend(warnings);
     }
-    Ok(md)
+    Ok((md, all))
 }
 
 /// The limits a file was tuned under beyond Ms, as a sentence (or none).
