@@ -81,16 +81,16 @@ pub struct ControllerSettings {
     /// Transport delay from the controller's output to the motor commands
     /// [s] (ESC, allocation), flown as whole control periods, rounded up
     /// ([`ControllerSettings::delay_periods`]); default 0 (spec 7c).
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::scenario::is_zero")]
     pub delay_s: f64,
     /// Cutoff [Hz] of the gyro's second-order Butterworth low-pass on the
     /// body rates the loops read (PX4's IMU_GYRO_CUTOFF, `LowPassFilter2p`);
     /// 0, the default, is no filter.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::scenario::is_zero")]
     pub gyro_cutoff_hz: f64,
     /// Cutoff [Hz] of the first-order low-pass on the yaw loop's output
     /// (PX4's MC_YAW_TQ_CUTOFF); 0, the default, is no filter.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::scenario::is_zero")]
     pub yaw_torque_cutoff_hz: f64,
     /// The rotors the flight stack's allocator assumes, in PX4's terms
     /// (CA_ROTORn_PX, _PY, _KM, _CT; spec 7a): the cascade's normalised
@@ -118,10 +118,6 @@ pub struct MotorMap {
     pub omega_max_rad_s: f64,
 }
 
-fn is_zero(v: &f64) -> bool {
-    *v == 0.0
-}
-
 impl Default for ControllerSettings {
     fn default() -> Self {
         Self {
@@ -140,6 +136,10 @@ impl Default for ControllerSettings {
 /// The rate error at which PX4's rate integrator stops integrating:
 /// radians(400) (`RateControl::updateIntegral`, docs/cascade.md section 1).
 pub const PX4_INTEGRATOR_ZERO_RAD_S: f64 = 400.0 * std::f64::consts::PI / 180.0;
+
+/// The most control periods a transport delay may take: the delay line
+/// holds one rotor command per period and lane.
+pub const MAX_DELAY_PERIODS: usize = 1000;
 
 /// The longest transport delay a scenario may give [s].
 pub const MAX_DELAY_S: f64 = 0.5;
@@ -168,7 +168,7 @@ impl ControllerSettings {
     pub fn hover_thrust(&self, vehicle: &Vehicle) -> f64 {
         let mixer = Mixer::of(vehicle, self, Structure::Cascade);
         if mixer.is_normalised() {
-            mixer.hover_command(vehicle)
+            mixer.hover_command()
         } else {
             crate::cascade::hover_thrust(vehicle)
         }
@@ -181,7 +181,7 @@ impl ControllerSettings {
     /// [`authority`] in N m and kg.
     pub fn output_scale(&self, mixer: &Mixer, vehicle: &Vehicle) -> [f64; 4] {
         if mixer.is_normalised() {
-            let th = mixer.hover_command(vehicle);
+            let th = mixer.hover_command();
             [1.0, 1.0, 1.0, th / vehicle.gravity_m_s2]
         } else {
             authority(vehicle)
@@ -302,25 +302,16 @@ impl<const L: usize> FlightController<L> {
             let g: [PidGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
             Pid::lanes(&g, ts, settings.anti_windup)
         };
-        Self::with_loops(Loops::Pid(Axis::ALL.map(pid)), vehicle, settings, ts)
+        let mixer = Mixer::of(vehicle, settings, Structure::Pid);
+        Self::with_loops(Loops::Pid(Axis::ALL.map(pid)), mixer, settings, ts)
     }
 
-    /// The loops with the mixer and hover feed-forward of `vehicle`.
-    fn with_loops(
-        loops: Loops<L>,
-        vehicle: &Vehicle,
-        settings: &ControllerSettings,
-        ts: f64,
-    ) -> Self {
+    /// The loops with `mixer` and its hover feed-forward.
+    fn with_loops(loops: Loops<L>, mixer: Mixer, settings: &ControllerSettings, ts: f64) -> Self {
         let yaw_alpha = crate::filter::alpha(settings.yaw_torque_cutoff_hz, ts);
-        let structure = match loops {
-            Loops::Pid(_) => Structure::Pid,
-            Loops::Cascade(_) => Structure::Cascade,
-        };
-        let mixer = Mixer::of(vehicle, settings, structure);
         Self {
             loops,
-            hover_thrust_n: mixer.hover_command(vehicle),
+            hover_thrust_n: mixer.hover_command(),
             mixer,
             tilt_compensation: settings.tilt_compensation,
             yaw_alpha: (yaw_alpha < 1.0).then_some(yaw_alpha),
@@ -336,8 +327,8 @@ impl<const L: usize> FlightController<L> {
         settings: &ControllerSettings,
         ts: f64,
     ) -> Self {
-        let scale =
-            settings.output_scale(&Mixer::of(vehicle, settings, Structure::Cascade), vehicle);
+        let mixer = Mixer::of(vehicle, settings, Structure::Cascade);
+        let scale = settings.output_scale(&mixer, vehicle);
         let cascade = |axis: Axis| {
             let g: [CascadeLoopGains; L] = std::array::from_fn(|i| *gains[i].axis(axis));
             let rate_loop = CascadeLoop::lanes(&g, scale[axis.index()], ts, settings.anti_windup);
@@ -346,12 +337,7 @@ impl<const L: usize> FlightController<L> {
                 _ => rate_loop.with_integrator_factor(PX4_INTEGRATOR_ZERO_RAD_S),
             }
         };
-        Self::with_loops(
-            Loops::Cascade(Axis::ALL.map(cascade)),
-            vehicle,
-            settings,
-            ts,
-        )
+        Self::with_loops(Loops::Cascade(Axis::ALL.map(cascade)), mixer, settings, ts)
     }
 
     /// Lane i is lane `from[i]` of `self`, loop states and all.

@@ -46,8 +46,8 @@ pub use cascade::{
     CascadeGains, CascadeLoop, CascadeLoopGains, CascadeOutput, authority, hover_thrust,
 };
 pub use controller::{
-    ControlOutput, ControllerSettings, FlightController, Gains, MAX_DELAY_S, MotorMap,
-    PX4_INTEGRATOR_ZERO_RAD_S,
+    ControlOutput, ControllerSettings, FlightController, Gains, MAX_DELAY_PERIODS, MAX_DELAY_S,
+    MotorMap, PX4_INTEGRATOR_ZERO_RAD_S,
 };
 pub use dynamics::{
     External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx, rotation_matrix,

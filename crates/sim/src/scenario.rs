@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Axis;
 use crate::cascade::CascadeGains;
-use crate::controller::{ControllerSettings, Gains};
+use crate::controller::{ControllerSettings, Gains, MAX_DELAY_PERIODS, MAX_DELAY_S};
 use crate::dynamics::External;
 use crate::error::Error;
 use crate::structure::{ControlGains, Structure};
@@ -385,7 +385,8 @@ pub struct MonteCarlo {
     pub disturbance_timing_s: f64,
 }
 
-fn is_zero(x: &f64) -> bool {
+/// Whether a field is 0, its default (serde's `skip_serializing_if`).
+pub(crate) fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 
@@ -604,6 +605,20 @@ impl Scenario {
         let sim = &self.simulation;
         if sim.control_hz.is_finite() && sim.control_hz > 0.0 {
             self.sensors.validate(sim.control_hz, &mut p);
+            let delay = &self.controller;
+            if (0.0..=MAX_DELAY_S).contains(&delay.delay_s)
+                && delay.delay_periods(sim.control_hz) > MAX_DELAY_PERIODS
+            {
+                p.push(
+                    "controller.delay_s",
+                    format!(
+                        "{} s at {} Hz is {} control periods, more than {MAX_DELAY_PERIODS}",
+                        delay.delay_s,
+                        sim.control_hz,
+                        delay.delay_periods(sim.control_hz)
+                    ),
+                );
+            }
         }
         if p.finite("simulation.control_hz", sim.control_hz)
             && !(sim.control_hz > 0.0 && sim.control_hz <= MAX_CONTROL_HZ)

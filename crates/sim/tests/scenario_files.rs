@@ -575,4 +575,66 @@ proptest::proptest! {
             }
         }
     }
+
+    /// The shipped x500 suite with spec 7's fields mutated: its delay and
+    /// loop rate (a delay line of more than 1000 periods is refused), its
+    /// gyro's noise density, its tones (how many, at what frequency) and
+    /// one rotor's spin. The reader never panics, accepts exactly what an
+    /// independent oracle allows, and otherwise names each bad field.
+    #[test]
+    fn an_x500_suite_with_its_flight_stack_mutated_is_read_or_refused_by_its_field(
+        delay in proptest::prop_oneof![0.0..0.6f64, -0.1..0.0f64],
+        hz in 100.0..4000.0f64,
+        noise in proptest::prop_oneof![0.0..1.2f64, -1.0..0.0f64],
+        tones in proptest::collection::vec(0.0..4000.0f64, 0..20),
+        spin in proptest::sample::select(vec![1.0, -1.0, 0.0, 0.5, 2.0]),
+    ) {
+        let mut v: serde_json::Value =
+            serde_json::from_str(quadtune_sim::X500_SCENARIO_JSON).unwrap();
+        v["controller"]["delay_s"] = delay.into();
+        v["simulation"]["control_hz"] = hz.into();
+        v["sensors"]["gyro_noise_rad_s_sqrt_hz"] = noise.into();
+        v["sensors"]["gyro_tones"] = tones
+            .iter()
+            .map(|&f| serde_json::json!({"freq_hz": f, "amplitude_rad_s": 0.01}))
+            .collect();
+        v["vehicle"]["rotors"][0]["spin"] = spin.into();
+        let text = serde_json::to_string(&v).unwrap();
+        let periods = (delay * hz - 1e-9).ceil();
+        let delay_ok = (0.0..=0.5).contains(&delay) && periods <= 1000.0;
+        let noise_ok = (0.0..=1.0).contains(&noise);
+        let tones_ok = tones.len() <= 16 && tones.iter().all(|&f| f > 0.0 && f < hz / 2.0);
+        let spin_ok = spin == 1.0 || spin == -1.0;
+        match Scenario::from_json(&text, Path::new("m.json")) {
+            Ok(_) => proptest::prop_assert!(
+                delay_ok && noise_ok && tones_ok && spin_ok,
+                "accepted {delay} {hz} {noise} {tones:?} {spin}"
+            ),
+            Err(e) => {
+                let e = e.to_string();
+                proptest::prop_assert_eq!(!delay_ok, e.contains("controller.delay_s"), "{}", e);
+                proptest::prop_assert_eq!(!noise_ok, e.contains("sensors.gyro_noise_rad_s_sqrt_hz"), "{}", e);
+                proptest::prop_assert_eq!(!tones_ok, e.contains("sensors.gyro_tones"), "{}", e);
+                proptest::prop_assert_eq!(!spin_ok, e.contains("vehicle.rotors[0].spin"), "{}", e);
+            }
+        }
+    }
+
+    /// One of the x500's CA_ROTORn_KM mutated: PX4's allocation is built
+    /// when the file is read, and a value outside PX4's range [-1, 1] is
+    /// refused there, naming the field; nothing panics.
+    #[test]
+    fn an_x500_allocation_with_a_mutated_km_is_read_or_refused(km in -3.0..3.0f64) {
+        let mut v: serde_json::Value =
+            serde_json::from_str(quadtune_sim::X500_SCENARIO_JSON).unwrap();
+        v["controller"]["allocation"][2]["km"] = km.into();
+        let text = serde_json::to_string(&v).unwrap();
+        match Scenario::from_json(&text, Path::new("m.json")) {
+            Ok(_) => proptest::prop_assert!(km.abs() <= 1.0, "accepted km {km}"),
+            Err(e) => {
+                proptest::prop_assert!(km.abs() > 1.0, "refused km {km}: {e}");
+                proptest::prop_assert!(e.to_string().contains("controller.allocation"), "{e}");
+            }
+        }
+    }
 }
