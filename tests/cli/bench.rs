@@ -46,13 +46,15 @@ fn bench_prints_its_figures_as_json_on_stdout_only() {
     let cases = r["candidate"]["rollouts"].as_u64().unwrap();
     assert_eq!(cases % 32, 0);
     assert!(r["optimize"].is_null());
-    // Metrics only: a rollout 100 times longer needs no more memory (a few
-    // pages of slack for the allocator).
+    // Metrics only: a rollout 100 times longer needs no more memory. The
+    // long one flies 10^6 steps, so keeping even one f64 a step would add
+    // 7.8 MiB; the 1 MiB of slack is for what the process's other threads
+    // and the allocator touch meanwhile (72 KiB was seen on a CI run).
     if r["memory"].is_object() {
         let short = r["memory"]["short_peak_kib"].as_u64().unwrap();
         let long = r["memory"]["long_peak_kib"].as_u64().unwrap();
         assert_eq!(r["memory"]["long_s"], 1000.0);
-        assert!(long <= short + 64, "10 s: {short} KiB, 1000 s: {long} KiB");
+        assert!(long <= short + 1024, "10 s: {short} KiB, 1000 s: {long} KiB");
     }
 }
 
