@@ -262,6 +262,14 @@ impl<const L: usize> CascadeLoop<L> {
         self
     }
 
+    /// The loop with its rate integrator at `integral` (normalised
+    /// output units before `scale`): a loop taken over mid-flight, as a
+    /// replay of a log starts it.
+    pub fn with_integral(mut self, integral: Lanes<L>) -> Self {
+        self.integral = integral;
+        self
+    }
+
     /// Lane i is lane `from[i]` of `self`, states and all.
     pub fn gathered<const M: usize>(&self, from: &[usize; M]) -> CascadeLoop<M> {
         CascadeLoop {

@@ -239,6 +239,13 @@ pub struct ControlOutput<T = f64, M = bool> {
     pub omega_cmd: [T; 4],
     /// Whether the mixer clamped any rotor.
     pub saturated: M,
+    /// The rates the loops read, after the gyro (roll, pitch, yaw [rad/s]
+    /// and the climb rate [m/s]): what PX4 logs as its angular velocity.
+    pub rates: [T; 4],
+    /// The error each loop's integrator takes: the angle error of a one-loop
+    /// PID, the rate error e_w of the cascade (its rate setpoint is
+    /// `rates + loop_error`).
+    pub loop_error: [T; 4],
 }
 
 /// The four loops: the paper's PIDs, or the flight stacks' cascade.
@@ -286,6 +293,8 @@ impl FlightController {
             commanded: scalar(out.commanded),
             omega_cmd: scalar(out.omega_cmd),
             saturated: out.saturated[0],
+            rates: scalar(out.rates),
+            loop_error: scalar(out.loop_error),
         }
     }
 }
@@ -414,6 +423,8 @@ impl<const L: usize> FlightController<L> {
             commanded,
             omega_cmd: mixed.omega_cmd,
             saturated: mixed.clamped,
+            rates: *rates,
+            loop_error: errors,
         }
     }
 }

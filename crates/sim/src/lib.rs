@@ -33,6 +33,7 @@ mod linearise;
 mod mixer;
 mod motors;
 mod pid;
+mod plant_file;
 mod rollout;
 mod scenario;
 mod structure;
@@ -61,6 +62,10 @@ pub use linearise::{
 pub use mixer::{Mixer, MixerOutput, invertible};
 pub use motors::{ForceMap, Rotors, motor_rate};
 pub use pid::{Derivative, Pid, PidGains, PidOutput};
+pub use plant_file::{
+    IdentifiedAxis, LoggedFilters, MAX_LOGGED_GAINS, MAX_WINDOWS, PLANT_SCHEMA, PlantFile,
+    PlantSource, RateAxes, RatePlant,
+};
 pub use rollout::{
     BatchObserver, BatchSample, Cutoff, DIVERGED_DISTANCE_M, Divergence, EachLane, Fast, Flown,
     NoCutoff, Observer, Paused, RolloutReport, RolloutSpec, RolloutStatus, Sample, Stepper,
@@ -68,9 +73,9 @@ pub use rollout::{
     run_batch_observed, run_batch_with,
 };
 pub use scenario::{
-    Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, FLIGHT_SCENARIO_JSON, GyroTone,
-    MAX_CONTROL_HZ, MAX_DURATION_S, MAX_GYRO_NOISE, MAX_GYRO_TONES, MAX_SAMPLES, MAX_SUBSTEPS,
-    MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON, ReferenceStep, Regulation,
+    Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, Excitation, FLIGHT_SCENARIO_JSON,
+    GyroTone, MAX_CONTROL_HZ, MAX_DURATION_S, MAX_GYRO_NOISE, MAX_GYRO_TONES, MAX_SAMPLES,
+    MAX_SUBSTEPS, MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON, ReferenceStep, Regulation,
     SCENARIO_SCHEMA, Scenario, SensorNoise, Sensors, SimSettings, Source, Uncertainty,
     X500_SCENARIO_JSON, flight_scenario, mix_seed, paper_scenario, x500_scenario,
 };

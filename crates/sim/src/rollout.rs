@@ -215,6 +215,8 @@ impl<O: Observer, const L: usize> BatchObserver<L> for EachLane<'_, O, L> {
                     commanded: lane(&s.control.commanded),
                     omega_cmd: lane(&s.control.omega_cmd),
                     saturated: s.control.saturated[l],
+                    rates: lane(&s.control.rates),
+                    loop_error: lane(&s.control.loop_error),
                 },
             });
         }
@@ -728,6 +730,13 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             if k >= schedule[i].0 {
                 reference[i] = schedule[i].1;
                 reference_lanes[i] = Lanes::splat(schedule[i].1);
+            }
+        }
+        if let Some(e) = &case.excitation {
+            for &a in &e.axes {
+                let r = e.reference(a, t).unwrap_or(0.0);
+                reference[a.index()] = r;
+                reference_lanes[a.index()] = Lanes::splat(r);
             }
         }
         let mut measured = [Lanes::splat(0.0); 4];

@@ -105,6 +105,11 @@ pub struct Scenario {
     /// by quadtune-tune; this crate only carries it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tuning: Option<serde_json::Value>,
+    /// A plant file (spec 8, `quadtune identify`), relative to the
+    /// scenario file: [`Scenario::from_file`] flies it
+    /// ([`Scenario::with_plant`]) and leaves this empty.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<String>,
 }
 
 /// How time is discretised (spec section 3).
@@ -165,6 +170,85 @@ pub struct Case {
     /// reference held at hover, the disturbances push this axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub regulation: Option<Regulation>,
+    /// Reference doublets that excite the rate loops for identification
+    /// (spec 8): a flight to log, not a case to score.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub excitation: Option<Excitation>,
+}
+
+/// Attitude doublets for a system-identification flight: each axis of
+/// `axes` in turn, for `axis_s` from `start_s`, has a reference that
+/// switches between +/- `amplitude_rad` after half-periods cycling through
+/// [`Excitation::HALF_PERIODS_S`] (from about the rate loop's bandwidth
+/// down to the attitude loop's), and is 0 between and after. The rate
+/// setpoint and the torque then vary over the band a rate-plant fit needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Excitation {
+    /// The axes excited, in turn: roll, pitch or yaw, each at most once.
+    pub axes: Vec<Axis>,
+    /// When the first axis's doublets begin [s].
+    pub start_s: f64,
+    /// How long each axis is excited [s].
+    pub axis_s: f64,
+    /// The reference's size [rad], in (0, 0.5].
+    pub amplitude_rad: f64,
+}
+
+impl Excitation {
+    /// The half-periods the square wave cycles through [s].
+    pub const HALF_PERIODS_S: [f64; 6] = [0.1, 0.2, 0.4, 0.15, 0.3, 0.6];
+
+    /// The reference of `axis` at `t` where the excitation sets it.
+    #[inline]
+    pub fn reference(&self, axis: Axis, t: f64) -> Option<f64> {
+        let slot = self.axes.iter().position(|&a| a == axis)?;
+        let from = self.start_s + slot as f64 * self.axis_s;
+        let mut s = t - from;
+        if s < 0.0 || s >= self.axis_s {
+            return Some(0.0);
+        }
+        let cycle: f64 = Self::HALF_PERIODS_S.iter().sum();
+        s %= cycle;
+        let mut sign = 1.0;
+        for half in Self::HALF_PERIODS_S {
+            if s < half {
+                break;
+            }
+            s -= half;
+            sign = -sign;
+        }
+        Some(sign * self.amplitude_rad)
+    }
+
+    fn validate(&self, path: &str, case: &Case, p: &mut Problems) {
+        for (j, &axis) in self.axes.iter().enumerate() {
+            let ap = format!("{path}.axes[{j}]");
+            if axis == Axis::Altitude {
+                p.push(&ap, "only roll, pitch and yaw are excited");
+            } else if self.axes[..j].contains(&axis) {
+                p.push(&ap, format!("{axis} is excited twice"));
+            }
+            if case.step(axis).is_some() {
+                p.push(&ap, format!("{axis} also has a reference step"));
+            }
+        }
+        if self.axes.is_empty() {
+            p.push(format!("{path}.axes"), "needs at least one axis");
+        }
+        p.non_negative(&format!("{path}.start_s"), self.start_s);
+        p.positive(&format!("{path}.axis_s"), self.axis_s);
+        let a = self.amplitude_rad;
+        if p.finite(&format!("{path}.amplitude_rad"), a) && !(a > 0.0 && a <= 0.5) {
+            p.push(
+                format!("{path}.amplitude_rad"),
+                format!("must be in (0, 0.5] rad, got {a}"),
+            );
+        }
+        if case.regulation.is_some() {
+            p.push(path, "a regulation case holds every reference at hover");
+        }
+    }
 }
 
 /// What a regulation case measures: the deviation of `axis` from its hover
@@ -568,15 +652,47 @@ const TIMING_STREAM: u64 = 3;
 
 impl Scenario {
     /// Reads, parses and validates a scenario file.
+    /// A `plant` it names is read relative to the file and flown
+    /// ([`Scenario::with_plant`]).
     pub fn from_file(path: &Path) -> Result<Scenario, Error> {
-        Scenario::from_json(&crate::error::read_text(path)?, path)
+        let scenario = Scenario::parsed(&crate::error::read_text(path)?, path)?;
+        let Some(named) = &scenario.plant else {
+            return crate::error::validated(scenario.clone(), path, scenario.problems());
+        };
+        let plant_path = path.parent().unwrap_or(Path::new("")).join(named);
+        scenario.flying_plant_at(&plant_path, path)
     }
 
-    /// Parses and validates scenario JSON; `origin` names it in errors.
+    /// This scenario flying the plant file at `plant_path` (whatever its
+    /// own `plant` names); `origin` names the scenario in its own errors.
+    pub fn flying_plant_at(&self, plant_path: &Path, origin: &Path) -> Result<Scenario, Error> {
+        let mut base = self.clone();
+        base.plant = None;
+        let base = crate::error::validated(base.clone(), origin, base.problems())?;
+        let plant = crate::PlantFile::from_file(plant_path)?;
+        base.with_plant(&plant).map_err(|problems| Error::Invalid {
+            path: plant_path.to_path_buf(),
+            problems,
+        })
+    }
+
+    /// Parses and validates scenario JSON; `origin` names it in errors. A
+    /// `plant` is a path relative to a scenario file, so JSON that is not
+    /// read from a file cannot name one.
     pub fn from_json(text: &str, origin: &Path) -> Result<Scenario, Error> {
-        let scenario: Scenario = crate::error::parse_json(text, origin, SCENARIO_SCHEMA)?;
-        let problems = scenario.problems();
+        let scenario = Scenario::parsed(text, origin)?;
+        let mut problems = scenario.problems();
+        if scenario.plant.is_some() {
+            problems.push(
+                "plant",
+                "a plant file is named relative to a scenario file; read the scenario from its file",
+            );
+        }
         crate::error::validated(scenario, origin, problems)
+    }
+
+    fn parsed(text: &str, origin: &Path) -> Result<Scenario, Error> {
+        crate::error::parse_json(text, origin, SCENARIO_SCHEMA)
     }
 
     /// Every physical and structural problem of this scenario.
@@ -888,6 +1004,9 @@ impl Case {
             if let Some(a) = reg.scale {
                 p.positive(&format!("{path}.regulation.scale"), a);
             }
+        }
+        if let Some(e) = &self.excitation {
+            e.validate(&format!("{path}.excitation"), self, p);
         }
         let n = &self.noise;
         for (field, value) in [

@@ -66,6 +66,7 @@ fn hover_commands(scenario: &Scenario, gains: &ControlGains, sensors: &Sensors) 
         disturbances: Vec::new(),
         noise: Default::default(),
         regulation: None,
+        excitation: None,
     };
     let mut spec = RolloutSpec::new(scenario, 0, *gains, Draw::Nominal, 0);
     spec.case = &case;
