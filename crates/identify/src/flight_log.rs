@@ -1,0 +1,181 @@
+//! The log a simulated flight would leave (spec 8's accuracy tests and
+//! the workflow's example): a scenario flown with its baseline cascade,
+//! written through [`quadtune_ulog::Writer`] with the topics and
+//! parameters PX4 logs. `vehicle_angular_velocity` is the rate the loops
+//! read (after the gyro's noise and low-pass), `vehicle_torque_setpoint`
+//! the normalised torque they command (yaw after its low-pass),
+//! `control_allocator_status` whether the mixer delivered it,
+//! `vehicle_rates_setpoint` the attitude loop's rate setpoint, and the
+//! parameters are PX4's export of the gains and filters flown, so the
+//! plant behind the log is known exactly.
+
+use quadtune_sim::{
+    Axis, Case, ControlGains, Draw, Excitation, Mixer, Observer, RolloutSpec, RolloutStatus,
+    Sample, Scenario, SensorNoise, Structure,
+};
+use quadtune_ulog::Writer;
+
+/// Hover before the first doublet and after the last [s].
+pub const HOVER_S: f64 = 2.0;
+
+/// The attitude doublets' size [rad].
+pub const AMPLITUDE_RAD: f64 = 0.15;
+
+/// A system-identification flight: hover, then doublets on each of
+/// `axes` for `axis_s`, then hover; `control_hz` makes its length a
+/// whole number of periods.
+pub fn sysid_case(axes: &[Axis], axis_s: f64, control_hz: f64) -> Case {
+    let duration = 2.0 * HOVER_S + axis_s * axes.len() as f64;
+    Case {
+        name: "sysid".into(),
+        duration_s: (duration * control_hz).round() / control_hz,
+        steps: Vec::new(),
+        disturbances: Vec::new(),
+        noise: SensorNoise::default(),
+        regulation: None,
+        excitation: Some(Excitation {
+            axes: axes.to_vec(),
+            start_s: HOVER_S,
+            axis_s,
+            amplitude_rad: AMPLITUDE_RAD,
+        }),
+    }
+}
+
+/// `scenario` with its cases replaced by [`sysid_case`].
+pub fn sysid_scenario(scenario: &Scenario, axes: &[Axis], axis_s: f64) -> Scenario {
+    let mut s = scenario.clone();
+    s.cases = vec![sysid_case(axes, axis_s, s.simulation.control_hz)];
+    s
+}
+
+/// What one control sample leaves in the log.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    t: f64,
+    rates: [f64; 3],
+    setpoint: [f64; 3],
+    torque: [f64; 3],
+    achieved: bool,
+}
+
+struct Recorder {
+    rows: Vec<Row>,
+    scale: [f64; 4],
+}
+
+impl Observer for Recorder {
+    fn observe(&mut self, s: &Sample<'_>) {
+        let c = s.control;
+        self.rows.push(Row {
+            t: s.t,
+            rates: [c.rates[0], c.rates[1], c.rates[2]],
+            setpoint: std::array::from_fn(|i| c.rates[i] + c.loop_error[i]),
+            torque: std::array::from_fn(|i| c.loop_output[i] / self.scale[i]),
+            achieved: !c.saturated,
+        });
+    }
+}
+
+/// Flies case `case` of `scenario` (a cascade) with its baseline gains and
+/// returns the ULog of it, its topics at `log_hz` (None: every control
+/// sample); an error where the scenario is not a cascade or the flight
+/// diverges.
+pub fn write_log(scenario: &Scenario, case: usize, log_hz: Option<f64>) -> Result<Vec<u8>, String> {
+    if scenario.controller.structure != Structure::Cascade {
+        return Err(
+            "a flight log is written for the cascade (controller.structure \"cascade\")".into(),
+        );
+    }
+    let ControlGains::Cascade(gains) = scenario.baseline() else {
+        return Err("the scenario has no cascade gains to fly".into());
+    };
+    let hz = scenario.simulation.control_hz;
+    let stride = match log_hz {
+        Some(f) if f.is_finite() && f > 0.0 => (hz / f).round().max(1.0) as usize,
+        Some(f) => return Err(format!("the log rate must be > 0 Hz, got {f}")),
+        None => 1,
+    };
+    let mixer = Mixer::of(&scenario.vehicle, &scenario.controller, Structure::Cascade);
+    let spec = RolloutSpec::new(scenario, case, scenario.baseline(), Draw::Nominal, 0);
+    let mut rec = Recorder {
+        rows: Vec::with_capacity(scenario.simulation.periods(scenario.cases[case].duration_s) + 1),
+        scale: scenario.controller.output_scale(&mixer, &scenario.vehicle),
+    };
+    let report = quadtune_sim::run(&spec, &mut rec);
+    if report.status != RolloutStatus::Completed {
+        return Err(format!("the flight did not complete: {:?}", report.status));
+    }
+    let export = quadtune_px4::export(&gains, &scenario.vehicle, &scenario.controller)?;
+    let start_us = 1_000_000u64;
+    let mut w = Writer::new(start_us);
+    w.info("sys_name", "PX4");
+    w.info("ver_hw", "QUADTUNE_SIM");
+    w.info("sys_uuid", &format!("quadtune:{}", scenario.name));
+    for (name, value) in &export.params {
+        w.param_f32(name, *value as f32);
+    }
+    if !export.params.iter().any(|p| p.0 == "IMU_GYRO_CUTOFF") {
+        w.param_f32("IMU_GYRO_CUTOFF", scenario.controller.gyro_cutoff_hz as f32);
+    }
+    w.param_i32("IMU_GYRO_RATEMAX", hz.round() as i32);
+    // SDLOG_PROFILE: bit 0 the default set, bit 3 system identification.
+    w.param_i32("SDLOG_PROFILE", if stride == 1 { 1 | 8 } else { 1 });
+    let err = |e: quadtune_ulog::Error| e.to_string();
+    w.format(
+        "vehicle_angular_velocity",
+        "uint64_t timestamp;uint64_t timestamp_sample;float[3] xyz;float[3] xyz_derivative",
+    )
+    .map_err(err)?;
+    w.format(
+        "vehicle_torque_setpoint",
+        "uint64_t timestamp;uint64_t timestamp_sample;float[3] xyz",
+    )
+    .map_err(err)?;
+    w.format(
+        "vehicle_rates_setpoint",
+        "uint64_t timestamp;float roll;float pitch;float yaw;float[3] thrust_body;bool reset_integral;uint8_t[7] _padding0",
+    )
+    .map_err(err)?;
+    w.format(
+        "vehicle_land_detected",
+        "uint64_t timestamp;bool freefall;bool ground_contact;bool maybe_landed;bool landed;uint8_t[4] _padding0",
+    )
+    .map_err(err)?;
+    w.format(
+        "control_allocator_status",
+        "uint64_t timestamp;bool torque_setpoint_achieved;bool thrust_setpoint_achieved;uint8_t[6] _padding0",
+    )
+    .map_err(err)?;
+    let allocator = w.add_topic("control_allocator_status", 0).map_err(err)?;
+    let rate = w.add_topic("vehicle_angular_velocity", 0).map_err(err)?;
+    let torque = w.add_topic("vehicle_torque_setpoint", 0).map_err(err)?;
+    let setpoint = w.add_topic("vehicle_rates_setpoint", 0).map_err(err)?;
+    let land = w.add_topic("vehicle_land_detected", 0).map_err(err)?;
+    let land_every = (hz.round() as usize).max(1);
+    for (k, r) in rec.rows.iter().enumerate() {
+        let us = (start_us + (r.t * 1e6).round() as u64) as f64;
+        if k % land_every == 0 {
+            w.data(land, &[us, 0.0, 0.0, 0.0, 0.0]).map_err(err)?;
+        }
+        if k % stride != 0 {
+            continue;
+        }
+        let [p, q, y] = r.rates;
+        w.data(rate, &[us, us, p, q, y, 0.0, 0.0, 0.0])
+            .map_err(err)?;
+        let [tp, tq, ty] = r.torque;
+        w.data(torque, &[us, us, tp, tq, ty]).map_err(err)?;
+        let [sp, sq, sy] = r.setpoint;
+        w.data(setpoint, &[us, sp, sq, sy, 0.0, 0.0, 0.0, 0.0])
+            .map_err(err)?;
+        let achieved = f64::from(u8::from(r.achieved));
+        w.data(allocator, &[us, achieved, achieved]).map_err(err)?;
+    }
+    Ok(w.finish())
+}
+
+/// The log of [`sysid_scenario`]'s flight, at the loop rate.
+pub fn sysid_log(scenario: &Scenario, axes: &[Axis], axis_s: f64) -> Result<Vec<u8>, String> {
+    write_log(&sysid_scenario(scenario, axes, axis_s), 0, None)
+}

@@ -1,0 +1,352 @@
+//! quadtune-identify: a vehicle's rate plants from its flight log (spec 8).
+//! [`identify`] reads a PX4 ULog ([`quadtune_ulog`]), finds where each of
+//! roll, pitch and yaw is excited in flight ([`windows`]), fits
+//! `omega_dot = E m(t - T_d)`, `tau_m m_dot = u - m` with the logged gyro
+//! filter modelled ([`model`], [`fit`]), judges the fit on held-out data,
+//! replays the log's own rate loop on the fitted plant against the log
+//! ([`replay`]), and returns the plant file that `optimize --plant` flies
+//! ([`quadtune_sim::PlantFile`]), or a [`Refusal`] that says why not and
+//! what to log instead. [`flight_log`] writes the logs a simulated flight
+//! would, through the ULog writer: known plants to hold the fit to.
+//!
+//! ```
+//! use quadtune_identify::{flight_log, identify, Settings};
+//! use quadtune_sim::Axis;
+//!
+//! let x500 = quadtune_sim::x500_scenario();
+//! let log = flight_log::sysid_log(&x500, &[Axis::Roll], 10.0).unwrap();
+//! let found = identify(&log, "sim.ulg", &Settings { axes: vec![Axis::Roll] }).unwrap();
+//! let roll = &found.plant.axes.roll;
+//! assert!(roll.trusted, "{roll:?}");
+//! ```
+
+#![deny(missing_docs)]
+
+pub mod fit;
+pub mod flight_log;
+pub mod frf;
+pub mod model;
+pub mod plot;
+pub mod replay;
+pub mod series;
+pub mod windows;
+
+use std::collections::BTreeMap;
+
+use quadtune_sim::{
+    Axis, CascadeGains, IdentifiedAxis, LoggedFilters, PlantFile, PlantSource, RateAxes,
+};
+use quadtune_ulog::Log;
+use sha2::{Digest, Sha256};
+
+use crate::fit::AxisFit;
+use crate::model::GyroFilter;
+use crate::series::{LOG_ADVICE, Series};
+
+/// An axis is trusted when its held-out fit is at least this [%].
+pub const TRUSTED_FIT_PCT: f64 = 60.0;
+
+/// ... and when the log's torque-to-rate coherence is at least this from
+/// the lowest frequency up to twice the model's corner.
+pub const COHERENCE: f64 = 0.6;
+
+/// Why a log cannot be identified: one line, with what to log instead.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Refusal {
+    /// Not a ULog, or its definitions cannot be read.
+    #[error("not a readable ULog ({0}); give the .ulg file the flight controller wrote")]
+    Unreadable(quadtune_ulog::Error),
+    /// A topic identification needs is not in the log.
+    #[error("the log has no {what}; {LOG_ADVICE}")]
+    MissingTopic {
+        /// What is missing.
+        what: &'static str,
+    },
+    /// A topic is logged too slowly to see a rate loop.
+    #[error(
+        "{topic} is logged at {rate_hz:.0} Hz, below the 100 Hz a rate loop needs (PX4's default profile logs it at 50 Hz); {LOG_ADVICE}"
+    )]
+    SlowTopic {
+        /// The topic.
+        topic: String,
+        /// Its rate [Hz].
+        rate_hz: f64,
+    },
+    /// More samples than identification reads.
+    #[error(
+        "{topic} has {samples} samples, more than the {} read; cut the log to the flight",
+        series::MAX_SAMPLES
+    )]
+    TooLong {
+        /// The topic.
+        topic: String,
+        /// Its samples.
+        samples: usize,
+    },
+    /// No axis is excited in flight for long enough.
+    #[error(
+        "no excited, airborne window of at least {} s on roll, pitch or yaw{detail}; fly rate or attitude doublets (or PX4's system-identification mode) for 10 s or more per axis, with the log at the loop rate",
+        windows::MIN_WINDOW_S
+    )]
+    NoExcitation {
+        /// What the log did have, in a phrase.
+        detail: String,
+    },
+}
+
+/// What to identify and how.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// The axes to fit (roll, pitch, yaw).
+    pub axes: Vec<Axis>,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            axes: vec![Axis::Roll, Axis::Pitch, Axis::Yaw],
+        }
+    }
+}
+
+/// One axis's fit, with what the report draws.
+#[derive(Debug, Clone)]
+pub struct AxisReport {
+    /// The axis.
+    pub axis: Axis,
+    /// The fit, where there were windows.
+    pub fit: Option<AxisFit>,
+    /// The replay's rate, per window: (sample, rate).
+    pub replay: Vec<Vec<(usize, f64)>>,
+    /// The frequency response from the logged torque to the logged rate.
+    pub frf: Option<frf::Frf>,
+}
+
+/// What [`identify`] found.
+#[derive(Debug, Clone)]
+pub struct Identification {
+    /// The plant file.
+    pub plant: PlantFile,
+    /// The series it was fitted to.
+    pub series: Series,
+    /// Each asked axis's fit and traces.
+    pub axes: Vec<AxisReport>,
+    /// What was read around: a truncated end, corrupt stretches, filter
+    /// or gain parameters changed in flight.
+    pub warnings: Vec<String>,
+}
+
+/// The PX4 parameters the log's own loop is read from, each float as
+/// the shortest decimal that is its f32 (0.15, not 0.15000000596).
+fn logged_gains(log: &Log) -> BTreeMap<String, f64> {
+    let value = |name: &str| {
+        let v = log.param(name)?;
+        Some((v as f32).to_string().parse::<f64>().unwrap_or(v))
+    };
+    // PARAMS holds the filters' cutoffs too.
+    quadtune_px4::PARAMS
+        .iter()
+        .filter_map(|d| Some((d.name.to_string(), value(d.name)?)))
+        .collect()
+}
+
+/// The log's gains as quadtune's cascade, where it has every one.
+fn baseline(gains: &BTreeMap<String, f64>) -> Option<CascadeGains> {
+    let rows: Vec<(&str, f64)> = gains.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+    let file = quadtune_px4::ParamFile::of(&rows);
+    let g = quadtune_px4::import(&file, std::path::Path::new("log"), 9.80665).ok()?;
+    let mut p = quadtune_sim::Problems::default();
+    g.validate("baseline", &mut p);
+    p.0.is_empty().then_some(g)
+}
+
+/// Identifies the rate plants of the ULog `bytes` (named `file` in the
+/// plant file's source).
+pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identification, Refusal> {
+    let log = Log::read(bytes).map_err(Refusal::Unreadable)?;
+    let mut warnings = Vec::new();
+    if let Some(t) = &log.truncated {
+        warnings.push(format!(
+            "the log is cut short at byte {}: {}; read up to there",
+            t.offset, t.reason
+        ));
+    }
+    if !log.corrupt.is_empty() {
+        warnings.push(format!(
+            "{} corrupt stretches skipped, the first at byte {}: {}",
+            log.corrupt.len(),
+            log.corrupt[0].offset,
+            log.corrupt[0].reason
+        ));
+    }
+    let series = series::read(&log)?;
+    let gains = logged_gains(&log);
+    let param = |n: &str| log.param(n).unwrap_or(0.0);
+    let filters = LoggedFilters {
+        gyro_cutoff_hz: param("IMU_GYRO_CUTOFF"),
+        dgyro_cutoff_hz: param("IMU_DGYRO_CUTOFF"),
+        yaw_torque_cutoff_hz: log.param("MC_YAW_TQ_CUTOFF"),
+    };
+    for change in &log.changed_params {
+        if gains.contains_key(&change.name) {
+            warnings.push(format!(
+                "{} changed in flight at {:.1} s; the fit and replay use its first value",
+                change.name,
+                change.timestamp_us as f64 * 1e-6
+            ));
+        }
+    }
+    let baseline = baseline(&gains);
+    let fs = series.rate_hz;
+    let ts = series.ts();
+    let mut reports = Vec::new();
+    let mut found: [IdentifiedAxis; 3] = std::array::from_fn(|_| IdentifiedAxis {
+        effectiveness_rad_s2: None,
+        motor_time_constant_s: None,
+        delay_s: None,
+        fit_pct: None,
+        replay_fit_pct: None,
+        windows_s: Vec::new(),
+        samples: 0,
+        trusted: false,
+        reason: Some("not asked for".into()),
+    });
+    let mut any_window = false;
+    for &axis in &settings.axes {
+        let Some(slot) = Series::slot(axis) else {
+            continue;
+        };
+        let wins = windows::windows(&series, slot);
+        let gyro = GyroFilter::new(fs, filters.gyro_cutoff_hz);
+        let (u, y) = (&series.torque[slot], &series.rate[slot]);
+        let out = &mut found[slot];
+        out.windows_s = wins
+            .iter()
+            .map(|&(a, b)| [series.t[a], series.t[b - 1] + ts])
+            .collect();
+        out.samples = wins.iter().map(|w| w.1 - w.0).sum();
+        any_window |= !wins.is_empty();
+        let fitted = if wins.is_empty() {
+            out.reason = Some(format!(
+                "no excited, airborne window of at least {} s",
+                windows::MIN_WINDOW_S
+            ));
+            None
+        } else {
+            fit::fit_axis(u, y, &wins, fs, gyro)
+        };
+        let mut replayed = Vec::new();
+        let frf = (!wins.is_empty())
+            .then(|| frf::estimate(u, y, &wins, fs))
+            .flatten();
+        if let Some(f) = &fitted {
+            out.effectiveness_rad_s2 = Some(f.model.effectiveness);
+            out.motor_time_constant_s = Some(f.model.tau_s);
+            out.delay_s = Some(f.model.delay as f64 * ts);
+            out.fit_pct = Some(round(f.fit_pct, 2));
+            let why = if f.model.effectiveness <= 0.0 {
+                Some("the torque does not drive the rate (E <= 0)".to_string())
+            } else if f.fit_pct < TRUSTED_FIT_PCT {
+                Some(format!(
+                    "the held-out fit is {:.1} %, below {TRUSTED_FIT_PCT} %",
+                    f.fit_pct
+                ))
+            } else if f.tau_at_bound {
+                Some(format!(
+                    "tau_m came out at an end of its range [{}, {}] s",
+                    fit::TAU_RANGE_S.0,
+                    fit::TAU_RANGE_S.1
+                ))
+            } else {
+                // tau_m and T_d shape the response about the corner
+                // 1 / (2 pi (tau_m + T_d)): the log must show it there.
+                let lag = f.model.tau_s + f.model.delay as f64 * ts;
+                let needed = 2.0 / (2.0 * std::f64::consts::PI * lag);
+                match frf.as_ref().map(|r| r.coherent_band_hz(COHERENCE)) {
+                    None => Some("the windows are too short for a frequency response".into()),
+                    Some(band) if band < needed => Some(format!(
+                        "the log's torque-to-rate coherence is {COHERENCE} or more {}, short of the {needed:.1} Hz where tau_m and T_d are told apart; excite the axis faster{}",
+                        if band > 0.0 {
+                            format!("only up to {band:.1} Hz")
+                        } else {
+                            "at no frequency".to_string()
+                        },
+                        if axis == Axis::Yaw {
+                            " (MC_YAW_TQ_CUTOFF low-passes the yaw torque)"
+                        } else {
+                            ""
+                        }
+                    )),
+                    Some(_) => None,
+                }
+            };
+            out.trusted = why.is_none();
+            out.reason = why;
+            if let (Some(g), Some(sp)) = (&baseline, &series.rate_setpoint) {
+                let lp = replay::ReplayLoop {
+                    gains: *g.axis(axis),
+                    torque_cutoff_hz: match axis {
+                        Axis::Yaw => filters.yaw_torque_cutoff_hz.unwrap_or(0.0),
+                        _ => 0.0,
+                    },
+                    gyro_cutoff_hz: filters.gyro_cutoff_hz,
+                };
+                let (pct, traces) = replay::replay(&f.model, &lp, fs, &sp[slot], y, u, &wins);
+                out.replay_fit_pct = Some(round(pct, 2));
+                replayed = traces;
+            }
+        } else if !wins.is_empty() {
+            out.reason = Some("the windows are too short to hold data out".into());
+        }
+        reports.push(AxisReport {
+            axis,
+            fit: fitted,
+            replay: replayed,
+            frf,
+        });
+    }
+    if !any_window {
+        let flying = series.airborne.iter().filter(|&&a| a).count();
+        let detail = if flying == 0 {
+            ": the log says the vehicle never left the ground".to_string()
+        } else {
+            format!(
+                " ({:.1} s airborne of {:.1} s logged)",
+                flying as f64 / fs,
+                series.t.len() as f64 / fs
+            )
+        };
+        return Err(Refusal::NoExcitation { detail });
+    }
+    let [roll, pitch, yaw] = found;
+    let plant = PlantFile {
+        schema: quadtune_sim::PLANT_SCHEMA.to_string(),
+        source: PlantSource {
+            file: file.to_string(),
+            sha256: hex(&Sha256::digest(bytes)),
+            sys_name: log.info_str("sys_name").unwrap_or("").to_string(),
+            ver_hw: log.info_str("ver_hw").unwrap_or("").to_string(),
+        },
+        rate_hz: round(fs, 3),
+        filters,
+        logged_gains: gains,
+        baseline_gains: baseline,
+        axes: RateAxes { roll, pitch, yaw },
+    };
+    Ok(Identification {
+        plant,
+        series,
+        axes: reports,
+        warnings,
+    })
+}
+
+fn round(x: f64, digits: i32) -> f64 {
+    let f = 10f64.powi(digits);
+    (x * f).round() / f
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}

@@ -1,0 +1,109 @@
+//! Identification on logs the simulator writes with known plants (spec 8):
+//! E within 10 %, tau_m + T_d within 20 %, T_d within one sample and a
+//! held-out fit of at least 60 % on roll and pitch; yaw as accurate or
+//! marked untrusted with its reason. The truth is the simulator's own
+//! hover linearisation of the vehicle ([`Scenario::rate_plants`]) and its
+//! delay line's whole periods.
+
+use quadtune_identify::{Settings, flight_log, identify};
+use quadtune_sim::{Axis, Scenario, x500_scenario};
+
+/// The x500 as shipped: 400 Hz, 4 ms (two periods), 40 Hz gyro filter.
+fn x500() -> Scenario {
+    x500_scenario()
+}
+
+/// A heavier-framed x500 on a 250 Hz loop with slow motors and 8 ms.
+fn slow_x500() -> Scenario {
+    let mut s = x500_scenario();
+    s.simulation.control_hz = 250.0;
+    s.controller.delay_s = 0.008;
+    s.controller.gyro_cutoff_hz = 30.0;
+    s.sensors.gyro_noise_rad_s_sqrt_hz = 0.005;
+    s.vehicle.ix_kg_m2 *= 1.6;
+    s.vehicle.iy_kg_m2 *= 1.6;
+    s.vehicle.scale_motor_time(2.0);
+    s
+}
+
+/// An uneven frame: its axes' inertias apart, symmetric 30 ms motors, no
+/// delay, a 60 Hz filter.
+fn uneven() -> Scenario {
+    let mut s = x500_scenario();
+    s.controller.delay_s = 0.0;
+    s.controller.gyro_cutoff_hz = 60.0;
+    s.sensors.gyro_noise_rad_s_sqrt_hz = 0.002;
+    s.vehicle.ix_kg_m2 *= 0.7;
+    s.vehicle.iy_kg_m2 *= 0.9;
+    s.vehicle.iz_kg_m2 *= 1.3;
+    s.vehicle.tau_m_s = 0.03;
+    s.vehicle.tau_up_s = Some(0.03);
+    s.vehicle.tau_down_s = Some(0.03);
+    s
+}
+
+fn check(name: &str, scenario: &Scenario) {
+    let log = flight_log::sysid_log(scenario, &[Axis::Roll, Axis::Pitch, Axis::Yaw], 10.0)
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    let found =
+        identify(&log, name, &Settings::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let truth = scenario.rate_plants();
+    let hz = scenario.simulation.control_hz;
+    let delay = scenario.controller.delay_periods(hz) as f64 / hz;
+    for (i, axis) in [Axis::Roll, Axis::Pitch, Axis::Yaw].into_iter().enumerate() {
+        let got = found.plant.axes.get(axis).unwrap();
+        let t = truth[i];
+        eprintln!(
+            "{name} {axis}: E {:?} vs {:.2}, tau {:?} vs {:.4}, T_d {:?} vs {delay}, fit {:?}, replay {:?}, trusted {} {:?}, windows {:?}",
+            got.effectiveness_rad_s2,
+            t.effectiveness_rad_s2,
+            got.motor_time_constant_s,
+            t.motor_time_constant_s,
+            got.delay_s,
+            got.fit_pct,
+            got.replay_fit_pct,
+            got.trusted,
+            got.reason,
+            got.windows_s
+        );
+        if axis == Axis::Yaw && !got.trusted {
+            assert!(got.reason.is_some(), "{name}: untrusted yaw says why");
+            continue;
+        }
+        let e = got.effectiveness_rad_s2.unwrap();
+        let tau = got.motor_time_constant_s.unwrap();
+        let d = got.delay_s.unwrap();
+        assert!(got.trusted, "{name} {axis}: {:?}", got.reason);
+        assert!(got.fit_pct.unwrap() >= 60.0, "{name} {axis}");
+        assert!(
+            (e / t.effectiveness_rad_s2 - 1.0).abs() <= 0.10,
+            "{name} {axis}: E {e} vs {}",
+            t.effectiveness_rad_s2
+        );
+        let lag = t.motor_time_constant_s + delay;
+        assert!(
+            ((tau + d) / lag - 1.0).abs() <= 0.20,
+            "{name} {axis}: tau + T_d {} vs {lag}",
+            tau + d
+        );
+        assert!(
+            (d - delay).abs() <= 1.0 / hz + 1e-12,
+            "{name} {axis}: T_d {d} vs {delay}"
+        );
+    }
+}
+
+#[test]
+fn the_x500_at_400_hz_is_identified() {
+    check("x500", &x500());
+}
+
+#[test]
+fn a_slow_x500_at_250_hz_is_identified() {
+    check("slow-x500", &slow_x500());
+}
+
+#[test]
+fn an_uneven_frame_without_delay_is_identified() {
+    check("uneven", &uneven());
+}
