@@ -58,6 +58,7 @@ pub use filter::{LowPass2p, LowPass2pState, alpha, alpha_response};
 pub use lanes::{Lanes, Mask};
 pub use linearise::{
     AxisPlant, CLOSED_LOOP_LEN, ClosedLoopState, HoverModel, UNCONTROLLED, eigenvalues,
+    spectral_radius,
 };
 pub use mixer::{Mixer, MixerOutput, invertible};
 pub use motors::{ForceMap, Rotors, motor_rate};

@@ -560,8 +560,12 @@ pub const UNCONTROLLED: [usize; 4] = [idx::X, idx::VX, idx::Y, idx::VY];
 /// can stall where eigenvalues repeat (the three motor modes that a roll or
 /// pitch loop does not move); the transpose, and the unbalanced matrix and
 /// its transpose, have the same eigenvalues and take other paths, so each is
-/// tried in turn before the answer is `None`. The iteration count is
-/// bounded, so a bad matrix is an answer, never a hang.
+/// tried in turn; then the balanced matrix with its rows and columns in
+/// reverse order (a permutation similarity), and shifted by sigma I (whose
+/// eigenvalues are lambda + sigma: the iteration starts elsewhere, and a
+/// sampled loop's delay line, a chain of zero eigenvalues, stalls it less),
+/// before the answer is `None`. The iteration count is bounded, so a bad
+/// matrix is an answer, never a hang.
 pub fn eigenvalues(m: &DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
     if m.iter().any(|v| !v.is_finite()) {
         return None;
@@ -569,16 +573,76 @@ pub fn eigenvalues(m: &DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
     let n = m.nrows().max(1);
     let mut balanced = m.clone();
     balance(&mut balanced);
-    (0..4).find_map(|attempt| {
-        let a = match attempt {
-            0 => balanced.clone(),
-            1 => balanced.transpose(),
-            2 => m.clone(),
-            _ => m.transpose(),
+    let scale = balanced.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(1.0);
+    (0..8).find_map(|attempt| {
+        let (a, shift) = match attempt {
+            0 => (balanced.clone(), 0.0),
+            1 => (balanced.transpose(), 0.0),
+            2 => (m.clone(), 0.0),
+            3 => (m.transpose(), 0.0),
+            4 => (
+                DMatrix::from_fn(n, n, |i, j| balanced[(n - 1 - i, n - 1 - j)]),
+                0.0,
+            ),
+            5 => (balanced.clone(), 0.37 * scale),
+            6 => (balanced.transpose(), -0.61 * scale),
+            _ => (
+                DMatrix::from_fn(n, n, |i, j| balanced[(n - 1 - i, n - 1 - j)]),
+                0.23 * scale,
+            ),
         };
-        nalgebra::linalg::Schur::try_new(a, f64::EPSILON, 1000 * n)
-            .map(|s| s.complex_eigenvalues().iter().copied().collect())
+        let shifted = if shift == 0.0 {
+            a
+        } else {
+            a + DMatrix::identity(n, n) * shift
+        };
+        nalgebra::linalg::Schur::try_new(shifted, f64::EPSILON, 1000 * n).map(|s| {
+            s.complex_eigenvalues()
+                .iter()
+                .map(|z| z - Complex::new(shift, 0.0))
+                .collect()
+        })
     })
+}
+
+/// The spectral radius of a real square matrix: the largest |lambda| of
+/// [`eigenvalues`] or, where the QR iteration does not converge, Gelfand's
+/// `lim ||A^k||^(1/k)` by 60 squarings (k = 2^60), each renormalised so
+/// that nothing overflows: a Jordan block's polynomial growth, k^(n-1),
+/// is gone from its k-th root, and the answer is within a few ulps of
+/// rho for any matrix the loops make. `None` for a non-finite matrix.
+pub fn spectral_radius(m: &DMatrix<f64>) -> Option<f64> {
+    if let Some(ls) = eigenvalues(m) {
+        return Some(ls.iter().map(|z| z.norm()).fold(0.0, f64::max));
+    }
+    gelfand_radius(m)
+}
+
+/// [`spectral_radius`]'s fallback, on its own for its tests.
+fn gelfand_radius(m: &DMatrix<f64>) -> Option<f64> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let mut b = m.clone();
+    balance(&mut b);
+    let norm = b.norm();
+    if norm == 0.0 {
+        return Some(0.0);
+    }
+    b /= norm;
+    let mut log_norm = norm.ln();
+    let mut k = 1.0f64;
+    for _ in 0..60 {
+        b = &b * &b;
+        let s = b.norm();
+        if s == 0.0 || !s.is_finite() {
+            return (s == 0.0).then_some(0.0);
+        }
+        b /= s;
+        log_norm = 2.0 * log_norm + s.ln();
+        k *= 2.0;
+    }
+    Some((log_norm / k).exp())
 }
 
 /// Returns the sweeps it took (at most 100).
@@ -626,6 +690,31 @@ fn balance(a: &mut DMatrix<f64>) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Gelfand's formula against known spectra: a 6x6 Jordan block at
+    /// 0.99 (the polynomial growth its power carries must not show), a
+    /// rotation scaled by 0.5, a nilpotent shift (a delay line) and a
+    /// balanced-away spread of scales.
+    #[test]
+    fn gelfands_radius_is_the_spectral_radius() {
+        let jordan = DMatrix::from_fn(6, 6, |i, j| match j as i64 - i as i64 {
+            0 => 0.99,
+            1 => 1.0,
+            _ => 0.0,
+        });
+        let (c, s) = (0.5 * 0.3f64.cos(), 0.5 * 0.3f64.sin());
+        let rotation = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]);
+        let shift = DMatrix::from_fn(5, 5, |i, j| if i == j + 1 { 1.0 } else { 0.0 });
+        let spread = DMatrix::from_row_slice(2, 2, &[0.9, 1e6, 0.0, 0.5]);
+        for (m, rho) in [(jordan, 0.99), (rotation, 0.5), (shift, 0.0), (spread, 0.9)] {
+            let got = gelfand_radius(&m).unwrap();
+            assert!((got - rho).abs() < 1e-9, "{got} vs {rho}");
+            // QR's eigenvalues of a defective block are off by about
+            // eps^(1/size): 2e-3 here, which the squarings do not suffer.
+            assert!((spectral_radius(&m).unwrap() - rho).abs() < 1e-2);
+        }
+        assert_eq!(gelfand_radius(&DMatrix::from_element(2, 2, f64::NAN)), None);
+    }
 
     /// Regression: the row norm was zeroed before the convergence test, so
     /// every call ran all 100 sweeps. A balanced matrix needs one sweep; a

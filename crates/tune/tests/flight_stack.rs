@@ -184,3 +184,31 @@ fn the_flown_loops_state_space_goes_unstable_where_its_frequency_response_says()
     assert!(scaled(0.97 * gm), "stable below the gain margin {gm}");
     assert!(!scaled(1.03 * gm), "unstable above the gain margin {gm}");
 }
+
+/// Regression: PX4's defaults on the x500 with a payload (slower motors,
+/// 6 ms) were "unstable as flown" because the QR iteration stalled on the
+/// pitch loop's closed loop (its delay line a chain of zero eigenvalues),
+/// though every margin was positive and the rollouts settle. The spectral
+/// radius now comes from Gelfand's formula where QR gives up.
+#[test]
+fn px4s_defaults_on_the_payload_x500_are_stable_as_flown() {
+    let s =
+        quadtune_sim::Scenario::from_file("../../scenarios/x500-payload.json".as_ref()).unwrap();
+    let model = LoopModel::new(&s);
+    let quadtune_sim::ControlGains::Cascade(base) = s.baseline() else {
+        panic!("a cascade baseline");
+    };
+    let a = model.assess(base);
+    assert!(
+        a.discrete_stable && a.stable,
+        "{}",
+        a.discrete_spectral_radius
+    );
+    for axis in Axis::ALL {
+        let m = model.margins(base, axis);
+        assert!(
+            m.phase_margin_deg.is_some_and(|pm| pm > 0.0),
+            "{axis}: {m:?}"
+        );
+    }
+}

@@ -13,7 +13,7 @@ use quadtune_sim::{
     Axis, AxisPlant, CascadeLoopGains, ControlGains, HoverModel, LowPass2p, Mixer, Scenario,
     Structure, Vehicle, idx,
 };
-use quadtune_sim::{ClosedLoopState, eigenvalues};
+use quadtune_sim::{ClosedLoopState, eigenvalues, spectral_radius};
 use serde_json::{Value, json};
 
 use crate::analysis::margins::{
@@ -224,8 +224,8 @@ impl FlownLoop {
     /// Whether the flown loop of `g` on `axis` is stable: every eigenvalue
     /// of [`FlownLoop::closed_loop`] inside the unit circle.
     fn stable(&self, g: &CascadeLoopGains, unit: f64, axis: Axis, ts: f64) -> bool {
-        eigenvalues(&self.closed_loop(g, unit, axis, ts))
-            .is_some_and(|ls| ls.iter().all(|z| z.norm() < 1.0 - DISCRETE_TOLERANCE))
+        spectral_radius(&self.closed_loop(g, unit, axis, ts))
+            .is_some_and(|r| r < 1.0 - DISCRETE_TOLERANCE)
     }
 
     /// The flown loop of `scenario`'s controller on these axis plants, or
