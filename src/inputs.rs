@@ -95,6 +95,18 @@ pub fn scenario_or(path: Option<&Path>, default: BuiltIn) -> Result<LoadedScenar
     })
 }
 
+/// `loaded` flying the plant file `plant` (`--plant`), if one is given:
+/// the scenario's vehicle with the identified axes, and the log's gains
+/// as seed and baseline. On a scenario whose file names a plant of its
+/// own, this one's trusted axes, filters and gains replace that one's.
+pub fn with_plant(loaded: LoadedScenario, plant: Option<&Path>) -> Result<LoadedScenario> {
+    let Some(plant) = plant else {
+        return Ok(loaded);
+    };
+    let scenario = loaded.scenario.flying_plant_at(plant, &loaded.origin)?;
+    Ok(LoadedScenario { scenario, ..loaded })
+}
+
 /// The gains of a gain file, or the scenario's seed gains (of its
 /// `controller.structure`); and a label.
 pub fn gains(path: Option<&PathBuf>, scenario: &Scenario) -> Result<(ControlGains, String)> {

@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod assess;
 mod bench;
 mod front;
+mod identify;
 mod inputs;
 mod optimize;
 mod output;
@@ -49,6 +50,8 @@ enum Command {
     Export(stacks::ExportArgs),
     /// Read a PX4 or ArduPilot parameter file back into a cascade gain file.
     Import(stacks::ImportArgs),
+    /// Identify the rate plants of a PX4 flight log (.ulg): the plant file optimize --plant flies.
+    Identify(identify::Args),
     /// Fly one shard of a sweep plan (index from --shard or the array-job engine) and write it as JSON lines.
     Sweep(sweep::SweepArgs),
     /// Check a sweep's shard files (one plan, each item once) and merge them: summary and gain files.
@@ -63,7 +66,7 @@ enum Command {
 #[derive(Debug, clap::Args)]
 struct SchemaArgs {
     /// Which contract.
-    #[arg(value_parser = ["gains", "scenario", "front", "sweep", "sweep-result"])]
+    #[arg(value_parser = ["gains", "scenario", "front", "plant", "sweep", "sweep-result"])]
     kind: String,
 }
 
@@ -109,6 +112,7 @@ fn main() -> ExitCode {
         Command::Front(args) => front::run(&args, interrupt_flag()),
         Command::Export(args) => stacks::run_export(&args),
         Command::Import(args) => stacks::run_import(&args),
+        Command::Identify(args) => identify::run(&args),
         Command::Sweep(args) => sweep::run_sweep(&args),
         Command::Merge(args) => sweep::run_merge(&args),
         Command::Serve(args) => serve::run(&args),

@@ -42,6 +42,10 @@ pub struct Args {
     /// Scenario file (default: the built-in flight suite, scenarios/flight.json).
     #[arg(long, value_name = "FILE")]
     scenario: Option<PathBuf>,
+    /// Fly the suite on the plant `quadtune identify` found in a log, with
+    /// the log's own gains as the baseline (spec 8).
+    #[arg(long, value_name = "PLANT.json")]
+    plant: Option<PathBuf>,
     /// Seed of the search's random numbers.
     #[arg(long, default_value_t = quadtune_tune::request::DEFAULT_SEED)]
     seed: u64,
@@ -229,6 +233,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         None => Vec::new(),
     };
     let loaded = inputs::scenario_or(args.scenario.as_deref(), inputs::BuiltIn::Flight)?;
+    let loaded = inputs::with_plant(loaded, args.plant.as_deref())?;
     let settings = settings(
         loaded.tuning_settings()?,
         &SettingFlags {
@@ -257,6 +262,7 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
         axes,
         seed_gains,
         seed_gains_source,
+        plant_source: args.plant.as_ref().map(|p| p.display().to_string()),
         settings,
         fixed,
         plan: SearchPlan {

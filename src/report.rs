@@ -123,17 +123,7 @@ fn scenario_named(file: &Path, named: &str) -> Result<(Arc<Scenario>, PathBuf)> 
             PathBuf::from(built_in.path()),
         ));
     }
-    let as_written = PathBuf::from(named);
-    let beside = file
-        .parent()
-        .and_then(Path::parent)
-        .map(|root| root.join(named))
-        .unwrap_or_default();
-    let path = if as_written.exists() {
-        as_written
-    } else {
-        beside
-    };
+    let path = found_beside(file, named);
     let scenario = Scenario::from_file(&path)
         .with_context(|| format!("{}: provenance.scenario names {named:?}", file.display()))?;
     Ok((Arc::new(scenario), path))
@@ -153,7 +143,28 @@ pub(crate) fn gain_file_scenario(
     default: crate::inputs::BuiltIn,
 ) -> Result<(Arc<Scenario>, PathBuf)> {
     let named = gains.provenance.as_ref().map(|p| p.scenario.as_str());
-    scenario_named(path, named.unwrap_or(default.source()))
+    let (scenario, origin) = scenario_named(path, named.unwrap_or(default.source()))?;
+    let Some(plant) = gains.provenance.as_ref().and_then(|p| p.plant.as_deref()) else {
+        return Ok((scenario, origin));
+    };
+    let plant_path = found_beside(path, plant);
+    let flown = scenario
+        .flying_plant_at(&plant_path, &origin)
+        .with_context(|| format!("{}: provenance.plant names {plant:?}", path.display()))?;
+    Ok((Arc::new(flown), origin))
+}
+
+/// A file a gain file names: as written, else relative to the parent of
+/// the gain file's directory (the repository root, for `results/`).
+fn found_beside(file: &Path, named: &str) -> PathBuf {
+    let as_written = PathBuf::from(named);
+    if as_written.exists() {
+        return as_written;
+    }
+    file.parent()
+        .and_then(Path::parent)
+        .map(|root| root.join(named))
+        .unwrap_or(as_written)
 }
 
 /// The pictures of `axes` into `dir`, written atomically, or with
@@ -589,10 +600,21 @@ fn baseline_sections(
             continue;
         };
         let name = file_name(&cascade.path);
+        let plant = cascade
+            .gains
+            .provenance
+            .as_ref()
+            .and_then(|p| p.plant.as_deref());
+        let against = match plant {
+            Some(p) => format!(
+                " flying the plant identified from a flight log (`{p}`, spec 8). Tuned against \
+                 the log's own gains"
+            ),
+            None => ". Tuned against the suite's baseline gains (`cascade_gains`)".to_string(),
+        };
         md += &format!(
             "\n## The cascade against its suite's baseline: {name}\n\n\
-             Suite `{}` (`{}`). Tuned against the suite's baseline \
-             gains (`cascade_gains`), each figure over the tuning draws, penalties left out; \
+             Suite `{}` (`{}`){against}, each figure over the tuning draws, penalties left out; \
              motor noise is the RMS of each loop's command over a 5 s hover caused by the gyro \
              alone, in % of full scale (spec 7f), limited by the baseline's own.\n\n\
              | axis | baseline J_step | tuned J_step | baseline J_reg | tuned J_reg | baseline Ms | tuned Ms | baseline noise % | tuned noise % | rate D (baseline; tuned) |\n\

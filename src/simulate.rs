@@ -41,9 +41,102 @@ pub struct Args {
     /// Seed of the Monte Carlo draws and sensor noise (default: the scenario's).
     #[arg(long, value_name = "N")]
     seed: Option<u64>,
+    /// Write the flight as the PX4 log (.ulg) it would leave, instead of
+    /// the metrics: one case (`--case`, or `--excite`), the cascade's
+    /// baseline gains (spec 8).
+    #[arg(long, value_name = "LOG.ulg")]
+    ulog: Option<PathBuf>,
+    /// Fly a system-identification flight instead of the cases: attitude
+    /// doublets on these axes in turn (comma-separated: roll,pitch,yaw).
+    #[arg(long, value_delimiter = ',', value_parser = ["roll", "pitch", "yaw"], requires = "ulog")]
+    excite: Vec<String>,
+    /// Seconds of doublets per excited axis.
+    #[arg(long, value_name = "S", default_value_t = 10.0, requires = "excite")]
+    excite_s: f64,
+    /// The doublets' size [rad], in (0, 0.5].
+    #[arg(long, value_name = "RAD", default_value_t = quadtune_identify::flight_log::AMPLITUDE_RAD, requires = "excite")]
+    excite_rad: f64,
+    /// Log the topics at this rate [Hz] (default: every control sample;
+    /// 50 is PX4's default logging profile).
+    #[arg(long, value_name = "HZ", requires = "ulog")]
+    log_hz: Option<f64>,
+}
+
+/// `simulate --ulog`: one flight, written as a ULog.
+fn write_ulog(args: &Args, path: &Path) -> Result<ExitCode> {
+    output::check_writable(path)?;
+    let loaded = inputs::scenario(args.scenario.as_deref())?;
+    let mut scenario = loaded.scenario;
+    if let Some(g) = &args.gains {
+        let (gains, _) = inputs::gains(Some(g), &scenario)?;
+        let quadtune_sim::ControlGains::Cascade(c) = gains else {
+            bail!(
+                "--ulog: {} holds one-loop PID gains; a log is written for the cascade",
+                g.display()
+            );
+        };
+        scenario.cascade_gains = Some(c);
+    }
+    if let Some(seed) = args.seed {
+        scenario.monte_carlo.seed = seed;
+    }
+    let case = if args.excite.is_empty() {
+        let cases = inputs::cases(&scenario, args.case.as_deref())?;
+        if cases.len() != 1 {
+            bail!("--ulog writes one flight: name the case (--case) or fly --excite");
+        }
+        cases[0]
+    } else {
+        if !(args.excite_s.is_finite() && args.excite_s > 0.0 && args.excite_s <= 600.0) {
+            bail!("--excite-s: must be in (0, 600] s, got {}", args.excite_s);
+        }
+        let axes: Vec<quadtune_sim::Axis> = args
+            .excite
+            .iter()
+            .map(|a| quadtune_sim::Axis::from_name(a).expect("clap checked the axis"))
+            .collect();
+        scenario = quadtune_identify::flight_log::sysid_scenario(
+            &scenario,
+            &axes,
+            args.excite_s,
+            args.excite_rad,
+        );
+        let problems = scenario.problems();
+        if !problems.0.is_empty() {
+            bail!("--excite: {}", problems);
+        }
+        0
+    };
+    if let Some(hz) = args.log_hz
+        && !(hz.is_finite() && hz > 0.0 && hz <= scenario.simulation.control_hz)
+    {
+        bail!(
+            "--log-hz: must be in (0, {}] Hz (the loop's rate), got {hz}",
+            scenario.simulation.control_hz
+        );
+    }
+    let bytes = quadtune_identify::flight_log::write_log(&scenario, case, args.log_hz)
+        .map_err(|e| anyhow::anyhow!("--ulog: {e}"))?;
+    output::write_atomically(path, |w| w.write_all(&bytes))?;
+    eprintln!(
+        "quadtune: wrote {} ({} bytes, case {:?} of {})",
+        path.display(),
+        bytes.len(),
+        scenario.cases[case].name,
+        loaded.source
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 pub fn run(args: &Args) -> Result<ExitCode> {
+    if let Some(path) = &args.ulog {
+        if args.samples.is_some() || args.out.is_some() || args.plot.is_some() || args.json {
+            bail!(
+                "--ulog writes one flight's log and cannot be combined with --samples, --out, --plot or --json"
+            );
+        }
+        return write_ulog(args, path);
+    }
     if args.samples.is_some() && (args.out.is_some() || args.plot.is_some()) {
         bail!("--out and --plot record one rollout per case and cannot be combined with --samples");
     }

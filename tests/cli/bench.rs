@@ -54,7 +54,10 @@ fn bench_prints_its_figures_as_json_on_stdout_only() {
         let short = r["memory"]["short_peak_kib"].as_u64().unwrap();
         let long = r["memory"]["long_peak_kib"].as_u64().unwrap();
         assert_eq!(r["memory"]["long_s"], 1000.0);
-        assert!(long <= short + 1024, "10 s: {short} KiB, 1000 s: {long} KiB");
+        assert!(
+            long <= short + 1024,
+            "10 s: {short} KiB, 1000 s: {long} KiB"
+        );
     }
 }
 

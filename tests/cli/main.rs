@@ -12,6 +12,7 @@ mod bench;
 mod compare;
 mod deploy;
 mod front;
+mod identify;
 mod optimize;
 mod report;
 mod serve;

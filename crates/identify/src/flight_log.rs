@@ -18,13 +18,13 @@ use quadtune_ulog::Writer;
 /// Hover before the first doublet and after the last [s].
 pub const HOVER_S: f64 = 2.0;
 
-/// The attitude doublets' size [rad].
+/// The attitude doublets' default size [rad].
 pub const AMPLITUDE_RAD: f64 = 0.15;
 
-/// A system-identification flight: hover, then doublets on each of
-/// `axes` for `axis_s`, then hover; `control_hz` makes its length a
-/// whole number of periods.
-pub fn sysid_case(axes: &[Axis], axis_s: f64, control_hz: f64) -> Case {
+/// A system-identification flight: hover, then doublets of
+/// `amplitude_rad` on each of `axes` for `axis_s`, then hover;
+/// `control_hz` makes its length a whole number of periods.
+pub fn sysid_case(axes: &[Axis], axis_s: f64, amplitude_rad: f64, control_hz: f64) -> Case {
     let duration = 2.0 * HOVER_S + axis_s * axes.len() as f64;
     Case {
         name: "sysid".into(),
@@ -37,15 +37,26 @@ pub fn sysid_case(axes: &[Axis], axis_s: f64, control_hz: f64) -> Case {
             axes: axes.to_vec(),
             start_s: HOVER_S,
             axis_s,
-            amplitude_rad: AMPLITUDE_RAD,
+            amplitude_rad,
         }),
     }
 }
 
-/// `scenario` with its cases replaced by [`sysid_case`].
-pub fn sysid_scenario(scenario: &Scenario, axes: &[Axis], axis_s: f64) -> Scenario {
+/// `scenario` with its cases replaced by [`sysid_case`] of doublets of
+/// `amplitude_rad`.
+pub fn sysid_scenario(
+    scenario: &Scenario,
+    axes: &[Axis],
+    axis_s: f64,
+    amplitude_rad: f64,
+) -> Scenario {
     let mut s = scenario.clone();
-    s.cases = vec![sysid_case(axes, axis_s, s.simulation.control_hz)];
+    s.cases = vec![sysid_case(
+        axes,
+        axis_s,
+        amplitude_rad,
+        s.simulation.control_hz,
+    )];
     s
 }
 
@@ -175,7 +186,12 @@ pub fn write_log(scenario: &Scenario, case: usize, log_hz: Option<f64>) -> Resul
     Ok(w.finish())
 }
 
-/// The log of [`sysid_scenario`]'s flight, at the loop rate.
+/// The log of [`sysid_scenario`]'s flight (doublets of
+/// [`AMPLITUDE_RAD`]), at the loop rate.
 pub fn sysid_log(scenario: &Scenario, axes: &[Axis], axis_s: f64) -> Result<Vec<u8>, String> {
-    write_log(&sysid_scenario(scenario, axes, axis_s), 0, None)
+    write_log(
+        &sysid_scenario(scenario, axes, axis_s, AMPLITUDE_RAD),
+        0,
+        None,
+    )
 }

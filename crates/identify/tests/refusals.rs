@@ -20,7 +20,7 @@ fn refusal(bytes: &[u8]) -> Refusal {
 
 #[test]
 fn a_log_at_pxs_default_50_hz_is_refused_with_what_to_log() {
-    let s = flight_log::sysid_scenario(&x500_scenario(), &[Axis::Roll], 6.0);
+    let s = flight_log::sysid_scenario(&x500_scenario(), &[Axis::Roll], 6.0, 0.15);
     let log = flight_log::write_log(&s, 0, Some(50.0)).unwrap();
     let r = refusal(&log);
     assert!(
@@ -36,7 +36,7 @@ fn a_log_at_pxs_default_50_hz_is_refused_with_what_to_log() {
 
 #[test]
 fn a_hover_without_excitation_is_refused() {
-    let mut s = flight_log::sysid_scenario(&x500_scenario(), &[Axis::Roll], 6.0);
+    let mut s = flight_log::sysid_scenario(&x500_scenario(), &[Axis::Roll], 6.0, 0.15);
     s.cases[0].excitation = None;
     let log = flight_log::write_log(&s, 0, None).unwrap();
     let r = refusal(&log);

@@ -176,6 +176,9 @@ pub struct TuningRequest {
     pub seed_gains: ControlGains,
     /// Where the seed gains came from.
     pub seed_gains_source: String,
+    /// The plant file the scenario flies (`optimize --plant`), where
+    /// the scenario file does not name it itself: the gain file records it.
+    pub plant_source: Option<String>,
     /// Objective settings (the scenario's, with the caller's changes).
     pub settings: TuningSettings,
     /// Parameters held fixed on every tuned axis.
@@ -194,6 +197,7 @@ impl TuningRequest {
             scenario,
             scenario_source: source.to_string(),
             seed_gains_source: "the scenario's seed gains".into(),
+            plant_source: None,
             settings,
             fixed: Vec::new(),
             plan: SearchPlan::default(),
@@ -512,6 +516,7 @@ impl TuneOptions {
             scenario_source: source.to_string(),
             axes,
             seed_gains_source: "the scenario's seed gains".into(),
+            plant_source: None,
             settings,
             fixed: Vec::new(),
             plan: SearchPlan {

@@ -159,6 +159,7 @@ impl TuningOutcome {
                 scenario: request.scenario_source.clone(),
                 scenario_name: request.scenario.name.clone(),
                 seed_gains: request.seed_gains_source.clone(),
+                plant: request.plant_source.clone(),
                 budget: self.budget,
                 evaluations: self.tunings.iter().map(|t| t.rollouts).sum(),
                 interrupted: self.interrupted,

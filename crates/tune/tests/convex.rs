@@ -21,6 +21,7 @@ fn convex_gains_meet_their_limits_on_a_ten_times_finer_grid() {
         scenario_source: "built-in".into(),
         axes: Axis::ALL.to_vec(),
         seed_gains_source: "Table 2".into(),
+        plant_source: None,
         settings: TuningSettings::default(),
         fixed: Vec::new(),
         plan: SearchPlan {

@@ -172,6 +172,7 @@ fn roll_request(budget: usize) -> TuningRequest {
         scenario_source: "built-in".into(),
         axes: vec![Axis::Roll],
         seed_gains_source: "Table 2".into(),
+        plant_source: None,
         settings: TuningSettings::default(),
         fixed: Vec::new(),
         plan: SearchPlan {

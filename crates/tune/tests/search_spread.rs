@@ -50,6 +50,7 @@ fn tuned(axes: &[Axis], budget: usize, seed: u64) -> Vec<f64> {
         scenario_source: "built-in".into(),
         axes: axes.to_vec(),
         seed_gains_source: "Table 2, pitch as roll".into(),
+        plant_source: None,
         settings: TuningSettings::default(),
         fixed: Vec::new(),
         plan: SearchPlan {

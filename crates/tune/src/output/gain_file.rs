@@ -90,6 +90,10 @@ pub struct Provenance {
     pub scenario_name: String,
     /// Where the seed gains came from.
     pub seed_gains: String,
+    /// The plant file the scenario flew (`optimize --plant`), as given,
+    /// where the scenario file does not name it itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<String>,
     /// Rollouts the run was allowed.
     pub budget: usize,
     /// Rollouts it flew.

@@ -27,6 +27,10 @@ pub fn schemas() -> Vec<(&'static str, String)> {
             "quadtune.front-1.schema.json",
             text(schemars::schema_for!(crate::front::FrontFile)),
         ),
+        (
+            "quadtune.plant-1.schema.json",
+            text(schemars::schema_for!(quadtune_sim::PlantFile)),
+        ),
     ]
 }
 

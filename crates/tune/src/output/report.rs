@@ -418,12 +418,15 @@ fn nominal_rows(
 pub fn provenance_line(file: &GainFile) -> String {
     match &file.provenance {
         Some(p) => format!(
-            "method {}, seed {}, budget {} rollouts ({} flown), scenario `{}`{}",
+            "method {}, seed {}, budget {} rollouts ({} flown), scenario `{}`{}{}",
             p.method,
             p.seed,
             p.budget,
             p.evaluations,
             p.scenario,
+            p.plant
+                .as_ref()
+                .map_or(String::new(), |plant| format!(" flying plant `{plant}`")),
             if p.interrupted { ", interrupted" } else { "" }
         ),
         None => "method -, seed -, budget - rollouts (- flown), scenario `-`".into(),
