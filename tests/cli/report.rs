@@ -128,8 +128,10 @@ fn committed_results_are_sized_for_their_readers() {
         fleet_gain_files <= 50,
         "{fleet_gain_files} fleet gain files"
     );
+    // 1.3 MB before the flight-log workflow (issue 30) added its plant,
+    // gain file, export and 13 pictures.
     assert!(
-        total < 1_500_000,
+        total < 1_700_000,
         "results/ holds {total} bytes besides the fleet's gain files"
     );
 }

@@ -73,6 +73,14 @@ pub enum Refusal {
         /// Its rate [Hz].
         rate_hz: f64,
     },
+    /// Timestamps that do not advance.
+    #[error(
+        "{topic}'s timestamps do not advance (its median period is under 10 us); the log is corrupt: log the flight again"
+    )]
+    Timestamps {
+        /// The topic.
+        topic: String,
+    },
     /// More samples than identification reads.
     #[error(
         "{topic} has {samples} samples, more than the {} read; cut the log to the flight",

@@ -11,6 +11,9 @@ use crate::{AxisReport, Identification, model};
 
 const SIZE: (u32, u32) = (900, 900);
 
+/// Most points drawn of a held-out line.
+const MAX_POINTS: usize = 300;
+
 fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("plot: {e:?}")
 }
@@ -44,9 +47,11 @@ fn frame<'a, 'b>(
         .y_label_area_size(64)
         .build_cartesian_2d(x.0..x.1, y.0..y.1)
         .map_err(err)?;
+    // Axes and ticks without the grid: three panels of grid lines would be
+    // a third of the file.
     chart
         .configure_mesh()
-        .max_light_lines(1)
+        .disable_mesh()
         .x_desc(labels.0)
         .y_desc(labels.1)
         .draw()
@@ -68,15 +73,20 @@ fn draw(svg: &mut String, found: &Identification, axis: &AxisReport) -> Result<(
         let root = SVGBackend::with_string(svg, SIZE).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         let panels = root.split_evenly((3, 1));
-        // Held-out segments end to end, on a time axis of their own.
+        // Held-out segments end to end, on a time axis of their own, at
+        // most MAX_POINTS a line (900 pixels wide; the file stays small).
         type Line = Vec<(f64, f64)>;
+        let total: usize = fit.held_out.iter().map(Vec::len).sum();
+        let stride = total.div_ceil(MAX_POINTS).max(1);
         let mut lines: Vec<(Line, Line)> = Vec::new();
         let mut t = 0.0;
         for seg in &fit.held_out {
             let (mut logged, mut model) = (Vec::new(), Vec::new());
-            for &(_, y, m) in seg {
-                logged.push((t, y));
-                model.push((t, m));
+            for (k, &(_, y, m)) in seg.iter().enumerate() {
+                if k % stride == 0 || k + 1 == seg.len() {
+                    logged.push((t, y));
+                    model.push((t, m));
+                }
                 t += ts;
             }
             lines.push((logged, model));

@@ -49,8 +49,9 @@ pub fn replay(
         let u0 = u[start];
         let mut omega = y[start];
         let mut gyro = GyroFilter::new(fs, lp.gyro_cutoff_hz);
-        // The filter at rest on the starting rate.
-        for _ in 0..(fs as usize).max(10) {
+        // The filter at rest on the starting rate (a second of it, at
+        // most 10,000 samples: far longer than it takes to settle).
+        for _ in 0..(fs as usize).clamp(10, 10_000) {
             gyro.apply(omega);
         }
         let mut m = u0;

@@ -13,6 +13,11 @@ use crate::Refusal;
 /// Topics logged slower than this are refused [Hz].
 pub const MIN_RATE_HZ: f64 = 100.0;
 
+/// Topics whose median period is shorter than this rate's are refused
+/// [Hz]: no flight controller logs above 100 kHz, and a period of 0 is a
+/// log whose timestamps do not advance.
+pub const MAX_RATE_HZ: f64 = 100_000.0;
+
 /// Most samples read from one topic: an hour at 8 kHz.
 pub const MAX_SAMPLES: usize = 28_800_000;
 
@@ -112,6 +117,11 @@ pub fn read(log: &Log) -> Result<Series, Refusal> {
             return Err(Refusal::SlowTopic {
                 topic: topic.name.clone(),
                 rate_hz: hz,
+            });
+        }
+        if hz > MAX_RATE_HZ {
+            return Err(Refusal::Timestamps {
+                topic: topic.name.clone(),
             });
         }
     }

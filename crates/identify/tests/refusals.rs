@@ -84,6 +84,29 @@ fn a_log_without_the_torque_says_which_topic_is_missing() {
 }
 
 #[test]
+fn timestamps_that_do_not_advance_are_refused_not_divided_by() {
+    let mut w = quadtune_ulog::Writer::new(0);
+    w.format(
+        "vehicle_angular_velocity",
+        "uint64_t timestamp;float[3] xyz;uint8_t[4] _padding0",
+    )
+    .unwrap();
+    w.format(
+        "vehicle_torque_setpoint",
+        "uint64_t timestamp;float[3] xyz;uint8_t[4] _padding0",
+    )
+    .unwrap();
+    let rate = w.add_topic("vehicle_angular_velocity", 0).unwrap();
+    let torque = w.add_topic("vehicle_torque_setpoint", 0).unwrap();
+    for _ in 0..1000 {
+        w.data(rate, &[5000.0, 0.1, 0.0, 0.0]).unwrap();
+        w.data(torque, &[5000.0, 0.1, 0.0, 0.0]).unwrap();
+    }
+    let r = refusal(&w.finish());
+    assert!(matches!(r, Refusal::Timestamps { .. }), "{r}");
+}
+
+#[test]
 fn a_log_cut_short_identifies_what_it_holds() {
     let log = roll_log();
     // Cut in the middle of the doublets: the window that is left is used.

@@ -656,11 +656,16 @@ impl Scenario {
     /// ([`Scenario::with_plant`]).
     pub fn from_file(path: &Path) -> Result<Scenario, Error> {
         let scenario = Scenario::parsed(&crate::error::read_text(path)?, path)?;
-        let Some(named) = &scenario.plant else {
-            return crate::error::validated(scenario.clone(), path, scenario.problems());
-        };
-        let plant_path = path.parent().unwrap_or(Path::new("")).join(named);
-        scenario.flying_plant_at(&plant_path, path)
+        match &scenario.plant {
+            Some(named) => {
+                let plant_path = path.parent().unwrap_or(Path::new("")).join(named);
+                scenario.flying_plant_at(&plant_path, path)
+            }
+            None => {
+                let problems = scenario.problems();
+                crate::error::validated(scenario, path, problems)
+            }
+        }
     }
 
     /// This scenario flying the plant file at `plant_path` (whatever its
