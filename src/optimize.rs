@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::ProgressBar;
-use quadtune_sim::{Axis, Problems, Structure};
+use quadtune_sim::{Axis, ControlGains, Problems, Structure};
 use quadtune_tune::objective::{Aggregate, TuningSettings};
 use quadtune_tune::output::report::loop_gains_text;
 use quadtune_tune::request::{self, ConvexSettings, Search, SearchPlan, TuningRequest};
@@ -370,12 +370,17 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
     );
     let num = |v: Option<f64>| v.map_or(format!("{:>8}", "-"), |x| format!("{x:>8.4}"));
     let paper = request.scenario.baseline();
+    // A cascade suite's baseline is its own (PX4's defaults, a log's gains).
+    let baseline = match paper {
+        ControlGains::Pid(_) => "paper",
+        ControlGains::Cascade(_) => "baseline",
+    };
     let seed = o.seed_scores.as_deref();
     for (i, (t, p)) in o.scores.iter().zip(&o.paper_scores).enumerate() {
         if !request.axes.contains(&t.axis) {
             continue;
         }
-        let mut rows = vec![("paper", p, paper.axis(t.axis))];
+        let mut rows = vec![(baseline, p, paper.axis(t.axis))];
         if let Some(seed) = seed {
             rows.push(("seed", &seed[i], request.seed_gains.axis(t.axis)));
         }

@@ -159,6 +159,34 @@ fn logged_gains(log: &Log) -> BTreeMap<String, f64> {
         .collect()
 }
 
+/// The normalised thrust that holds the vehicle: the median of PX4's
+/// hover-thrust estimator where it logged valid estimates
+/// (`hover_thrust_estimate`), else MPC_THR_HOVER; None outside (0, 1).
+fn hover_thrust(log: &Log) -> Option<f64> {
+    let estimated = log
+        .topics_named("hover_thrust_estimate")
+        .find(|t| t.has_field("hover_thrust"))
+        .and_then(|t| {
+            let h = t.field("hover_thrust")?;
+            let valid = t.field("valid").unwrap_or_else(|| vec![1.0; h.len()]);
+            let mut v: Vec<f64> = h
+                .iter()
+                .zip(&valid)
+                .filter(|(h, ok)| **ok != 0.0 && h.is_finite())
+                .map(|(h, _)| *h)
+                .collect();
+            if v.is_empty() {
+                return None;
+            }
+            let mid = v.len() / 2;
+            Some(*v.select_nth_unstable_by(mid, f64::total_cmp).1)
+        });
+    estimated
+        .or_else(|| log.param("MPC_THR_HOVER"))
+        .filter(|h| *h > 0.0 && *h < 1.0)
+        .map(|h| (h as f32).to_string().parse().unwrap_or(h))
+}
+
 /// The log's gains as quadtune's cascade, where it has every one.
 fn baseline(gains: &BTreeMap<String, f64>) -> Option<CascadeGains> {
     let rows: Vec<(&str, f64)> = gains.iter().map(|(k, v)| (k.as_str(), *v)).collect();
@@ -338,6 +366,7 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
         },
         rate_hz: round(fs, 3),
         filters,
+        hover_thrust: hover_thrust(&log),
         logged_gains: gains,
         baseline_gains: baseline,
         axes: RateAxes { roll, pitch, yaw },

@@ -111,7 +111,14 @@ pub fn windows(series: &Series, slot: usize) -> Vec<(usize, usize)> {
     let short_fall = unachieved_runs(&series.achieved, (SATURATION_S * fs).round() as usize);
     let valid: Vec<bool> = (0..n)
         .map(|k| {
-            series.airborne[k] && !short_fall[k] && torque[k].is_finite() && rate[k].is_finite()
+            series.airborne[k]
+                && !short_fall[k]
+                && torque[k].is_finite()
+                && rate[k].is_finite()
+                && series
+                    .rate_setpoint
+                    .as_ref()
+                    .is_none_or(|sp| sp[slot][k].is_finite())
         })
         .collect();
     // Where the setpoint is logged it says when the axis was excited on

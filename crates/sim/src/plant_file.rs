@@ -7,7 +7,8 @@
 //! derive, and the log's own gains as the baseline.
 //!
 //! The simulator keeps its rigid body and its four motors, so the plant is
-//! flown by changing what sets each of those numbers: an axis's inertia
+//! flown by changing what sets each of those numbers: the mass the log's
+//! hover thrust holds (it sets the hover speed, and with it E), an axis's inertia
 //! sets its E (E is the torque of one unit of normalised torque over the
 //! inertia, the torque coming from the suite's rotors and allocation), the
 //! motors' time constants set tau_m and the controller's delay sets T_d.
@@ -43,6 +44,10 @@ pub struct PlantFile {
     pub rate_hz: f64,
     /// The filters the log's parameters name.
     pub filters: LoggedFilters,
+    /// The normalised collective thrust that holds the vehicle in hover
+    /// (PX4's MPC_THR_HOVER as the log holds it), where it does.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hover_thrust: Option<f64>,
     /// The log's own rate and attitude gains, by PX4 parameter name.
     pub logged_gains: BTreeMap<String, f64>,
     /// `logged_gains` as the cascade quadtune flies (PX4's import of them),
@@ -173,6 +178,12 @@ impl PlantFile {
         if let Some(c) = self.filters.yaw_torque_cutoff_hz {
             p.non_negative("filters.yaw_torque_cutoff_hz", c);
         }
+        if let Some(h) = self.hover_thrust
+            && p.finite("hover_thrust", h)
+            && !(h > 0.0 && h < 1.0)
+        {
+            p.push("hover_thrust", format!("must be in (0, 1), got {h}"));
+        }
         if self.logged_gains.len() > MAX_LOGGED_GAINS {
             p.push(
                 "logged_gains",
@@ -253,6 +264,45 @@ pub struct RatePlant {
 }
 
 impl Scenario {
+    /// The mass whose hover the cascade's mixer holds at the normalised
+    /// collective `thrust` (PX4's MPC_THR_HOVER): by bisection, the hover
+    /// command growing with the mass. Only PX4's allocation maps a
+    /// normalised thrust to the rotors; a thrust no mass in [0.01, 1000]
+    /// times this vehicle's hovers at is an error.
+    pub fn mass_hovering_at(&self, thrust: f64) -> Result<f64, String> {
+        let command = |m: f64| {
+            let mut v = self.vehicle;
+            v.mass_kg = m;
+            let mixer = Mixer::of(&v, &self.controller, Structure::Cascade);
+            mixer.is_normalised().then(|| mixer.hover_command())
+        };
+        let m0 = self.vehicle.mass_kg;
+        let (mut lo, mut hi) = (0.01 * m0, 1000.0 * m0);
+        match (command(lo), command(hi)) {
+            (Some(a), Some(b)) if a <= thrust && thrust <= b => {}
+            (Some(_), Some(_)) => {
+                return Err(format!(
+                    "no mass of this vehicle's rotors hovers at a normalised thrust of {thrust}"
+                ));
+            }
+            _ => {
+                return Err(
+                    "a hover thrust is flown through PX4's allocation (controller.allocation)"
+                        .to_string(),
+                );
+            }
+        }
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if command(mid).unwrap_or(f64::NAN) < thrust {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Ok(0.5 * (lo + hi))
+    }
+
     /// The rate plants of roll, pitch and yaw, from the hover linearisation
     /// through the cascade's mixer: s^2 P(s) = E / (tau_m s + 1), read at
     /// 1e-3 and 1 rad/s (the gyroscopic terms off or small, the axes are
@@ -277,7 +327,8 @@ impl Scenario {
     }
 
     /// This scenario flying the identified `plant`: each trusted axis's
-    /// inertia scaled so that its E is the fit's, the motors' time
+    /// inertia scaled so that its E is the fit's (after the mass is set so
+    /// that the vehicle hovers at the log's `hover_thrust`), the motors' time
     /// constants scaled so that tau_m is the trusted fits' (roll and pitch,
     /// else yaw), the controller's delay the trusted fits' median T_d, the
     /// loop at the log's rate with its gyro, D-path and yaw-torque filters,
@@ -303,6 +354,14 @@ impl Scenario {
             return Err(p);
         }
         let mut s = self.clone();
+        // The mass first: it sets the hover speed, and with it E.
+        if let Some(h) = plant.hover_thrust {
+            s.vehicle.mass_kg = s.mass_hovering_at(h).map_err(|why| {
+                let mut q = Problems::default();
+                q.push("hover_thrust", why);
+                q
+            })?;
+        }
         s.simulation.control_hz = plant.rate_hz;
         s.controller.gyro_cutoff_hz = plant.filters.gyro_cutoff_hz;
         if let Some(c) = plant.filters.yaw_torque_cutoff_hz {
@@ -354,5 +413,125 @@ impl Scenario {
         } else {
             Err(problems)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn axis(e: f64, tau: f64, delay: f64, trusted: bool) -> IdentifiedAxis {
+        IdentifiedAxis {
+            effectiveness_rad_s2: Some(e),
+            motor_time_constant_s: Some(tau),
+            delay_s: Some(delay),
+            fit_pct: Some(if trusted { 90.0 } else { 40.0 }),
+            replay_fit_pct: None,
+            windows_s: vec![[1.0, 11.0]],
+            samples: 4000,
+            trusted,
+            reason: (!trusted).then(|| "a test's".to_string()),
+        }
+    }
+
+    fn plant(scenario: &Scenario, hover_thrust: Option<f64>) -> PlantFile {
+        let crate::ControlGains::Cascade(g) = scenario.baseline() else {
+            panic!("a cascade suite");
+        };
+        let mut logged = g;
+        logged.roll.p = 0.2;
+        PlantFile {
+            schema: PLANT_SCHEMA.into(),
+            source: PlantSource {
+                file: "test.ulg".into(),
+                sha256: String::new(),
+                sys_name: "PX4".into(),
+                ver_hw: String::new(),
+            },
+            rate_hz: 250.0,
+            filters: LoggedFilters {
+                gyro_cutoff_hz: 30.0,
+                dgyro_cutoff_hz: 20.0,
+                yaw_torque_cutoff_hz: Some(3.0),
+            },
+            hover_thrust,
+            logged_gains: BTreeMap::new(),
+            baseline_gains: Some(logged),
+            axes: RateAxes {
+                roll: axis(200.0, 0.03, 0.008, true),
+                pitch: axis(300.0, 0.034, 0.012, true),
+                yaw: axis(40.0, 0.05, 0.02, false),
+            },
+        }
+    }
+
+    /// The scenario flown with a plant presents the plant's E and tau_m
+    /// to its loops (its own linearisation, read back), the trusted
+    /// delay, the log's rate, filters and gains, and keeps the vehicle's
+    /// own yaw where yaw is not trusted.
+    #[test]
+    fn a_scenario_flying_a_plant_presents_its_rate_plants() {
+        let x500 = crate::x500_scenario();
+        let flown = x500.with_plant(&plant(&x500, None)).unwrap();
+        let p = flown.rate_plants();
+        assert!(
+            (p[0].effectiveness_rad_s2 / 200.0 - 1.0).abs() < 1e-6,
+            "{p:?}"
+        );
+        assert!(
+            (p[1].effectiveness_rad_s2 / 300.0 - 1.0).abs() < 1e-6,
+            "{p:?}"
+        );
+        assert!(
+            (p[0].motor_time_constant_s / 0.032 - 1.0).abs() < 1e-6,
+            "{p:?}"
+        );
+        assert_eq!(flown.vehicle.iz_kg_m2, x500.vehicle.iz_kg_m2);
+        // The median of two delays is the upper; 12 ms is 3 periods at 250 Hz.
+        assert_eq!(flown.controller.delay_s, 0.012);
+        assert_eq!(flown.simulation.control_hz, 250.0);
+        assert_eq!(flown.controller.gyro_cutoff_hz, 30.0);
+        assert_eq!(flown.controller.yaw_torque_cutoff_hz, 3.0);
+        let crate::ControlGains::Cascade(g) = flown.baseline() else {
+            panic!("a cascade");
+        };
+        assert_eq!(g.roll.p, 0.2);
+        assert_eq!(flown.vehicle.mass_kg, x500.vehicle.mass_kg);
+    }
+
+    /// The mass that hovers at a vehicle's own hover command is its mass;
+    /// a plant's hover thrust sets the mass before E is matched.
+    #[test]
+    fn the_hover_thrust_gives_the_mass() {
+        let x500 = crate::x500_scenario();
+        let own = x500.controller.hover_thrust(&x500.vehicle);
+        let m = x500.mass_hovering_at(own).unwrap();
+        assert!((m - 2.0).abs() < 1e-9, "{m}");
+        let mut heavy = x500.clone();
+        heavy.vehicle.mass_kg = 2.4;
+        let h = heavy.controller.hover_thrust(&heavy.vehicle);
+        let flown = x500.with_plant(&plant(&x500, Some(h))).unwrap();
+        assert!((flown.vehicle.mass_kg - 2.4).abs() < 1e-9);
+        let p = flown.rate_plants();
+        assert!(
+            (p[0].effectiveness_rad_s2 / 200.0 - 1.0).abs() < 1e-6,
+            "{p:?}"
+        );
+        assert!(x500.mass_hovering_at(1.5).is_err());
+    }
+
+    #[test]
+    fn a_plant_with_no_trusted_axis_or_a_bad_number_is_refused_by_field() {
+        let x500 = crate::x500_scenario();
+        let mut p = plant(&x500, None);
+        p.axes.roll.trusted = false;
+        p.axes.pitch.trusted = false;
+        let err = x500.with_plant(&p).unwrap_err().to_string();
+        assert!(err.contains("axes: no axis is trusted"), "{err}");
+        let mut p = plant(&x500, Some(1.2));
+        p.axes.pitch.effectiveness_rad_s2 = Some(-1.0);
+        let err = x500.with_plant(&p).unwrap_err().to_string();
+        assert!(err.contains("hover_thrust: must be in (0, 1)"), "{err}");
+        assert!(err.contains("axes.pitch.effectiveness_rad_s2"), "{err}");
     }
 }

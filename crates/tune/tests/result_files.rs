@@ -1,5 +1,5 @@
 //! The committed result files read back through their types and write out
-//! as the same bytes: the typed gain and front files are the files.
+//! as the same bytes: the typed gain, front and plant files are the files.
 
 use std::path::Path;
 
@@ -30,6 +30,10 @@ fn every_committed_gain_and_front_file_round_trips_byte_for_byte() {
                 file.to_text()
             }
             Some("quadtune.front/1") => FrontFile::from_json(&text, &path).unwrap().to_text(),
+            Some("quadtune.plant/1") => {
+                let plant = quadtune_sim::PlantFile::from_file(&path).unwrap();
+                serde_json::to_string_pretty(&plant).unwrap() + "\n"
+            }
             other => panic!("{}: schema {other:?}", path.display()),
         };
         assert!(again == text, "{} does not round-trip", path.display());
