@@ -349,7 +349,7 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
         o.budget,
     );
     s += &format!(
-        "{:<9} {:<6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>8}   gains kp / ki / kd, b, c{}\n",
+        "{:<9} {:<8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>8}   gains kp / ki / kd, b, c{}\n",
         "axis",
         "",
         "J_step",
@@ -392,7 +392,7 @@ fn table(request: &TuningRequest, o: &TuningOutcome) -> String {
                 format!("{:>8}", "")
             };
             s += &format!(
-                "{:<9} {label:<6} {} {} {:>8.4} {:>8.4} {:>8.3} {} {ratio}   {}\n",
+                "{:<9} {label:<8} {} {} {:>8.4} {:>8.4} {:>8.3} {} {ratio}   {}\n",
                 t.axis.name(),
                 num(sc.step.as_ref().map(|r| r.nominal.cost)),
                 num(sc.regulation.as_ref().map(|r| r.nominal.cost)),
