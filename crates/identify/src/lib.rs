@@ -211,9 +211,7 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
     if !log.corrupt.is_empty() {
         warnings.push(format!(
             "{} corrupt stretches skipped, the first at byte {}: {}",
-            log.corrupt.len(),
-            log.corrupt[0].offset,
-            log.corrupt[0].reason
+            log.corrupt_total, log.corrupt[0].offset, log.corrupt[0].reason
         ));
     }
     let series = series::read(&log)?;
