@@ -145,17 +145,18 @@ pub struct Identification {
     pub warnings: Vec<String>,
 }
 
-/// The PX4 parameters the log's own loop is read from, each float as
-/// the shortest decimal that is its f32 (0.15, not 0.15000000596).
+/// A value the log holds as an f32, as the shortest decimal that is that
+/// f32 (0.15, not 0.15000000596).
+fn logged_f32(v: f64) -> f64 {
+    (v as f32).to_string().parse().unwrap_or(v)
+}
+
+/// The PX4 parameters the log's own loop is read from.
 fn logged_gains(log: &Log) -> BTreeMap<String, f64> {
-    let value = |name: &str| {
-        let v = log.param(name)?;
-        Some((v as f32).to_string().parse::<f64>().unwrap_or(v))
-    };
     // PARAMS holds the filters' cutoffs too.
     quadtune_px4::PARAMS
         .iter()
-        .filter_map(|d| Some((d.name.to_string(), value(d.name)?)))
+        .filter_map(|d| Some((d.name.to_string(), logged_f32(log.param(d.name)?))))
         .collect()
 }
 
@@ -184,7 +185,7 @@ fn hover_thrust(log: &Log) -> Option<f64> {
     estimated
         .or_else(|| log.param("MPC_THR_HOVER"))
         .filter(|h| *h > 0.0 && *h < 1.0)
-        .map(|h| (h as f32).to_string().parse().unwrap_or(h))
+        .map(logged_f32)
 }
 
 /// The log's gains as quadtune's cascade, where it has every one.

@@ -59,6 +59,22 @@ fn frame<'a, 'b>(
     Ok(chart)
 }
 
+/// A legend's key: a short line in `colour`.
+fn key(colour: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour)
+}
+
+/// The chart's legend, top right.
+fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)
+}
+
 /// The SVG of `axis`'s report within `found`.
 pub fn axis_svg(found: &Identification, axis: &AxisReport) -> Result<String, String> {
     let mut svg = String::new();
@@ -115,24 +131,16 @@ fn draw(svg: &mut String, found: &Identification, axis: &AxisReport) -> Result<(
                 .draw_series(LineSeries::new(logged, BLACK.stroke_width(1)))
                 .map_err(err)?;
             if i == 0 {
-                a.label("logged")
-                    .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK));
+                a.label("logged").legend(key(BLACK));
             }
             let b = chart
                 .draw_series(LineSeries::new(model, RED.stroke_width(2)))
                 .map_err(err)?;
             if i == 0 {
-                b.label("model")
-                    .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED));
+                b.label("model").legend(key(RED));
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        legend(&mut chart)?;
         let Some(frf) = &axis.frf else {
             drop(chart);
             return root.present().map_err(err);
@@ -170,19 +178,13 @@ fn draw(svg: &mut String, found: &Identification, axis: &AxisReport) -> Result<(
             .draw_series(LineSeries::new(measured, BLACK.stroke_width(1)))
             .map_err(err)?
             .label("log")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK));
+            .legend(key(BLACK));
         chart
             .draw_series(LineSeries::new(modelled, RED.stroke_width(2)))
             .map_err(err)?
             .label("model")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+            .legend(key(RED));
+        legend(&mut chart)?;
         let mut chart = frame(
             &panels[2],
             "coherence",

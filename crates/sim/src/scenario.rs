@@ -673,7 +673,8 @@ impl Scenario {
     pub fn flying_plant_at(&self, plant_path: &Path, origin: &Path) -> Result<Scenario, Error> {
         let mut base = self.clone();
         base.plant = None;
-        let base = crate::error::validated(base.clone(), origin, base.problems())?;
+        let problems = base.problems();
+        let base = crate::error::validated(base, origin, problems)?;
         let plant = crate::PlantFile::from_file(plant_path)?;
         base.with_plant(&plant).map_err(|problems| Error::Invalid {
             path: plant_path.to_path_buf(),
