@@ -428,7 +428,7 @@ impl Param {
     }
 
     /// Searched on a log scale (the gains), else linearly in [0, 1] (b, c).
-    fn is_log(self) -> bool {
+    pub fn is_log(self) -> bool {
         !matches!(self, Param::B | Param::C)
     }
 

@@ -292,6 +292,33 @@ impl TuningRequest {
         suite.objective(axis, base, space)
     }
 
+    /// Whether the request's search is staged on `suite` ([`Staged`]): a
+    /// global stage on one draw, then Nelder-Mead on every draw holding the
+    /// limits on the widened draws' loops too ([`Suite::holding_widened`]).
+    ///
+    /// [`Staged`]: crate::search::staged::Staged
+    pub fn is_staged(&self, suite: &Suite) -> bool {
+        matches!(
+            self.plan.search,
+            Search::SwarmThenNelderMead | Search::CmaesThenNelderMead
+        ) && suite.draws.len() > 1
+    }
+
+    /// The function the request's search minimises on `axis` of `suite`,
+    /// the other loops at the seed gains: on a staged search
+    /// ([`Self::is_staged`]) its Nelder-Mead stage's, the cost on the
+    /// suite's draws with the limits held on the widened draws' loops too;
+    /// else [`Self::objective`] on `suite`. (The joint pass that follows on
+    /// a fifth of the budget polishes the mean plus the worst over the
+    /// widened draws.)
+    pub fn search_objective(&self, axis: Axis, suite: &Suite) -> AxisObjective {
+        if self.is_staged(suite) {
+            self.objective(axis, &self.seed_gains, &suite.holding_widened())
+        } else {
+            self.objective(axis, &self.seed_gains, suite)
+        }
+    }
+
     /// The objective of each of the request's axes on `suite`, in order,
     /// the other loops at the seed gains.
     pub fn objectives(&self, suite: &Suite) -> Vec<AxisObjective> {

@@ -246,6 +246,17 @@ impl Suite {
             ..self.clone()
         }
     }
+
+    /// These draws, with the limits held on the widened draws' loops too
+    /// ([`Suite::widened`]): what the staged searches' Nelder-Mead flies.
+    /// The margins cost no rollouts, and a loop fitted to Ms 2 on the draws
+    /// alone can be over it where they leave the uncertainty box open.
+    pub fn holding_widened(&self) -> Suite {
+        Suite {
+            loops: self.widened().loops,
+            ..self.clone()
+        }
+    }
 }
 
 /// The linear loops of each of `draws`' own vehicle.

@@ -81,7 +81,7 @@ pub fn run(
                 .map(|&a| tune_convex(request, a, &suite, first, progress.clone(), stop.clone()))
                 .collect::<Result<Vec<_>>>()?
         }
-        Search::SwarmThenNelderMead | Search::CmaesThenNelderMead if suite.draws.len() > 1 => {
+        _ if request.is_staged(&suite) => {
             let global = match method {
                 Method::SwarmThenNelderMead => Method::ParticleSwarm,
                 _ => Method::Cmaes,

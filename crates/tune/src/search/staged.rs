@@ -122,10 +122,7 @@ impl Staged {
         // pass holds them: a loop fitted to Ms 2 on the draws alone is over
         // it at a corner they leave open, and the joint pass then starts
         // outside its limits with a fifth of the budget to get back.
-        let fine = Suite {
-            loops: suite.widened().loops,
-            ..suite.clone()
-        };
+        let fine = suite.holding_widened();
         let suite = &fine;
         let coarse = Suite {
             draws: vec![suite.draws[one]],
