@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The Python bindings as a user gets them: a fresh venv, `pip install
+# ./crates/python` (maturin builds the wheel from a clean checkout), then
+# their tests (crates/python/tests, pytest). PROFILE is the cargo profile
+# of the wheel's build: .ci/run passes "test", so that it reuses the
+# crates `cargo test` has just compiled (the same code, optimised as the
+# tests are); a user's pip install builds in release.
+#
+#   scripts/python-check.sh [PROFILE]
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+profile=${1:-release}
+python=${PYTHON:-python3}
+command -v "$python" >/dev/null || { echo "python-check: no $python" >&2; exit 2; }
+
+venv=$(mktemp -d)
+trap 'rm -rf "$venv"' EXIT
+"$python" -m venv "$venv"
+MATURIN_PEP517_ARGS="--profile $profile" \
+  "$venv/bin/pip" install -q --disable-pip-version-check "$root/crates/python" pytest
+cd "$root/crates/python"
+"$venv/bin/python" -c 'import quadtune; print("python-check: quadtune", quadtune.__version__, "from", quadtune.__file__)'
+"$venv/bin/python" -m pytest -q -p no:cacheprovider tests
