@@ -24,41 +24,52 @@ fn results_copy() -> tempfile::TempDir {
     dir
 }
 
+/// Each run recomputes every committed claim (a minute of CI), so this
+/// test holds three: the committed results pass, JSON that is neither a
+/// gain nor a front file is skipped, and edits are named.
 #[test]
 fn report_check_passes_on_the_committed_results_and_names_an_edited_number() {
     let dir = results_copy();
     let d = dir.path();
+    std::fs::copy(
+        repo().join("scenarios/paper.json"),
+        d.join("results/scenario.json"),
+    )
+    .unwrap();
     let ran = TestCommand::new(&["report", "--check"])
         .current_dir(d)
         .run();
     assert_eq!(ran.status, 0, "{}", ran.stderr);
     assert!(ran.stdout.contains("| roll | tuned |"), "{}", ran.stdout);
+    assert!(
+        ran.stderr
+            .contains("skipping results/scenario.json: not a gain or front file"),
+        "{}",
+        ran.stderr
+    );
     // Claims edited by hand, a gain edited, a picture, a fleet file, and a
     // file that turns its own Ms limit off: each is named, in one run whose
     // gate holds Ms 1.1 from the command line (issue 28, item 8).
     let edit = |rel: &str, f: &dyn Fn(&mut serde_json::Value)| {
         let path = d.join(rel);
-        let original = std::fs::read_to_string(&path).unwrap();
-        let mut doc: serde_json::Value = serde_json::from_str(&original).unwrap();
+        let mut doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
         f(&mut doc);
         std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
-        (path, original)
     };
     let scale =
         |v: &mut serde_json::Value, by: f64| *v = serde_json::json!(v.as_f64().unwrap() * by);
-    let edited = [
-        edit("results/paper-gains.json", &|doc| {
-            scale(&mut doc["score"]["axes"]["roll"]["cost"], 0.9);
-            scale(&mut doc["axes"]["yaw"]["kd"], 1.5);
-        }),
-        edit("results/flight-gains.json", &|doc| {
-            doc["provenance"]["settings"]["max_ms"] = serde_json::Value::Null;
-            scale(&mut doc["score"]["axes"]["roll"]["step"]["median"], 1.001);
-        }),
-        edit("results/fleet/v00-gains.json", &|doc| {
-            scale(&mut doc["score"]["axes"]["pitch"]["paper_ms"], 1.01);
-        }),
-    ];
+    edit("results/paper-gains.json", &|doc| {
+        scale(&mut doc["score"]["axes"]["roll"]["cost"], 0.9);
+        scale(&mut doc["axes"]["yaw"]["kd"], 1.5);
+    });
+    edit("results/flight-gains.json", &|doc| {
+        doc["provenance"]["settings"]["max_ms"] = serde_json::Value::Null;
+        scale(&mut doc["score"]["axes"]["roll"]["step"]["median"], 1.001);
+    });
+    edit("results/fleet/v00-gains.json", &|doc| {
+        scale(&mut doc["score"]["axes"]["pitch"]["paper_ms"], 1.01);
+    });
     let svg = d.join("results/plots/flight-gains-roll-step.svg");
     let picture = std::fs::read(&svg).unwrap();
     std::fs::write(&svg, [picture.as_slice(), b" "].concat()).unwrap();
@@ -77,17 +88,8 @@ fn report_check_passes_on_the_committed_results_and_names_an_edited_number() {
     ] {
         assert!(ran.stderr.contains(said), "{said:?} in {}", ran.stderr);
     }
-    for (path, original) in edited {
-        std::fs::write(&path, original).unwrap();
-    }
-    std::fs::write(&svg, picture).unwrap();
-    assert_eq!(
-        TestCommand::new(&["report", "--check"])
-            .current_dir(d)
-            .run()
-            .status,
-        0
-    );
+    // The first run passed on these files as committed: the edits alone
+    // failed this one.
 }
 
 /// The committed results are sized for their readers: a gain file (24
@@ -161,27 +163,6 @@ fn report_regenerates_byte_identically() {
             p.display()
         );
     }
-}
-
-#[test]
-fn report_skips_json_that_is_neither_gains_nor_front() {
-    let dir = results_copy();
-    let d = dir.path();
-    std::fs::copy(
-        repo().join("scenarios/paper.json"),
-        d.join("results/scenario.json"),
-    )
-    .unwrap();
-    let ran = TestCommand::new(&["report", "--check"])
-        .current_dir(d)
-        .run();
-    assert_eq!(ran.status, 0, "{}", ran.stderr);
-    assert!(
-        ran.stderr
-            .contains("skipping results/scenario.json: not a gain or front file"),
-        "{}",
-        ran.stderr
-    );
 }
 
 /// A committed export that no longer matches its gain file fails the check,
