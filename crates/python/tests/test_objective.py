@@ -247,13 +247,19 @@ def test_the_gil_is_released_while_it_flies(pitch):
 
 
 def test_ctrl_c_stops_a_long_batch(pitch):
+    # What the whole batch would take, from a hundredth of it on this
+    # machine and build; a SIGINT 0.3 s in must end it in a small part of
+    # that (a bound in the build's own time, not in seconds).
+    start = time.monotonic()
+    pitch.batch(np.tile(pitch.x0, (200, 1)))
+    whole = 100 * (time.monotonic() - start)
     X = np.tile(pitch.x0, (20_000, 1))  # some 320,000 rollouts: minutes
     timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
     start = time.monotonic()
     timer.start()
     with pytest.raises(KeyboardInterrupt):
         pitch.batch(X)
-    assert time.monotonic() - start < 10.0
+    assert time.monotonic() - start < whole / 10
     # And the objective still works afterwards.
     assert pitch(pitch.x0) == pitch.batch([pitch.x0])[0]
 
