@@ -2,9 +2,11 @@
 # The Python bindings as a user gets them: a fresh venv, `pip install
 # ./crates/python` (maturin builds the wheel from a clean checkout), then
 # their tests (crates/python/tests, pytest). PROFILE is the cargo profile
-# of the wheel's build: .ci/run passes "test", so that it reuses the
-# crates `cargo test` has just compiled (the same code, optimised as the
-# tests are); a user's pip install builds in release.
+# of the wheel's build, release (what pip builds) unless given. The wheel
+# cannot reuse what `cargo test` compiled: maturin builds the one package,
+# so cargo unifies shared dependencies' features otherwise than for the
+# whole workspace, and a target built with the test profile is a test
+# harness.
 #
 #   scripts/python-check.sh [PROFILE]
 set -euo pipefail
