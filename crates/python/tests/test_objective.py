@@ -254,12 +254,19 @@ def test_ctrl_c_stops_a_long_batch(pitch):
     pitch.batch(np.tile(pitch.x0, (200, 1)))
     whole = 100 * (time.monotonic() - start)
     X = np.tile(pitch.x0, (20_000, 1))  # some 320,000 rollouts: minutes
-    timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
-    start = time.monotonic()
-    timer.start()
-    with pytest.raises(KeyboardInterrupt):
-        pitch.batch(X)
-    assert time.monotonic() - start < whole / 10
+    # Python's own Ctrl-C handler, whatever this process inherited: one
+    # started in the background by a shell without job control ignores
+    # SIGINT, and Python then keeps ignoring it.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
+        start = time.monotonic()
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            pitch.batch(X)
+        assert time.monotonic() - start < whole / 10
+    finally:
+        signal.signal(signal.SIGINT, previous)
     # And the objective still works afterwards.
     assert pitch(pitch.x0) == pitch.batch([pitch.x0])[0]
 
