@@ -12,7 +12,7 @@ use numpy::PyArray1;
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use quadtune_sim::{Axis, Trajectory, idx, rotation_matrix};
+use quadtune_sim::{Axis, Trajectory};
 use quadtune_tune::analysis::assess::LoopModel;
 use quadtune_tune::output::simulation::{self, Report};
 use quadtune_tune::search::Progress;
@@ -120,17 +120,7 @@ fn trajectory_columns(t: &Trajectory) -> Vec<Vec<f64>> {
     let width = Trajectory::CSV_HEADER.split(',').count();
     let mut columns = vec![Vec::with_capacity(t.rows.len()); width];
     for row in &t.rows {
-        let r = rotation_matrix(
-            row.state[idx::PHI],
-            row.state[idx::THETA],
-            row.state[idx::PSI],
-        );
-        let values = std::iter::once(row.t)
-            .chain(row.state.iter().copied())
-            .chain(row.reference)
-            .chain(row.commanded)
-            .chain((0..9).map(|k| r[(k / 3, k % 3)]));
-        for (column, v) in columns.iter_mut().zip(values) {
+        for (column, v) in columns.iter_mut().zip(row.csv_values()) {
             column.push(v);
         }
     }

@@ -918,6 +918,24 @@ pub struct TrajectoryRow {
     pub loop_output: [f64; 4],
 }
 
+impl TrajectoryRow {
+    /// Its values in the order of [`Trajectory::CSV_HEADER`]'s columns: t,
+    /// the state, the references, the commands, the rotation matrix row by
+    /// row.
+    pub fn csv_values(&self) -> impl Iterator<Item = f64> + '_ {
+        let r = crate::dynamics::rotation_matrix(
+            self.state[idx::PHI],
+            self.state[idx::THETA],
+            self.state[idx::PSI],
+        );
+        std::iter::once(self.t)
+            .chain(self.state.iter().copied())
+            .chain(self.reference)
+            .chain(self.commanded)
+            .chain((0..9).map(move |k| r[(k / 3, k % 3)]))
+    }
+}
+
 /// An observer that keeps every sample (or every `stride`-th, and the
 /// last: [`Trajectory::every`]), its buffer reserved once and reused.
 #[derive(Debug, Clone, Default)]
@@ -967,19 +985,9 @@ impl Trajectory {
     pub fn write_csv(&self, mut out: impl std::io::Write) -> std::io::Result<()> {
         writeln!(out, "{}", Self::CSV_HEADER)?;
         for row in &self.rows {
-            write!(out, "{}", Num(row.t))?;
-            for &v in row.state.iter().chain(&row.reference).chain(&row.commanded) {
-                write!(out, ",{}", Num(v))?;
-            }
-            let r = crate::dynamics::rotation_matrix(
-                row.state[idx::PHI],
-                row.state[idx::THETA],
-                row.state[idx::PSI],
-            );
-            for i in 0..3 {
-                for j in 0..3 {
-                    write!(out, ",{}", Num(r[(i, j)]))?;
-                }
+            for (k, v) in row.csv_values().enumerate() {
+                let sep = if k == 0 { "" } else { "," };
+                write!(out, "{sep}{}", Num(v))?;
             }
             writeln!(out)?;
         }
