@@ -92,19 +92,20 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The log's bytes, refused above the reader's limit before reading.
+/// The log's bytes, refused above the reader's limit before reading
+/// ([`quadtune_ulog::read_file_bytes`]).
 fn read_log(path: &Path) -> Result<Vec<u8>> {
-    let len = std::fs::metadata(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?
-        .len();
-    if len > quadtune_ulog::MAX_FILE_BYTES {
-        bail!(
-            "{}: {len} bytes, more than the {} a log may have; cut it to the flight",
-            path.display(),
-            quadtune_ulog::MAX_FILE_BYTES
-        );
+    match quadtune_ulog::read_file_bytes(path) {
+        Ok(bytes) => Ok(bytes),
+        Err(quadtune_ulog::Error::FileTooLarge { size, limit, .. }) => bail!(
+            "{}: {size} bytes, more than the {limit} a log may have; cut it to the flight",
+            path.display()
+        ),
+        Err(quadtune_ulog::Error::Io { source, .. }) => {
+            Err(source).with_context(|| format!("{}: cannot read", path.display()))
+        }
+        Err(e) => Err(e.into()),
     }
-    std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))
 }
 
 /// The table of a person's first look: per axis the windows, the plant

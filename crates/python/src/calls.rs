@@ -262,17 +262,15 @@ pub fn identify<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let axes = rate_axes(axes)?;
     let shown = path.display().to_string();
-    let len = std::fs::metadata(&path)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{shown}: cannot read: {e}")))?
-        .len();
-    if len > quadtune_ulog::MAX_FILE_BYTES {
-        return Err(PyValueError::new_err(format!(
-            "{shown}: {len} bytes, more than the {} a log may have; cut it to the flight",
-            quadtune_ulog::MAX_FILE_BYTES
-        )));
-    }
-    let bytes = std::fs::read(&path)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{shown}: cannot read: {e}")))?;
+    let bytes = quadtune_ulog::read_file_bytes(&path).map_err(|e| match e {
+        quadtune_ulog::Error::FileTooLarge { size, limit, .. } => PyValueError::new_err(format!(
+            "{shown}: {size} bytes, more than the {limit} a log may have; cut it to the flight"
+        )),
+        quadtune_ulog::Error::Io { source, .. } => {
+            std::io::Error::new(source.kind(), format!("{shown}: cannot read: {source}")).into()
+        }
+        e => PyValueError::new_err(format!("{shown}: {e}")),
+    })?;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())

@@ -54,6 +54,7 @@ use std::sync::Arc;
 use format::Layout;
 
 pub use format::{MAX_FORMAT_SIZE, MAX_NESTING};
+pub use read::read_file_bytes;
 pub use write::Writer;
 
 /// The largest file [`Log::read_file`] reads: 2 GiB. A larger one is

@@ -51,30 +51,36 @@ impl Log {
     /// Reads and parses the file at `path`, refusing one over
     /// [`MAX_FILE_BYTES`] without reading it.
     pub fn read_file(path: &Path) -> Result<Log, Error> {
-        let io = |source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let file = std::fs::File::open(path).map_err(io)?;
-        let size = file.metadata().map_err(io)?.len();
-        let too_large = |size| Error::FileTooLarge {
-            path: path.to_path_buf(),
-            size,
-            limit: MAX_FILE_BYTES,
-        };
-        if size > MAX_FILE_BYTES {
-            return Err(too_large(size));
-        }
-        let mut bytes = Vec::with_capacity(usize::try_from(size).unwrap_or(0));
-        // Bounded again while reading: the file may grow after the check.
-        file.take(MAX_FILE_BYTES + 1)
-            .read_to_end(&mut bytes)
-            .map_err(io)?;
-        if bytes.len() as u64 > MAX_FILE_BYTES {
-            return Err(too_large(bytes.len() as u64));
-        }
-        Log::read(&bytes)
+        Log::read(&read_file_bytes(path)?)
     }
+}
+
+/// The bytes of the file at `path`, refusing one over [`MAX_FILE_BYTES`]
+/// without reading it ([`Error::FileTooLarge`]), and bounded again while
+/// reading, since the file may grow after the check.
+pub fn read_file_bytes(path: &Path) -> Result<Vec<u8>, Error> {
+    let io = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let size = file.metadata().map_err(io)?.len();
+    let too_large = |size| Error::FileTooLarge {
+        path: path.to_path_buf(),
+        size,
+        limit: MAX_FILE_BYTES,
+    };
+    if size > MAX_FILE_BYTES {
+        return Err(too_large(size));
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(size).unwrap_or(0));
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(too_large(bytes.len() as u64));
+    }
+    Ok(bytes)
 }
 
 /// One message: its offset, type and payload, and where the next starts.
