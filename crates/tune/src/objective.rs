@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::assess::LoopModel;
-use crate::analysis::noise::noise_pct;
+use crate::analysis::noise::loop_noise_pct;
 use crate::evaluate::{
     AxisOutcome, CaseOutcome, GiveUp, Job, Response, evaluate_jobs, evaluate_jobs_cut,
     evaluate_jobs_until,
@@ -162,9 +162,10 @@ pub struct TuningSettings {
     /// offset is refused however it scores on the cases' horizon.
     pub max_time_constant_s: Option<f64>,
     /// Limit on each tuned loop's motor noise [% of full scale] (spec 7f):
-    /// beyond it, 100 (noise / limit - 1) is added. Default: on a suite with
-    /// gyro noise, the baseline gains' own noise (a tune may not run the
-    /// motors hotter than the gains it replaces); elsewhere none.
+    /// beyond it, 100 (noise / limit - 1) and the limits' step are added, as
+    /// for Ms. Default: on a suite with gyro noise, the baseline gains' own
+    /// noise (a tune may not run the motors hotter than the gains it
+    /// replaces); elsewhere none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_noise_pct: Option<f64>,
     /// Hold each tuned loop's J_step and J_reg, apart, at or below the
@@ -666,7 +667,7 @@ pub struct Breakdown {
     /// Phase margin [deg], the worst over the draws' loops; `None` if some
     /// loop has no crossover.
     pub phase_margin_deg: Option<f64>,
-    /// Motor noise of this axis [% of full scale] ([`noise_pct`]).
+    /// Motor noise of this loop [% of full scale] ([`loop_noise_pct`]: the other loops at the baseline).
     pub noise_pct: f64,
     /// The linear closed loop of this axis is stable on every draw.
     pub stable: bool,
@@ -835,11 +836,15 @@ impl AxisObjective {
                 penalty += LIMIT_PENALTY * (1.0 - pm / min).min(1e3) + LIMIT_STEP;
             }
         }
-        let noise = noise_pct(&self.scenario, gains)[self.axis.index()];
-        if let Some(limit) = self.noise_limit {
-            // Spec 7f: like Ms's, without the step (a limit that is the
-            // baseline's own noise sits where a search starts).
-            penalty += LIMIT_PENALTY * (noise / limit - 1.0).clamp(0.0, 1e3);
+        let noise = loop_noise_pct(&self.scenario, gains, self.axis);
+        if let Some(limit) = self.noise_limit
+            && (noise.is_nan() || noise > limit)
+        {
+            // Spec 7f: like Ms's, with the step. Without it, a loop that can
+            // beat the baseline's J_reg only by running hotter than the
+            // baseline traded one for the other at par (the x500's yaw ran
+            // 11 % hotter for 0.7 % of J_reg): the limit is the motors'.
+            penalty += LIMIT_PENALTY * (noise / limit - 1.0).min(1e3) + LIMIT_STEP;
         }
         (penalty, ms, phase_margin_deg, noise, stable)
     }

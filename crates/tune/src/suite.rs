@@ -12,7 +12,7 @@ use std::sync::atomic::AtomicUsize;
 use quadtune_sim::{Axis, ControlGains, Draw, MonteCarlo, Scenario};
 
 use crate::analysis::assess::LoopModel;
-use crate::analysis::noise::noise_pct;
+use crate::analysis::noise::loop_noise_pct;
 use crate::evaluate::{AxisOutcome, Response, Spread, evaluate_suite};
 use crate::objective::{AxisObjective, SearchSpace, TuningSettings};
 use crate::output::gain_file::ResponseRecord;
@@ -110,17 +110,18 @@ impl Suite {
 
     /// The motor-noise limit of `axis` (spec 7f): `tuning.max_noise_pct` if
     /// given, else on a suite with gyro noise the baseline gains' own noise
-    /// ([`Scenario::baseline`]) on a rate loop (the altitude loop reads no
-    /// gyro: its noise is reported, not limited); else none.
+    /// on that loop ([`loop_noise_pct`] of [`Scenario::baseline`]); else
+    /// none. The altitude loop reads no gyro, but its gains move the thrust
+    /// command's noise too (on the x500, a tuned altitude loop alone ran
+    /// 0.2474 % against PX4's 0.2454 %): it is held as the others are.
     pub fn noise_limit(&self, axis: Axis) -> Option<f64> {
         if let Some(limit) = self.settings.max_noise_pct {
             return Some(limit);
         }
-        if self.given.sensors.is_perfect() || axis == Axis::Altitude {
+        if self.given.sensors.is_perfect() {
             return None;
         }
-        let baseline = self.given.baseline();
-        Some(noise_pct(&self.given, &baseline)[axis.index()]).filter(|n| *n > 0.0)
+        Some(loop_noise_pct(&self.given, &self.given.baseline(), axis)).filter(|n| *n > 0.0)
     }
 
     /// Every axis some case measures, scored with [`Suite::score_axis`],

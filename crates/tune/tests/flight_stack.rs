@@ -5,7 +5,7 @@
 
 use quadtune_sim::{Axis, GyroTone, Scenario, Structure, flight_scenario, x500_scenario};
 use quadtune_tune::analysis::assess::LoopModel;
-use quadtune_tune::analysis::noise::noise_pct;
+use quadtune_tune::analysis::noise::{loop_noise_pct, noise_pct};
 use quadtune_tune::evaluate::{draws, evaluate_suite};
 use quadtune_tune::metrics::cost::CostWeights;
 use quadtune_tune::output::gain_file::GainFile;
@@ -74,6 +74,33 @@ fn the_sampled_loop_without_delay_or_filters_tends_to_the_continuous_one() {
             "{axis}: {c10} vs {d10} at 10 kHz, {c} vs {d} at 1 kHz"
         );
     }
+}
+
+/// A loop's own noise, the one the limit holds, is measured with the
+/// other loops at the baseline: the yaw loop's noise does not move when
+/// roll and pitch change, though the vehicle's yaw command does (the loops
+/// couple through the airframe).
+#[test]
+fn a_loops_own_noise_does_not_move_with_the_other_loops() {
+    let s = x500_scenario();
+    let baseline = s.baseline();
+    let mut others = s.cascade_gains.expect("the x500 flies PX4's cascade");
+    for axis in [Axis::Roll, Axis::Pitch] {
+        let g = others.axis_mut(axis);
+        g.p *= 1.5;
+        g.d *= 0.5;
+    }
+    let others = quadtune_sim::ControlGains::Cascade(others);
+    let own = loop_noise_pct(&s, &baseline, Axis::Yaw);
+    assert_eq!(own, noise_pct(&s, &baseline)[Axis::Yaw.index()]);
+    assert_eq!(loop_noise_pct(&s, &others, Axis::Yaw), own);
+    let coupled = noise_pct(&s, &others)[Axis::Yaw.index()];
+    assert!(
+        coupled != own,
+        "the yaw command's noise moved with roll and pitch: {own} -> {coupled}"
+    );
+    // Roll's own noise is its own gains' (more P, less D: it moves).
+    assert!(loop_noise_pct(&s, &others, Axis::Roll) != loop_noise_pct(&s, &baseline, Axis::Roll));
 }
 
 #[test]

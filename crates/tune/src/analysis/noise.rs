@@ -6,7 +6,11 @@
 //! normalised torque or thrust on a flight stack's allocator, else the
 //! torque authority (`docs/cascade.md` section 3) and, for the thrust, the
 //! rotors' full thrust 4 b Omega_max^2. It is what makes motors hot and what
-//! bounds a real vehicle's rate D.
+//! bounds a real vehicle's rate D. A loop's own noise ([`loop_noise_pct`])
+//! is measured with the other loops at the suite's baseline gains: the
+//! loops couple (the tuned roll and pitch of the x500 move its yaw
+//! command's noise by 1 %), and a limit on one loop's gains must not move
+//! with what the others were tuned to.
 
 use quadtune_sim::{
     Axis, Case, ControlGains, Draw, Mixer, Observer, RolloutSpec, Sample, Scenario, Sensors,
@@ -49,6 +53,18 @@ fn full_scale(scenario: &Scenario, gains: &ControlGains) -> [f64; 4] {
     let a = authority(v);
     let thrust = 4.0 * v.thrust_coeff * v.omega_max_rad_s.powi(2);
     [thrust, a[0], a[1], a[2]]
+}
+
+/// `noise_pct` of `axis` with `gains`'s loop on it and the scenario's
+/// baseline gains ([`Scenario::baseline`]) on the others, where they are of
+/// the same structure (else `gains` as they are): what the loop's own gains
+/// cost the motors, judged against the baseline's loop in the same company.
+pub fn loop_noise_pct(scenario: &Scenario, gains: &ControlGains, axis: Axis) -> f64 {
+    let company = scenario
+        .baseline()
+        .with_axis(axis, gains.axis(axis))
+        .unwrap_or(*gains);
+    noise_pct(scenario, &company)[axis.index()]
 }
 
 /// The commands to the mixer at every sample of the hover, with `sensors`.
