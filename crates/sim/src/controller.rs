@@ -105,6 +105,14 @@ pub struct ControllerSettings {
     /// Omega_min and Omega_max.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub motor_map: Option<MotorMap>,
+    /// The hover feed-forward is the flown vehicle's, not the nominal one's:
+    /// PX4's hover thrust estimator (MPC_USE_HTE, on by default) has
+    /// converged in the hover before the case, so a vehicle a few percent
+    /// off its model starts trimmed, as it would in flight, and each
+    /// rollout starts at its own vehicle's hover. Off, the default: the
+    /// paper's nominal m g, the nominal vehicle's rotor speeds.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub hover_estimator: bool,
 }
 
 /// How a normalised motor command u in [0, 1] becomes a rotor speed
@@ -129,6 +137,7 @@ impl Default for ControllerSettings {
             yaw_torque_cutoff_hz: 0.0,
             allocation: None,
             motor_map: None,
+            hover_estimator: false,
         }
     }
 }
@@ -262,8 +271,10 @@ enum Loops<const L: usize> {
 pub struct FlightController<const L: usize = 1> {
     loops: Loops<L>,
     mixer: Mixer,
-    /// The collective command of hover: m g [N], or PX4's normalised thrust.
-    hover_thrust_n: f64,
+    /// Each lane's collective command of hover: m g [N], or PX4's
+    /// normalised thrust, of the nominal vehicle unless estimated
+    /// ([`FlightController::with_hover_of`]).
+    hover_thrust_n: Lanes<L>,
     tilt_compensation: bool,
     /// The yaw torque low-pass's coefficient (None: off) and its output.
     yaw_alpha: Option<f64>,
@@ -320,7 +331,7 @@ impl<const L: usize> FlightController<L> {
         let yaw_alpha = crate::filter::alpha(settings.yaw_torque_cutoff_hz, ts);
         Self {
             loops,
-            hover_thrust_n: mixer.hover_command(),
+            hover_thrust_n: Lanes::splat(mixer.hover_command()),
             mixer,
             tilt_compensation: settings.tilt_compensation,
             yaw_alpha: (yaw_alpha < 1.0).then_some(yaw_alpha),
@@ -349,6 +360,19 @@ impl<const L: usize> FlightController<L> {
         Self::with_loops(Loops::Cascade(Axis::ALL.map(cascade)), mixer, settings, ts)
     }
 
+    /// This controller with lane i's hover feed-forward the command under
+    /// which its rotors carry `plants[i]` ([`Mixer::hover_command_on`]; the
+    /// nominal vehicle's own where it is that one): a hover thrust
+    /// estimator converged on each lane's vehicle.
+    pub fn with_hover_of(mut self, plants: &[&Vehicle; L], nominal: &Vehicle) -> Self {
+        for (h, plant) in self.hover_thrust_n.0.iter_mut().zip(plants) {
+            if *plant != nominal {
+                *h = self.mixer.hover_command_on(plant);
+            }
+        }
+        self
+    }
+
     /// Lane i is lane `from[i]` of `self`, loop states and all.
     pub fn gathered<const M: usize>(&self, from: &[usize; M]) -> FlightController<M> {
         FlightController {
@@ -357,7 +381,7 @@ impl<const L: usize> FlightController<L> {
                 Loops::Cascade(loops) => Loops::Cascade(loops.each_ref().map(|c| c.gathered(from))),
             },
             mixer: self.mixer,
-            hover_thrust_n: self.hover_thrust_n,
+            hover_thrust_n: self.hover_thrust_n.gather(from),
             tilt_compensation: self.tilt_compensation,
             yaw_alpha: self.yaw_alpha,
             yaw_torque: self.yaw_torque.gather(from),

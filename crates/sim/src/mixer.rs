@@ -114,6 +114,30 @@ impl Mixer {
         self.hover
     }
 
+    /// The collective command under which this mixer's rotors, commanded
+    /// with no torque, carry `plant` (another vehicle than the one it was
+    /// built on: a Monte Carlo draw), by bisection up to twice the
+    /// nominal's; what a hover thrust estimator converges to on it.
+    pub fn hover_command_on(&self, plant: &Vehicle) -> f64 {
+        let forces = ForceMap::of(plant);
+        let weight = plant.mass_kg * plant.gravity_m_s2;
+        let thrust = |t: f64| {
+            let w = self.mix(&[t, 0.0, 0.0, 0.0]).omega_cmd.map(|o| o * o);
+            forces.generalised_forces(&w)[0]
+        };
+        // The thrust does not fall as the collective grows: bisection.
+        let (mut lo, mut hi) = (0.0, 2.0 * self.hover);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if thrust(mid) < weight {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
     /// The normalised thrust of [`Mixer::hover_command`] on PX4's
     /// allocation, by bisection (`weight` itself for a force mixer).
     fn px4_hover(&self, weight: f64) -> f64 {

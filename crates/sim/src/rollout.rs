@@ -596,9 +596,9 @@ struct DelayLine<const L: usize> {
 impl<const L: usize> DelayLine<L> {
     /// `periods` samples of delay, the commands before the first sample
     /// `hover` (what holds the vehicle where it starts).
-    fn new(periods: usize, hover: f64) -> Self {
+    fn new(periods: usize, hover: Lanes<L>) -> Self {
         Self {
-            ring: vec![[Lanes::splat(hover); 4]; periods],
+            ring: vec![[hover; 4]; periods],
             next: 0,
         }
     }
@@ -653,8 +653,18 @@ impl<'s, const L: usize> Flight<'s, L> {
                 FlightController::cascade_lanes(&first.nominal, &cascade, &first.controller, ts)
             }
         };
-        let omega0 = first.nominal.hover_omega_rad_s();
-        let hover = Plant::hover_state(omega0);
+        // Each lane at its own vehicle's hover where the flight stack
+        // estimates it, else at the nominal vehicle's.
+        let estimated = first.controller.hover_estimator;
+        let controller = match estimated {
+            true => controller.with_hover_of(&specs.each_ref().map(|s| &s.plant), &first.nominal),
+            false => controller,
+        };
+        let omega0: [f64; L] = std::array::from_fn(|l| match estimated {
+            true => specs[l].plant.hover_omega_rad_s(),
+            false => first.nominal.hover_omega_rad_s(),
+        });
+        let hover = omega0.map(Plant::hover_state);
         let delay = first.controller.delay_periods(first.sim.control_hz);
         Self {
             specs: *specs,
@@ -662,9 +672,9 @@ impl<'s, const L: usize> Flight<'s, L> {
             plants: PlantLanes::of(&specs.each_ref().map(|s| &s.plant)),
             controller,
             rngs: std::array::from_fn(|l| Xoshiro256PlusPlus::seed_from_u64(specs[l].noise_seed)),
-            x: hover.map(Lanes::splat),
+            x: std::array::from_fn(|i| Lanes(hover.map(|x| x[i]))),
             gyro: GyroStage::new(first.sensors, &first.controller, first.sim.control_hz),
-            delay: DelayLine::new(delay, omega0),
+            delay: DelayLine::new(delay, Lanes(omega0)),
             saturated_samples: [0; L],
             ended: [None; L],
             next: 0,

@@ -438,3 +438,67 @@ fn px4s_allocation_holds_hover_and_mixes_normalised_torque() {
         [1.0, 1.0, 1.0, th / 9.80665]
     );
 }
+
+/// The largest |z| [m] of a 3 s hover of the x500 on `plant` with PX4's
+/// defaults, and the rollout's rows.
+fn hover_on(s: &Scenario, plant: Vehicle) -> (f64, Vec<TrajectoryRow>) {
+    let mut s = s.clone();
+    s.cases.retain(|c| c.name == "roll-step");
+    s.cases[0].steps.clear();
+    s.cases[0].duration_s = 3.0;
+    let mut spec = RolloutSpec::new(&s, 0, s.seed_gains(), Draw::Nominal, 0);
+    spec.plant = plant;
+    let mut t = Trajectory::default();
+    assert_eq!(run(&spec, &mut t).status, RolloutStatus::Completed);
+    let z = t
+        .rows
+        .iter()
+        .map(|r| r.state[idx::Z].abs())
+        .fold(0.0, f64::max);
+    (z, t.rows)
+}
+
+#[test]
+fn a_hover_thrust_estimator_starts_a_vehicle_off_its_model_trimmed() {
+    let mut with = x500_scenario();
+    with.controller.hover_estimator = true;
+    let mut without = with.clone();
+    without.controller.hover_estimator = false;
+    // The nominal vehicle flies exactly as without the estimator.
+    let nominal = with.vehicle;
+    assert_eq!(hover_on(&with, nominal).1, hover_on(&without, nominal).1);
+    // 3 % light with 3 % more thrust per rotor: the nominal feed-forward
+    // climbs away (about 6 % of g before the integrator catches it, some
+    // centimetres); the estimated one flies as the nominal vehicle does
+    // (whose start has a few millimetres of its own: the rotors start
+    // alike, PX4's allocation commands them not quite so).
+    let mut off = nominal;
+    off.mass_kg *= 0.97;
+    off.thrust_coeff *= 1.03;
+    let (own, _) = hover_on(&with, nominal);
+    let (drift, _) = hover_on(&without, off);
+    let (held, rows) = hover_on(&with, off);
+    assert!(drift > 0.04, "the nominal feed-forward drifted {drift} m");
+    assert!(own < 0.1 * drift, "the nominal vehicle drifted {own} m");
+    assert!(
+        (held / own - 1.0).abs() < 0.02,
+        "{held} m against the nominal's {own} m"
+    );
+    assert_eq!(rows[0].state[idx::OMEGA], off.hover_omega_rad_s());
+}
+
+#[test]
+fn the_hover_command_on_another_vehicle_carries_it() {
+    // The paper's mixer inverts the nominal b: a rotor of b' gives b'/b of
+    // the thrust asked, so a vehicle of mass m' hovers at m' g b / b'.
+    let s = paper_scenario();
+    let mixer = Mixer::of(&s.vehicle, &s.controller, Structure::Pid);
+    let own = mixer.hover_command_on(&s.vehicle);
+    assert!((own / mixer.hover_command() - 1.0).abs() < 1e-12, "{own}");
+    let mut other = s.vehicle;
+    other.mass_kg *= 1.04;
+    other.thrust_coeff *= 0.98;
+    let want = other.mass_kg * other.gravity_m_s2 * s.vehicle.thrust_coeff / other.thrust_coeff;
+    let got = mixer.hover_command_on(&other);
+    assert!((got / want - 1.0).abs() < 1e-12, "{got} against {want}");
+}
