@@ -125,17 +125,8 @@ impl Mixer {
             let w = self.mix(&[t, 0.0, 0.0, 0.0]).omega_cmd.map(|o| o * o);
             forces.generalised_forces(&w)[0]
         };
-        // The thrust does not fall as the collective grows: bisection.
-        let (mut lo, mut hi) = (0.0, 2.0 * self.hover);
-        for _ in 0..60 {
-            let mid = 0.5 * (lo + hi);
-            if thrust(mid) < weight {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        0.5 * (lo + hi)
+        // The thrust does not fall as the collective grows.
+        bisect_rising(thrust, weight, 2.0 * self.hover)
     }
 
     /// The normalised thrust of [`Mixer::hover_command`] on PX4's
@@ -154,17 +145,8 @@ impl Mixer {
             let w = column.map(|m| (omega_min + omega_span * t * m).powi(2));
             self.forces.generalised_forces(&w)[0]
         };
-        // The thrust grows with t on [0, 1] (omega_min >= 0): bisection.
-        let (mut lo, mut hi) = (0.0, 1.0);
-        for _ in 0..60 {
-            let mid = 0.5 * (lo + hi);
-            if thrust(mid) < weight {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        0.5 * (lo + hi)
+        // The thrust grows with t on [0, 1] (omega_min >= 0).
+        bisect_rising(thrust, weight, 1.0)
     }
 
     /// Squared rotor speeds before clamping, for commanded
@@ -308,6 +290,21 @@ pub fn invertible(g: &[[f64; 4]; 4]) -> bool {
     let sv = scaled.singular_values();
     let (lo, hi) = (sv.min(), sv.max());
     hi > 0.0 && lo > 1e-9 * hi
+}
+
+/// The t in [0, `hi`] where `f`, not falling, reaches `target`, by 60
+/// bisections (`hi` where it never does).
+fn bisect_rising(f: impl Fn(f64) -> f64, target: f64, hi: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0, hi);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) < target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 #[cfg(test)]
