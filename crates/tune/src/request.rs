@@ -345,6 +345,12 @@ pub fn parse_axes(s: &str) -> Result<Vec<Axis>, String> {
     if s == "all" {
         return Ok(Axis::ALL.to_vec());
     }
+    if s.trim().is_empty() {
+        return Err(
+            "no loop named; expected roll, pitch, yaw, altitude, a comma list of them, or all"
+                .into(),
+        );
+    }
     let mut axes = Vec::new();
     for name in s.split(',') {
         let axis = Axis::from_name(name.trim()).ok_or_else(|| {

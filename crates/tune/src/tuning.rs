@@ -24,8 +24,8 @@ use crate::search::block::BlockCoordinate;
 use crate::search::convex_tuning::tune_convex;
 use crate::search::staged::{Staged, search_settings};
 use crate::search::{
-    AxisTuning, Method, Progress, SearchSettings, TuningStatus, combined, draws, name_first_stage,
-    tune_axes,
+    AxisTuning, Method, Progress, SearchSettings, StopReason, TuningStatus, combined, draws,
+    name_first_stage, tune_axes,
 };
 use crate::suite::{AxisScore, ResponseScore};
 
@@ -50,6 +50,53 @@ pub struct TuningOutcome {
     pub tuning_draws: usize,
     /// Stopped early on request.
     pub interrupted: bool,
+}
+
+/// Why a whole run ended, as a person asks it of a finished job.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ended {
+    /// Stopped on request; the gains are the best so far.
+    Cancelled,
+    /// Some loop's search flew its share of the rollout budget.
+    Budget,
+    /// Every loop's last run met its own stopping test (a collapsed
+    /// simplex, a CMA-ES criterion) before its budget.
+    Converged,
+}
+
+impl Ended {
+    /// `cancelled`, `budget` or `converged`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Ended::Cancelled => "cancelled",
+            Ended::Budget => "budget",
+            Ended::Converged => "converged",
+        }
+    }
+}
+
+impl Ended {
+    /// Why a run ended whose loops' searches each last stopped for `stops`
+    /// (`None`: a loop that flew no run).
+    pub fn of<'a>(
+        interrupted: bool,
+        mut stops: impl Iterator<Item = Option<&'a StopReason>>,
+    ) -> Ended {
+        if interrupted {
+            Ended::Cancelled
+        } else if stops.any(|s| matches!(s, Some(StopReason::Budget))) {
+            Ended::Budget
+        } else {
+            Ended::Converged
+        }
+    }
+}
+
+impl TuningOutcome {
+    /// Why the run ended.
+    pub fn ended(&self) -> Ended {
+        Ended::of(self.interrupted, self.tunings.iter().map(AxisTuning::stop))
+    }
 }
 
 /// Runs the searches and scores the result. The request's problems are
@@ -250,5 +297,27 @@ pub fn assessment_record(a: &Assessment) -> AssessmentRecord {
             .into_iter()
             .map(|x| (x, a.margins[x.index()]))
             .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_ended_by_its_budget_says_so_whatever_the_other_loops_did() {
+        let (budget, converged) = (StopReason::Budget, StopReason::Converged);
+        let criterion = StopReason::Criterion("TolHistFun");
+        let ended = |interrupted, stops: &[Option<&StopReason>]| {
+            Ended::of(interrupted, stops.iter().copied()).name()
+        };
+        assert_eq!(
+            ended(false, &[Some(&converged), Some(&criterion)]),
+            "converged"
+        );
+        assert_eq!(ended(false, &[Some(&converged), Some(&budget)]), "budget");
+        assert_eq!(ended(false, &[None, Some(&converged)]), "converged");
+        // A cancel wins: its gains are the best so far, whatever ran out.
+        assert_eq!(ended(true, &[Some(&budget)]), "cancelled");
     }
 }

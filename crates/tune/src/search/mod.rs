@@ -228,6 +228,17 @@ pub struct AxisTuning {
     pub alternatives: Vec<LoopGains>,
 }
 
+impl AxisTuning {
+    /// Why the search ended: the reason its last run stopped (`None` when
+    /// no run was flown, as for a loop that was not searched).
+    pub fn stop(&self) -> Option<&StopReason> {
+        self.termination.iter().rev().find_map(|e| match e {
+            StageEnd::Run { reason, .. } => Some(reason),
+            _ => None,
+        })
+    }
+}
+
 /// One stage of an axis's search, on one objective: the best value so far
 /// against the rollouts flown (counted from the start of the whole search).
 /// Within a stage the best never rises; the next stage scores another
