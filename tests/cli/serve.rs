@@ -180,6 +180,21 @@ fn a_job_is_submitted_watched_and_fetched_as_optimize_writes_it() {
 
     let (status, file) = get(&s, &format!("/v1/jobs/{id}/gains"));
     assert_eq!(status, 200);
+    // Why it stopped, as the search's own log says of its last run.
+    let log = file["provenance"]["searches"]["roll"]["termination"]
+        .as_array()
+        .unwrap();
+    let last_run = log
+        .iter()
+        .filter_map(Value::as_str)
+        .rfind(|e| !e.ends_with(':'))
+        .unwrap();
+    let why = if last_run.ends_with("rollout budget spent") {
+        "budget"
+    } else {
+        "converged"
+    };
+    assert_eq!(last["progress"]["stopped"], why, "{last_run}");
     let paper = repo().join("scenarios/paper.json");
     let cli = optimize_axes(
         dir.path(),
@@ -206,7 +221,7 @@ fn a_job_is_submitted_watched_and_fetched_as_optimize_writes_it() {
     assert!(svg.as_str().unwrap().contains("<svg"));
     let (status, page) = get(&s, "/");
     assert_eq!(status, 200);
-    assert!(page.as_str().unwrap().contains("EventSource"));
+    assert!(page.as_str().unwrap().contains(r#"<form id="submit""#));
 }
 
 #[test]
@@ -401,6 +416,7 @@ fn a_cancelled_job_keeps_its_best_gains_marked_interrupted() {
     assert_eq!(status, 202);
     let job = wait_for(&s, id, 60, |j| j["state"] == "cancelled");
     assert_eq!(job["interrupted"], true);
+    assert_eq!(job["progress"]["stopped"], "cancelled");
     let (status, file) = get(&s, &format!("/v1/jobs/{id}/gains"));
     assert_eq!(status, 200);
     assert_eq!(file["provenance"]["interrupted"], true);

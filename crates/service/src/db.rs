@@ -38,6 +38,10 @@ pub struct JobRow {
     pub error: Option<String>,
     /// Its gains are the best so far of a stopped search.
     pub interrupted: bool,
+    /// Why its search ended, once it has: `converged`, `budget` or
+    /// `cancelled` ([`quadtune_tune::tuning::Ended`]); a job cancelled
+    /// while queued ended `cancelled` without a search.
+    pub stopped: Option<String>,
     /// Whether it has a gain file.
     pub has_gains: bool,
 }
@@ -51,6 +55,17 @@ pub enum OpenError {
     /// Its lock file cannot be had.
     #[error("{0}")]
     Lock(String),
+}
+
+/// A job that ended with a gain file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Finished {
+    /// The gain file.
+    pub gains: String,
+    /// Its search was stopped before its end, on request.
+    pub interrupted: bool,
+    /// Why the search ended ([`JobRow::stopped`]).
+    pub stopped: &'static str,
 }
 
 /// What `DELETE` did.
@@ -80,14 +95,16 @@ const CHANGES_KEPT: usize = 256;
 
 /// What a listing shows of a request instead of its body (which may be a
 /// scenario of up to 1 MiB): the suite (`inline` for a scenario object),
-/// the axis, method, budget and seed. [`asks`] says the same of a body.
+/// the axis, method, budget, seed and structure. [`asks`] says the same of
+/// a body.
 const ASKS: &str = "json_object(
     'scenario', CASE WHEN json_type(request, '$.scenario') = 'text'
                 THEN json_extract(request, '$.scenario') ELSE 'inline' END,
     'axis', json_extract(request, '$.axis'),
     'method', json_extract(request, '$.method'),
     'budget', json_extract(request, '$.budget'),
-    'seed', json_extract(request, '$.seed'))";
+    'seed', json_extract(request, '$.seed'),
+    'structure', json_extract(request, '$.structure'))";
 
 /// What a listing shows of `request` ([`ASKS`], computed here).
 pub fn asks(request: &serde_json::Value) -> serde_json::Value {
@@ -102,6 +119,7 @@ pub fn asks(request: &serde_json::Value) -> serde_json::Value {
         "method": field("method"),
         "budget": field("budget"),
         "seed": field("seed"),
+        "structure": field("structure"),
     })
 }
 
@@ -113,7 +131,7 @@ pub const MAX_ATTEMPTS: u32 = 3;
 
 const NOW: &str = "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')";
 
-const COLUMNS: &str = "id, state, request, rollouts, budget, best, created_at, started_at, finished_at, error, interrupted, gains IS NOT NULL";
+const COLUMNS: &str = "id, state, request, rollouts, budget, best, created_at, started_at, finished_at, error, interrupted, gains IS NOT NULL, stopped";
 
 impl Db {
     /// Opens (creating) the store at `path` and queues again the jobs that
@@ -153,9 +171,20 @@ impl Db {
                 error TEXT,
                 interrupted INTEGER NOT NULL DEFAULT 0,
                 cancel INTEGER NOT NULL DEFAULT 0,
-                attempts INTEGER NOT NULL DEFAULT 0
+                attempts INTEGER NOT NULL DEFAULT 0,
+                stopped TEXT
             );",
         )?;
+        // A store written before `stopped` existed gains the column; its
+        // jobs' reasons stay unknown (NULL).
+        let has_stopped: bool = conn.query_row(
+            "SELECT COUNT(*) > 0 FROM pragma_table_info('jobs') WHERE name = 'stopped'",
+            [],
+            |r| r.get(0),
+        )?;
+        if !has_stopped {
+            conn.execute_batch("ALTER TABLE jobs ADD COLUMN stopped TEXT")?;
+        }
         // A job that was running each of the last times a server stopped
         // may be what stops it: it fails rather than stop the next one.
         conn.execute(
@@ -169,7 +198,7 @@ impl Db {
         // A job asked to stop before the last server did is not run again.
         conn.execute(
             &format!(
-                "UPDATE jobs SET state = 'cancelled', finished_at = {NOW}
+                "UPDATE jobs SET state = 'cancelled', stopped = 'cancelled', finished_at = {NOW}
                  WHERE state = 'running' AND cancel = 1"
             ),
             [],
@@ -283,15 +312,16 @@ impl Db {
 
     /// Ends a running job: `done` (or `cancelled`, when it was asked to
     /// stop) with its gain file, or `failed` with the reason.
-    pub fn finish(&self, id: i64, outcome: Result<(String, bool), String>) -> rusqlite::Result<()> {
+    pub fn finish(&self, id: i64, outcome: Result<Finished, String>) -> rusqlite::Result<()> {
         let conn = self.conn();
         match outcome {
-            Ok((gains, interrupted)) => conn.execute(
+            Ok(f) => conn.execute(
                 &format!(
                     "UPDATE jobs SET state = CASE WHEN cancel = 1 THEN 'cancelled' ELSE 'done' END,
-                     gains = ?2, interrupted = ?3, finished_at = {NOW} WHERE id = ?1 AND state = 'running'"
+                     gains = ?2, interrupted = ?3, stopped = ?4, finished_at = {NOW}
+                     WHERE id = ?1 AND state = 'running'"
                 ),
-                params![id, gains, interrupted],
+                params![id, f.gains, f.interrupted, f.stopped],
             )?,
             Err(e) => conn.execute(
                 &format!("UPDATE jobs SET state = 'failed', error = ?2, finished_at = {NOW} WHERE id = ?1 AND state = 'running'"),
@@ -314,7 +344,7 @@ impl Db {
             Some("queued") => {
                 tx.execute(
                     &format!(
-                        "UPDATE jobs SET state = 'cancelled', finished_at = {NOW} WHERE id = ?1"
+                        "UPDATE jobs SET state = 'cancelled', stopped = 'cancelled', finished_at = {NOW} WHERE id = ?1"
                     ),
                     [id],
                 )?;
@@ -392,12 +422,25 @@ fn row(r: &rusqlite::Row<'_>) -> rusqlite::Result<JobRow> {
         error: r.get(9)?,
         interrupted: r.get(10)?,
         has_gains: r.get(11)?,
+        stopped: r.get(12)?,
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn finished(interrupted: bool) -> Finished {
+        Finished {
+            gains: "{}".into(),
+            interrupted,
+            stopped: if interrupted {
+                "cancelled"
+            } else {
+                "converged"
+            },
+        }
+    }
 
     #[test]
     fn jobs_survive_a_reopen_and_running_ones_are_queued_again() {
@@ -410,7 +453,7 @@ mod tests {
             assert_eq!(db.submit(&request, 100, 10).unwrap(), Some(2));
             assert_eq!(db.submit(&request, 100, 10).unwrap(), Some(3));
             assert_eq!(db.claim().unwrap().map(|c| c.0), Some(1));
-            db.finish(1, Ok(("{}".into(), false))).unwrap();
+            db.finish(1, Ok(finished(false))).unwrap();
             assert_eq!(db.claim().unwrap().map(|c| c.0), Some(2));
             db.progress(2, 40, &serde_json::json!({"roll": 1.5}))
                 .unwrap();
@@ -494,12 +537,19 @@ mod tests {
             "a claim frees a place"
         );
         assert_eq!(db.cancel(2).unwrap(), Cancel::Dequeued);
-        assert_eq!(db.get(2).unwrap().unwrap().state, "cancelled");
+        let two = db.get(2).unwrap().unwrap();
+        assert_eq!(
+            (two.state.as_str(), two.stopped.as_deref()),
+            ("cancelled", Some("cancelled"))
+        );
         assert_eq!(db.cancel(1).unwrap(), Cancel::Running);
         assert!(db.cancelling(1).unwrap());
-        db.finish(1, Ok(("{}".into(), true))).unwrap();
+        db.finish(1, Ok(finished(true))).unwrap();
         let one = db.get(1).unwrap().unwrap();
-        assert_eq!((one.state.as_str(), one.interrupted), ("cancelled", true));
+        assert_eq!(
+            (one.state.as_str(), one.interrupted, one.stopped.as_deref()),
+            ("cancelled", true, Some("cancelled"))
+        );
         assert_eq!(db.cancel(1).unwrap(), Cancel::Removed);
         assert!(
             db.get(1).unwrap().is_none(),
@@ -541,7 +591,7 @@ mod tests {
         assert_eq!(
             rest[1].request,
             serde_json::json!({"scenario": "flight", "axis": "all",
-            "method": null, "budget": null, "seed": null})
+            "method": null, "budget": null, "seed": null, "structure": null})
         );
         assert_eq!(
             db.list(None, 10_000).unwrap().len(),
@@ -562,7 +612,7 @@ mod tests {
         assert_eq!(sent[6], (1, "running".into(), 7));
         assert!(changes.try_recv().is_err(), "nothing more");
         // Retention: job 1 ended long ago, job 2 just now; 3-5 are queued.
-        db.finish(1, Ok(("{}".into(), false))).unwrap();
+        db.finish(1, Ok(finished(false))).unwrap();
         db.cancel(2).unwrap();
         db.conn()
             .execute(
@@ -574,5 +624,59 @@ mod tests {
         assert!(db.get(1).unwrap().is_none());
         assert_eq!(db.get(2).unwrap().unwrap().state, "cancelled");
         assert_eq!(db.list(None, 10).unwrap().len(), 4);
+    }
+
+    /// A store written before jobs recorded why they ended opens, gains the
+    /// column, keeps its jobs (their reason unknown) and records it anew.
+    #[test]
+    fn a_store_without_the_stopped_column_gains_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("jobs.db");
+        {
+            let old = Connection::open(&path).unwrap();
+            old.execute_batch(
+                "CREATE TABLE jobs (
+                    id INTEGER PRIMARY KEY AUTOINCREMENT,
+                    state TEXT NOT NULL,
+                    request TEXT NOT NULL,
+                    budget INTEGER NOT NULL,
+                    rollouts INTEGER NOT NULL DEFAULT 0,
+                    best TEXT NOT NULL DEFAULT '{}',
+                    created_at TEXT NOT NULL,
+                    started_at TEXT,
+                    finished_at TEXT,
+                    gains TEXT,
+                    error TEXT,
+                    interrupted INTEGER NOT NULL DEFAULT 0,
+                    cancel INTEGER NOT NULL DEFAULT 0,
+                    attempts INTEGER NOT NULL DEFAULT 0
+                );
+                INSERT INTO jobs (state, request, budget, created_at, gains)
+                VALUES ('done', '{\"scenario\": \"paper\"}', 10, '2026-01-01T00:00:00Z', '{}');",
+            )
+            .unwrap();
+        }
+        let db = Db::open(&path).unwrap();
+        let one = db.get(1).unwrap().unwrap();
+        assert_eq!((one.state.as_str(), one.stopped), ("done", None));
+        let request = serde_json::json!({"scenario": "paper"});
+        assert_eq!(db.submit(&request, 10, 10).unwrap(), Some(2));
+        db.claim().unwrap();
+        db.finish(
+            2,
+            Ok(Finished {
+                gains: "{}".into(),
+                interrupted: false,
+                stopped: "budget",
+            }),
+        )
+        .unwrap();
+        assert_eq!(
+            db.get(2).unwrap().unwrap().stopped.as_deref(),
+            Some("budget")
+        );
+        drop(db);
+        // Opened again, the column is not added twice.
+        assert!(Db::open(&path).is_ok());
     }
 }

@@ -282,7 +282,7 @@ fn view(j: &JobRow) -> serde_json::Value {
 }
 
 /// A job as a listing and its event stream show it: what it asks
-/// (`asks`: suite, axis, method, budget, seed) instead of its request,
+/// (`asks`: suite, axis, method, budget, seed, structure) instead of its request,
 /// which may be a scenario of up to 1 MiB.
 fn listed(j: &JobRow, asks: serde_json::Value) -> serde_json::Value {
     serde_json::json!({
@@ -290,7 +290,7 @@ fn listed(j: &JobRow, asks: serde_json::Value) -> serde_json::Value {
         "url": format!("/v1/jobs/{}", j.id),
         "state": j.state,
         "asks": asks,
-        "progress": {"rollouts": j.rollouts, "budget": j.budget, "best": j.best},
+        "progress": {"rollouts": j.rollouts, "budget": j.budget, "best": j.best, "stopped": j.stopped},
         "created_at": j.created_at,
         "started_at": j.started_at,
         "finished_at": j.finished_at,
@@ -559,7 +559,7 @@ async fn computed_pictures(
             "job",
             &tuning.scenario,
             &tuning.settings,
-            &ControlGains::Pid(tuning.scenario.gains),
+            &tuning.scenario.baseline(),
             &file.axes,
             axis,
             log.as_deref(),

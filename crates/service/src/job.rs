@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use quadtune_sim::{Scenario, flight_scenario, paper_scenario};
+use quadtune_sim::{Scenario, flight_scenario, paper_scenario, x500_scenario};
 use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::request::{TuneOptions, TuningRequest};
 use quadtune_tune::suite::Suite;
@@ -29,7 +29,7 @@ const REFERENCE_STEPS: f64 = 10_001.0;
 /// refused there).
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobRequest {
-    /// `paper` or `flight`, or a scenario (`quadtune.scenario/1`) inline.
+    /// `paper`, `flight` or `x500`, or a scenario (`quadtune.scenario/1`) inline.
     pub scenario: serde_json::Value,
     /// What `optimize`'s flags would say.
     pub options: TuneOptions,
@@ -90,6 +90,13 @@ impl JobRequest {
                 "built-in flight suite",
                 "scenarios/flight.json",
             ),
+            // As the Python module names it: `quadtune report` finds the
+            // suite by that path.
+            serde_json::Value::String(s) if s == "x500" => (
+                x500_scenario(),
+                "scenarios/x500.json",
+                "scenarios/x500.json",
+            ),
             serde_json::Value::Object(_) => {
                 let scenario =
                     Scenario::from_json(&self.scenario.to_string(), Path::new("scenario"))
@@ -98,7 +105,7 @@ impl JobRequest {
             }
             other => {
                 return Err(vec![format!(
-                    "scenario: expected \"paper\", \"flight\" or a scenario object, got {other}"
+                    "scenario: expected \"paper\", \"flight\", \"x500\" or a scenario object, got {other}"
                 )]);
             }
         };

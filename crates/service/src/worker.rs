@@ -14,7 +14,7 @@ use quadtune_sim::Axis;
 use quadtune_tune::search::Progress;
 use quadtune_tune::tuning;
 
-use crate::db::Db;
+use crate::db::{Db, Finished};
 use crate::job::JobRequest;
 
 /// How often a running job's progress is written, and its cancel flag read.
@@ -130,7 +130,11 @@ fn run(db: &Arc<Db>, id: i64, request: &str) {
             }
             drop(st);
             live.record(db);
-            Ok((outcome.gain_file(&request).to_text(), outcome.interrupted))
+            Ok(Finished {
+                gains: outcome.gain_file(&request).to_text(),
+                interrupted: outcome.interrupted,
+                stopped: outcome.ended().name(),
+            })
         }
         Err(e) => {
             live.record(db);
