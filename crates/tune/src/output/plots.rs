@@ -13,6 +13,14 @@ use crate::metrics::BAND;
 /// Picture size [px].
 const SIZE: (u32, u32) = (800, 480);
 
+/// Tick, axis and legend labels, in plotters' points: the SVG's text is
+/// 12.1 px at the picture's own width (plotters writes 1/1.24 of them),
+/// readable where a page or a report shows it at that width.
+const LABEL_FONT: f64 = 15.0;
+
+/// The title, in the same points (17.7 px).
+const TITLE_FONT: f64 = 22.0;
+
 /// Colours of the curves, in order (paper first).
 const COLOURS: [RGBColor; 4] = [
     RGBColor(200, 60, 40),
@@ -181,15 +189,17 @@ where
         let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
+            .caption(title, ("sans-serif", TITLE_FONT))
             .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
             .build_cartesian_2d(x.0..x.1, y)
             .map_err(err)?;
         chart
             .configure_mesh()
             .max_light_lines(1)
+            .label_style(("sans-serif", LABEL_FONT))
+            .axis_desc_style(("sans-serif", LABEL_FONT))
             .x_label_formatter(&|v| tick(*v))
             .y_label_formatter(&|v| tick(*v))
             .x_desc(labels.0)
@@ -200,6 +210,7 @@ where
         if let Some(position) = legend {
             chart
                 .configure_series_labels()
+                .label_font(("sans-serif", LABEL_FONT))
                 .position(position)
                 .background_style(WHITE.mix(0.9))
                 .border_style(BLACK)
