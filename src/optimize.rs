@@ -311,8 +311,11 @@ pub fn run(args: &Args, stop: Arc<AtomicBool>) -> Result<ExitCode> {
                 &stem,
                 &request.scenario,
                 &request.settings,
-                &request.scenario.baseline(),
-                &outcome.gains,
+                (
+                    quadtune_tune::output::report::baseline_label(&request.scenario),
+                    &request.scenario.baseline(),
+                ),
+                ("tuned", &outcome.gains),
                 axis,
                 log,
             )

@@ -176,8 +176,8 @@ fn write_pictures(
     stem: &str,
     scenario: &Scenario,
     settings: &TuningSettings,
-    reference: &ControlGains,
-    candidate: &ControlGains,
+    reference: (&str, &ControlGains),
+    candidate: (&str, &ControlGains),
     axes: &[Axis],
     file: Option<&GainFile>,
     check: bool,
@@ -727,15 +727,6 @@ fn extra_limits(s: &TuningSettings) -> String {
     }
 }
 
-/// What a suite's baseline is called in its tables: the paper's Table 2,
-/// or the `cascade_gains` a cascade suite gives (PX4's defaults on the x500).
-fn baseline_label(scenario: &Scenario) -> &'static str {
-    match scenario.baseline() {
-        ControlGains::Pid(_) => "paper",
-        ControlGains::Cascade(_) => "baseline",
-    }
-}
-
 fn file_name(path: &Path) -> String {
     path.file_name()
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
@@ -768,7 +759,7 @@ fn gains_section(
         } else {
             "UNSTABLE"
         },
-        report::table(&c, baseline_label(&scenario), "tuned")
+        report::table(&c, report::baseline_label(&scenario), "tuned")
     );
     let perturbed = report::perturbation_check(&scenario, &settings, &file.gains.axes, &c);
     md += &format!(
@@ -784,8 +775,8 @@ fn gains_section(
         &stem,
         &scenario,
         &settings,
-        &scenario.baseline(),
-        &file.gains.axes,
+        (report::baseline_label(&scenario), &scenario.baseline()),
+        ("tuned", &file.gains.axes),
         &file.gains.tuned,
         Some(&file.gains),
         check,
@@ -885,8 +876,8 @@ pub fn run_compare(args: &CompareArgs) -> Result<ExitCode> {
             "compare",
             &scenario,
             &settings,
-            &a.gains.axes,
-            &b.gains.axes,
+            ("A", &a.gains.axes),
+            ("B", &b.gains.axes),
             &axes,
             Some(&b.gains),
             false,

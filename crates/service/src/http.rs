@@ -559,8 +559,11 @@ async fn computed_pictures(
             "job",
             &tuning.scenario,
             &tuning.settings,
-            &tuning.scenario.baseline(),
-            &file.axes,
+            (
+                quadtune_tune::output::report::baseline_label(&tuning.scenario),
+                &tuning.scenario.baseline(),
+            ),
+            ("tuned", &file.axes),
             axis,
             log.as_deref(),
         )

@@ -456,21 +456,35 @@ pub const MAX_ENVELOPE_DRAWS: usize = 64;
 /// Most samples an envelope keeps over all its draws (about 46 MB).
 pub const MAX_ENVELOPE_ROWS: usize = 200_000;
 
-/// The pictures of one tuned axis: (file name, SVG). `stem` prefixes names:
-/// the step response, paper beside tuned, with the rotor speeds and (on a
-/// suite with draws) the envelope over them; the gust case's deviation with
-/// its 2 % band, paper beside tuned; the convergence log. Memory is bounded
+/// What a suite's baseline is called in its tables and pictures: the
+/// paper's Table 2, or the `cascade_gains` a cascade suite gives (PX4's
+/// defaults on the x500).
+pub fn baseline_label(scenario: &Scenario) -> &'static str {
+    match scenario.baseline() {
+        ControlGains::Pid(_) => "paper",
+        ControlGains::Cascade(_) => "baseline",
+    }
+}
+
+/// The pictures of one tuned axis: (file name, SVG). `stem` prefixes names;
+/// `reference` and `candidate` are each (legend label, gains), e.g.
+/// ([`baseline_label`], the suite's baseline) and ("tuned", the gains):
+/// the step response, reference beside candidate, with the candidate's
+/// rotor speeds and (on a suite with draws) its envelope over them; the gust
+/// case's deviation with its 2 % band, reference beside candidate; the
+/// convergence log. Memory is bounded
 /// whatever the case's length and draws ([`MAX_PLOT_ROWS`],
 /// [`MAX_ENVELOPE_DRAWS`], [`MAX_ENVELOPE_ROWS`]).
 pub fn pictures(
     stem: &str,
     scenario: &Scenario,
     settings: &TuningSettings,
-    reference: &ControlGains,
-    candidate: &ControlGains,
+    reference: (&str, &ControlGains),
+    candidate: (&str, &ControlGains),
     axis: Axis,
     convergence: Option<&[Phase]>,
 ) -> Result<Vec<(PathBuf, String)>> {
+    let ((ref_label, reference), (label, candidate)) = (reference, candidate);
     let seed = scenario.monte_carlo.seed;
     let samples = |case: usize| scenario.simulation.periods(scenario.cases[case].duration_s) + 1;
     let fly_kept = |case: usize, g: &ControlGains, draw: Draw, rows: usize| {
@@ -498,16 +512,16 @@ pub fn pictures(
         out.push((
             PathBuf::from(format!("{stem}-{axis}-step.svg")),
             plots::step_response(
-                &format!("{case_name}: {axis}, paper and tuned gains"),
+                &format!("{case_name}: {axis}, {ref_label} and {label} gains"),
                 axis,
                 r,
-                &[("paper", &paper), ("tuned", &tuned)],
+                &[(ref_label, &paper), (label, &tuned)],
             )?,
         ));
         out.push((
             PathBuf::from(format!("{stem}-{axis}-motors.svg")),
             plots::motor_speeds(
-                &format!("{case_name}: rotor speeds, tuned gains"),
+                &format!("{case_name}: rotor speeds, {label} gains"),
                 &tuned,
                 &scenario.vehicle,
             )?,
@@ -529,7 +543,7 @@ pub fn pictures(
             out.push((
                 PathBuf::from(format!("{stem}-{axis}-envelope.svg")),
                 plots::envelope(
-                    &format!("{case_name}: {axis}, tuned gains over {over}"),
+                    &format!("{case_name}: {axis}, {label} gains over {over}"),
                     axis,
                     &tuned,
                     &draws,
@@ -553,12 +567,12 @@ pub fn pictures(
             PathBuf::from(format!("{stem}-{axis}-gust.svg")),
             plots::regulation_response(
                 &format!(
-                    "{}: {axis} deviation, paper and tuned gains",
+                    "{}: {axis} deviation, {ref_label} and {label} gains",
                     scenario.cases[case].name
                 ),
                 axis,
                 scale,
-                &[("paper", &paper), ("tuned", &tuned)],
+                &[(ref_label, &paper), (label, &tuned)],
             )?,
         ));
     }
