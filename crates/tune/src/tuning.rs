@@ -59,8 +59,9 @@ pub enum Ended {
     Cancelled,
     /// Some loop's search flew its share of the rollout budget.
     Budget,
-    /// Every loop's last run met its own stopping test (a collapsed
-    /// simplex, a CMA-ES criterion) before its budget.
+    /// Every loop's search ended at its own stopping test (a collapsed
+    /// simplex, two stale restarts) before its budget: a search whose next
+    /// run would not fit logs that run as ended at the budget.
     Converged,
 }
 

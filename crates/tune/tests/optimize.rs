@@ -11,7 +11,9 @@ use quadtune_sim::{Axis, paper_scenario};
 use quadtune_tune::objective::TuningSettings;
 use quadtune_tune::output::gain_file::GainFile;
 use quadtune_tune::request::{Search, SearchPlan, TuningRequest};
-use quadtune_tune::search::{Method, SearchProblem, SearchSettings, Silent, StageEnd, minimise};
+use quadtune_tune::search::{
+    Method, SearchProblem, SearchSettings, Silent, StageEnd, StopReason, minimise,
+};
 use quadtune_tune::tuning;
 
 /// Rosenbrock in log-space: x_i = log10 of a gain spanning 1e-2 .. 1e2, mapped
@@ -162,6 +164,38 @@ fn every_listed_start_is_polished_before_the_first_restart() {
         runs[4..].iter().all(|r| r.starts_with("nm restart")),
         "{runs:?}"
     );
+}
+
+/// A search the budget ends says so in its log's last run, whatever the
+/// run before it did (the service's "budget spent" is read from there):
+/// Nelder-Mead without the rollouts for one simplex flies none, and
+/// IPOP-CMA-ES ends only when its next run no longer fits, even after a
+/// run that met its own stopping test.
+#[test]
+fn the_log_says_so_when_the_budget_ended_the_search() {
+    let last = |found: &quadtune_tune::search::Found| {
+        found.termination.iter().rev().find_map(|e| match e {
+            StageEnd::Run { reason, .. } => Some(reason.clone()),
+            _ => None,
+        })
+    };
+    // dim + 1 = 4 points make the first simplex.
+    let found = search(Method::NelderMead, 3, false);
+    assert_eq!(
+        last(&found),
+        Some(StopReason::Budget),
+        "{:?}",
+        found.termination
+    );
+    for budget in [250, 6000] {
+        let found = search(Method::Cmaes, budget, false);
+        assert_eq!(
+            last(&found),
+            Some(StopReason::Budget),
+            "{:?}",
+            found.termination
+        );
+    }
 }
 
 fn roll_request(budget: usize) -> TuningRequest {

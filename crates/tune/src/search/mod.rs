@@ -642,6 +642,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
         let per = self.per;
         let design = ipop.design(self.dim);
         if self.used + design.len() * per > end {
+            self.cut_by_budget("cmaes design".into());
             return Ok(Vec::new());
         }
         let asks = [design
@@ -668,6 +669,11 @@ impl<'s, P: SearchProblem> Run<'s, P> {
         for (restart, (mean, _)) in means.iter().enumerate() {
             let mut es = ipop.run(restart, mean);
             if self.used + es.lambda() * per > end {
+                self.cut_by_budget(format!(
+                    "cmaes {} (population {})",
+                    restart + 1,
+                    es.lambda()
+                ));
                 break;
             }
             let reason = loop {
@@ -746,6 +752,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
         let (dim, per) = (self.dim, self.per);
         let fits = |run: &Self| run.used + (dim + 1) * per <= run.budget_end;
         if self.interrupted || !fits(self) {
+            self.cut_by_budget("nm polish 1".into());
             return Ok(());
         }
         let simplices: Vec<Vec<Vec<f64>>> = starts
@@ -756,6 +763,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
         let mut flown: Vec<(Vec<Vec<f64>>, Course)> = Vec::new();
         for (i, (simplex, course)) in simplices.into_iter().zip(courses).enumerate() {
             if self.interrupted || !fits(self) {
+                self.cut_by_budget(format!("nm polish {}", i + 1));
                 return Ok(());
             }
             self.follow(&course, format!("nm polish {}", i + 1));
@@ -773,7 +781,25 @@ impl<'s, P: SearchProblem> Run<'s, P> {
             stale_restarts = if improved { 0 } else { stale_restarts + 1 };
             flown.push((simplex, course));
         }
+        if stale_restarts < 2 {
+            self.cut_by_budget(format!("nm restart {}", restarts + 1));
+        }
         Ok(())
+    }
+
+    /// Logs that run `run` was not started because its first iteration
+    /// would have passed the budget, unless the search was stopped or its
+    /// last run already ended at the budget: the search ended at its
+    /// budget, not at its own test, and the log's last run says so.
+    fn cut_by_budget(&mut self, run: String) {
+        let last = self.termination.iter().rev().find_map(|e| match e {
+            StageEnd::Run { reason, .. } => Some(reason),
+            _ => None,
+        });
+        if !self.interrupted && last != Some(&StopReason::Budget) {
+            let reason = StopReason::Budget;
+            self.termination.push(StageEnd::Run { run, reason });
+        }
     }
 
     /// Runs Nelder-Mead from each simplex in lock-step, run j as if it
