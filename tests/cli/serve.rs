@@ -91,6 +91,18 @@ fn post(s: &Server, body: &str, token: Option<&str>) -> (u16, Value) {
     reply(req.send(body))
 }
 
+/// Whether a line of a search's log is a run's end ("nm restart 2: Solver
+/// converged"), not a stage's start or a note ("cmaes design of 25 points:
+/// best 3.1", "took pitch's gains: ...").
+fn is_run(line: &str) -> bool {
+    let name = line.split(": ").next().unwrap_or("");
+    line.contains(": ")
+        && ["pso ", "nm polish ", "nm restart ", "cmaes "]
+            .iter()
+            .any(|p| name.starts_with(p))
+        && !name.starts_with("cmaes design of")
+}
+
 fn get(s: &Server, path: &str) -> (u16, Value) {
     reply(agent().get(&s.url(path)).call())
 }
@@ -187,7 +199,7 @@ fn a_job_is_submitted_watched_and_fetched_as_optimize_writes_it() {
     let last_run = log
         .iter()
         .filter_map(Value::as_str)
-        .rfind(|e| !e.ends_with(':'))
+        .rfind(|e| is_run(e))
         .unwrap();
     let why = if last_run.ends_with("rollout budget spent") {
         "budget"
@@ -412,7 +424,14 @@ fn a_cancelled_job_keeps_its_best_gains_marked_interrupted() {
     let s = Server::start(&dir.path().join("q.db"), 1, None);
     let id = submit_long_job(&s);
     wait_for(&s, id, 60, |j| j["progress"]["rollouts"].as_i64() > Some(0));
-    let (status, _) = reply(agent().delete(&s.url(&format!("/v1/jobs/{id}"))).call());
+    let cancel = || {
+        reply(
+            agent()
+                .post(&s.url(&format!("/v1/jobs/{id}/cancel")))
+                .send_empty(),
+        )
+    };
+    let (status, _) = cancel();
     assert_eq!(status, 202);
     let job = wait_for(&s, id, 60, |j| j["state"] == "cancelled");
     assert_eq!(job["interrupted"], true);
@@ -420,6 +439,11 @@ fn a_cancelled_job_keeps_its_best_gains_marked_interrupted() {
     let (status, file) = get(&s, &format!("/v1/jobs/{id}/gains"));
     assert_eq!(status, 200);
     assert_eq!(file["provenance"]["interrupted"], true);
+    // A cancel that comes after the end leaves the job and its gains.
+    let (status, v) = cancel();
+    assert_eq!(status, 409, "{v}");
+    assert!(v["errors"].to_string().contains("has ended"), "{v}");
+    assert_eq!(get(&s, &format!("/v1/jobs/{id}/gains")).0, 200);
     // A DELETE of the ended job removes it.
     let (status, v) = reply(agent().delete(&s.url(&format!("/v1/jobs/{id}"))).call());
     assert_eq!((status, &v["removed"]), (200, &json!(true)), "{v}");

@@ -148,6 +148,11 @@ def test_bad_fields_show_their_errors_beside_them_and_submit_nothing(server, bro
     budget = text_of(browser, '.error[data-for="budget"]')
     assert "more than one job may fly here" in budget, budget
     assert text_of(browser, '.error[data-for="axis"]') == "", "the fixed field's error is gone"
+    # Text a number field cannot read ("1e") is refused, not sent as the
+    # suite's default budget.
+    fill(browser, "paper", ["roll"], "pso+nm", "1e", "5", "cascade")
+    submit(browser)
+    wait(browser, lambda d: "not a whole number" in text_of(d, '.error[data-for="budget"]'))
     assert json.loads(api(server, "/v1/jobs")[1])["jobs"] == [], "nothing was queued"
 
 
@@ -165,7 +170,10 @@ def test_a_job_from_the_form_reaches_100_percent_and_says_why_it_stopped(server,
     p = job["progress"]
     # The search's own record of why it ended, in the gain file.
     file = json.loads(api(server, "/v1/jobs/1/gains")[1])
-    last = [t for t in file["provenance"]["searches"]["roll"]["termination"] if ": " in t][-1]
+    # A run's end ("nm restart 2: Solver converged"), not a note ("cmaes
+    # design of 25 points: best 3.1", "took pitch's gains: ...").
+    runs = re.compile(r"^(pso \d+|nm (polish|restart) \d+|cmaes (\d+ \(population \d+\)|design)): ")
+    last = [t for t in file["provenance"]["searches"]["roll"]["termination"] if runs.match(t)][-1]
     want = "budget" if last.endswith("rollout budget spent") else "converged"
     assert p["stopped"] == want, (p, last)
     words = {"budget": "budget spent", "converged": "converged"}[want]

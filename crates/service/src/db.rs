@@ -68,7 +68,7 @@ pub struct Finished {
     pub stopped: &'static str,
 }
 
-/// What `DELETE` did.
+/// What a cancel did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Cancel {
     /// It was queued, and is now cancelled.
@@ -77,8 +77,20 @@ pub enum Cancel {
     Running,
     /// It had ended, and is now removed.
     Removed,
+    /// It had ended, and is kept as it was ([`IfEnded::Keep`]).
+    Ended,
     /// No such job.
     Missing,
+}
+
+/// What a cancel does to a job that has already ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IfEnded {
+    /// Removes it (`DELETE`).
+    Remove,
+    /// Leaves it (`POST .../cancel`: a cancel that reaches a job just
+    /// after it ended must not delete its gains).
+    Keep,
 }
 
 /// The job store, the lock that keeps a second server off it, and the
@@ -311,13 +323,14 @@ impl Db {
     }
 
     /// Ends a running job: `done` (or `cancelled`, when it was asked to
-    /// stop) with its gain file, or `failed` with the reason.
+    /// stop and its search stopped for it; a search that ended on its own
+    /// first is done) with its gain file, or `failed` with the reason.
     pub fn finish(&self, id: i64, outcome: Result<Finished, String>) -> rusqlite::Result<()> {
         let conn = self.conn();
         match outcome {
             Ok(f) => conn.execute(
                 &format!(
-                    "UPDATE jobs SET state = CASE WHEN cancel = 1 THEN 'cancelled' ELSE 'done' END,
+                    "UPDATE jobs SET state = CASE WHEN cancel = 1 AND ?3 THEN 'cancelled' ELSE 'done' END,
                      gains = ?2, interrupted = ?3, stopped = ?4, finished_at = {NOW}
                      WHERE id = ?1 AND state = 'running'"
                 ),
@@ -332,8 +345,9 @@ impl Db {
         self.changed(id)
     }
 
-    /// Cancels job `id` (queued or running), or removes it (ended).
-    pub fn cancel(&self, id: i64) -> rusqlite::Result<Cancel> {
+    /// Cancels job `id` (queued or running); an ended one is removed or
+    /// kept as `ended` says.
+    pub fn cancel(&self, id: i64, ended: IfEnded) -> rusqlite::Result<Cancel> {
         let mut conn = self.conn();
         let tx = conn.transaction()?;
         let state: Option<String> = tx
@@ -354,6 +368,7 @@ impl Db {
                 tx.execute("UPDATE jobs SET cancel = 1 WHERE id = ?1", [id])?;
                 Cancel::Running
             }
+            Some(_) if ended == IfEnded::Keep => Cancel::Ended,
             Some(_) => {
                 tx.execute("DELETE FROM jobs WHERE id = ?1", [id])?;
                 Cancel::Removed
@@ -483,7 +498,7 @@ mod tests {
             db.submit(&request, 100, 10).unwrap();
             db.submit(&request, 100, 10).unwrap();
             assert_eq!(db.claim().unwrap().map(|c| c.0), Some(1));
-            assert_eq!(db.cancel(1).unwrap(), Cancel::Running);
+            assert_eq!(db.cancel(1, IfEnded::Remove).unwrap(), Cancel::Running);
         }
         assert_eq!(
             std::fs::read_to_string(dir.path().join("jobs.lock")).unwrap(),
@@ -536,13 +551,13 @@ mod tests {
             db.submit(&request, 1, 2).unwrap().is_some(),
             "a claim frees a place"
         );
-        assert_eq!(db.cancel(2).unwrap(), Cancel::Dequeued);
+        assert_eq!(db.cancel(2, IfEnded::Remove).unwrap(), Cancel::Dequeued);
         let two = db.get(2).unwrap().unwrap();
         assert_eq!(
             (two.state.as_str(), two.stopped.as_deref()),
             ("cancelled", Some("cancelled"))
         );
-        assert_eq!(db.cancel(1).unwrap(), Cancel::Running);
+        assert_eq!(db.cancel(1, IfEnded::Remove).unwrap(), Cancel::Running);
         assert!(db.cancelling(1).unwrap());
         db.finish(1, Ok(finished(true))).unwrap();
         let one = db.get(1).unwrap().unwrap();
@@ -550,17 +565,32 @@ mod tests {
             (one.state.as_str(), one.interrupted, one.stopped.as_deref()),
             ("cancelled", true, Some("cancelled"))
         );
-        assert_eq!(db.cancel(1).unwrap(), Cancel::Removed);
+        assert_eq!(db.cancel(1, IfEnded::Keep).unwrap(), Cancel::Ended);
+        assert_eq!(
+            db.get(1).unwrap().unwrap().state,
+            "cancelled",
+            "a cancel-only request leaves an ended job as it was"
+        );
+        assert_eq!(db.cancel(1, IfEnded::Remove).unwrap(), Cancel::Removed);
         assert!(
             db.get(1).unwrap().is_none(),
             "an ended job's DELETE removes it"
         );
-        assert_eq!(db.cancel(99).unwrap(), Cancel::Missing);
+        assert_eq!(db.cancel(99, IfEnded::Remove).unwrap(), Cancel::Missing);
         db.finish(3, Err("not running".into())).unwrap();
         assert_eq!(
             db.get(3).unwrap().unwrap().state,
             "queued",
             "only a running job ends"
+        );
+        // A cancel that reaches a search after it ended on its own: done.
+        assert_eq!(db.claim().unwrap().map(|c| c.0), Some(3));
+        assert_eq!(db.cancel(3, IfEnded::Keep).unwrap(), Cancel::Running);
+        db.finish(3, Ok(finished(false))).unwrap();
+        let three = db.get(3).unwrap().unwrap();
+        assert_eq!(
+            (three.state.as_str(), three.stopped.as_deref()),
+            ("done", Some("converged"))
         );
     }
 
@@ -613,7 +643,7 @@ mod tests {
         assert!(changes.try_recv().is_err(), "nothing more");
         // Retention: job 1 ended long ago, job 2 just now; 3-5 are queued.
         db.finish(1, Ok(finished(false))).unwrap();
-        db.cancel(2).unwrap();
+        db.cancel(2, IfEnded::Remove).unwrap();
         db.conn()
             .execute(
                 "UPDATE jobs SET finished_at = '2020-01-01T00:00:00.000Z' WHERE id = 1",

@@ -1,7 +1,7 @@
 //! The HTTP API, versioned under `/v1` (axum on tokio), and the page at
 //! `/`. Writes need the bearer token when the server has one; every
 //! request does when it listens beyond loopback. Errors are JSON:
-//! `{"error": first, "errors": [every FIELD.PATH: reason]}`.
+//! `{"error": the status's reason, "errors": [every FIELD.PATH: reason]}`.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -17,7 +17,7 @@ use futures_util::stream::{self, Stream};
 use quadtune_sim::{Axis, ControlGains};
 use quadtune_tune::output::gain_file::GainFile;
 
-use crate::db::{Cancel, Db, JobRow};
+use crate::db::{Cancel, Db, IfEnded, JobRow};
 use crate::job::JobRequest;
 
 /// Largest request body: a scenario inline fits many times over.
@@ -202,7 +202,8 @@ pub fn router(app: Arc<App>) -> Router {
     Router::new()
         .route("/", get(page))
         .route("/v1/jobs", get(list).post(submit))
-        .route("/v1/jobs/{id}", get(show).delete(cancel))
+        .route("/v1/jobs/{id}", get(show).delete(remove))
+        .route("/v1/jobs/{id}/cancel", axum::routing::post(cancel))
         .route("/v1/jobs/{id}/events", get(events))
         .route("/v1/jobs/{id}/gains", get(gains))
         .route("/v1/jobs/{id}/plots/{name}", get(plot))
@@ -383,12 +384,29 @@ async fn show(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<St
     Ok(json(StatusCode::OK, view(&app.job(&id).await?)))
 }
 
-/// Cancels a queued or running job (202), or removes an ended one (200).
-async fn cancel(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<String>) -> Reply {
+/// `DELETE`: cancels a queued or running job (202), or removes an ended
+/// one (200).
+async fn remove(app: State<Arc<App>>, headers: HeaderMap, id: Path<String>) -> Reply {
+    cancel_or(app, headers, id, IfEnded::Remove).await
+}
+
+/// `POST .../cancel`: cancels a queued or running job (202); an ended one
+/// is left as it is (409), so that a cancel which arrives just after the
+/// job ended cannot delete its gains.
+async fn cancel(app: State<Arc<App>>, headers: HeaderMap, id: Path<String>) -> Reply {
+    cancel_or(app, headers, id, IfEnded::Keep).await
+}
+
+async fn cancel_or(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    ended: IfEnded,
+) -> Reply {
     app.authorize(&headers, true)?;
     let job = app.job(&id).await?;
     let n = job.id;
-    match app.store(move |db| db.cancel(n)).await? {
+    match app.store(move |db| db.cancel(n, ended)).await? {
         Cancel::Dequeued | Cancel::Running => {
             let job = app.job(&id).await?;
             Ok(json(StatusCode::ACCEPTED, view(&job)))
@@ -396,6 +414,10 @@ async fn cancel(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<
         Cancel::Removed => Ok(json(
             StatusCode::OK,
             serde_json::json!({"id": n, "removed": true, "state": job.state}),
+        )),
+        Cancel::Ended => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!("job {n} has ended ({}): nothing to cancel", job.state),
         )),
         Cancel::Missing => Err(ApiError::new(
             StatusCode::NOT_FOUND,
