@@ -662,29 +662,24 @@ mod tests {
     fn a_store_without_the_stopped_column_gains_it() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("jobs.db");
+        // Today's store less the column: the schema jobs had before it.
+        drop(Db::open(&path).unwrap());
         {
             let old = Connection::open(&path).unwrap();
             old.execute_batch(
-                "CREATE TABLE jobs (
-                    id INTEGER PRIMARY KEY AUTOINCREMENT,
-                    state TEXT NOT NULL,
-                    request TEXT NOT NULL,
-                    budget INTEGER NOT NULL,
-                    rollouts INTEGER NOT NULL DEFAULT 0,
-                    best TEXT NOT NULL DEFAULT '{}',
-                    created_at TEXT NOT NULL,
-                    started_at TEXT,
-                    finished_at TEXT,
-                    gains TEXT,
-                    error TEXT,
-                    interrupted INTEGER NOT NULL DEFAULT 0,
-                    cancel INTEGER NOT NULL DEFAULT 0,
-                    attempts INTEGER NOT NULL DEFAULT 0
-                );
+                "ALTER TABLE jobs DROP COLUMN stopped;
                 INSERT INTO jobs (state, request, budget, created_at, gains)
                 VALUES ('done', '{\"scenario\": \"paper\"}', 10, '2026-01-01T00:00:00Z', '{}');",
             )
             .unwrap();
+            let columns: i64 = old
+                .query_row(
+                    "SELECT COUNT(*) FROM pragma_table_info('jobs') WHERE name = 'stopped'",
+                    [],
+                    |r| r.get(0),
+                )
+                .unwrap();
+            assert_eq!(columns, 0);
         }
         let db = Db::open(&path).unwrap();
         let one = db.get(1).unwrap().unwrap();
