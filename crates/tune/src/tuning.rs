@@ -74,9 +74,7 @@ impl Ended {
             Ended::Converged => "converged",
         }
     }
-}
 
-impl Ended {
     /// Why a run ended whose loops' searches each last stopped for `stops`
     /// (`None`: a loop that flew no run).
     pub fn of<'a>(

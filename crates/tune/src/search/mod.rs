@@ -232,11 +232,16 @@ impl AxisTuning {
     /// Why the search ended: the reason its last run stopped (`None` when
     /// no run was flown, as for a loop that was not searched).
     pub fn stop(&self) -> Option<&StopReason> {
-        self.termination.iter().rev().find_map(|e| match e {
-            StageEnd::Run { reason, .. } => Some(reason),
-            _ => None,
-        })
+        last_stop(&self.termination)
     }
+}
+
+/// The reason the last run of a search log stopped (`None`: no run).
+fn last_stop(termination: &[StageEnd]) -> Option<&StopReason> {
+    termination.iter().rev().find_map(|e| match e {
+        StageEnd::Run { reason, .. } => Some(reason),
+        _ => None,
+    })
 }
 
 /// One stage of an axis's search, on one objective: the best value so far
@@ -792,11 +797,7 @@ impl<'s, P: SearchProblem> Run<'s, P> {
     /// last run already ended at the budget: the search ended at its
     /// budget, not at its own test, and the log's last run says so.
     fn cut_by_budget(&mut self, run: String) {
-        let last = self.termination.iter().rev().find_map(|e| match e {
-            StageEnd::Run { reason, .. } => Some(reason),
-            _ => None,
-        });
-        if !self.interrupted && last != Some(&StopReason::Budget) {
+        if !self.interrupted && last_stop(&self.termination) != Some(&StopReason::Budget) {
             let reason = StopReason::Budget;
             self.termination.push(StageEnd::Run { run, reason });
         }
