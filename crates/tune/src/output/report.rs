@@ -504,7 +504,7 @@ pub fn pictures(
     let mut out = Vec::new();
     if let Some(case) = scenario.cases.iter().position(|c| c.step(axis).is_some()) {
         let r = scenario.cases[case].step(axis).map_or(0.0, |s| s.value);
-        let (paper, tuned) = (
+        let (reference_flown, candidate_flown) = (
             fly(case, reference, Draw::Nominal),
             fly(case, candidate, Draw::Nominal),
         );
@@ -515,14 +515,14 @@ pub fn pictures(
                 &format!("{case_name}: {axis}, {ref_label} and {label} gains"),
                 axis,
                 r,
-                &[(ref_label, &paper), (label, &tuned)],
+                &[(ref_label, &reference_flown), (label, &candidate_flown)],
             )?,
         ));
         out.push((
             PathBuf::from(format!("{stem}-{axis}-motors.svg")),
             plots::motor_speeds(
                 &format!("{case_name}: rotor speeds, {label} gains"),
-                &tuned,
+                &candidate_flown,
                 &scenario.vehicle,
             )?,
         ));
@@ -545,7 +545,7 @@ pub fn pictures(
                 plots::envelope(
                     &format!("{case_name}: {axis}, {label} gains over {over}"),
                     axis,
-                    &tuned,
+                    &candidate_flown,
                     &draws,
                 )?,
             ));
@@ -559,7 +559,7 @@ pub fn pictures(
         let scale = scenario.cases[case]
             .regulates(axis)
             .map_or(1.0, |r| r.scale());
-        let (paper, tuned) = (
+        let (reference_flown, candidate_flown) = (
             fly(case, reference, Draw::Nominal),
             fly(case, candidate, Draw::Nominal),
         );
@@ -572,7 +572,7 @@ pub fn pictures(
                 ),
                 axis,
                 scale,
-                &[(ref_label, &paper), (label, &tuned)],
+                &[(ref_label, &reference_flown), (label, &candidate_flown)],
             )?,
         ));
     }
