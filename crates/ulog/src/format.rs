@@ -487,8 +487,21 @@ fn field_size(
     Ok(elem.saturating_mul(field.array_len.unwrap_or(1)))
 }
 
+/// Takes `cost` from `budget`, or refuses the layout of `top`.
+fn charge(budget: &mut usize, cost: usize, top: &str) -> Result<(), FormatError> {
+    if cost > *budget {
+        return Err(FormatError::new(
+            top,
+            "its flattened fields are over the memory this file allows for layouts",
+        ));
+    }
+    *budget -= cost;
+    Ok(())
+}
+
 /// Flattens one field at `offset` under `prefix` into `layout`; returns the
-/// offset after it.
+/// offset after it. Every field visited is charged to `budget`, padding
+/// included, so that the work is bounded as well as what is kept.
 #[allow(clippy::too_many_arguments)]
 fn flatten_field(
     formats: &BTreeMap<String, Format>,
@@ -503,6 +516,10 @@ fn flatten_field(
     let size = field_size(formats, sizes, field)?;
     let end = offset.saturating_add(size);
     if field.name.starts_with(PADDING_PREFIX) {
+        // Padding keeps nothing, but visiting it is work: charged as a
+        // field without a name, or a nested format's padding, visited once
+        // per element, would cost nothing however often it is visited.
+        charge(budget, field_cost(0), top)?;
         return Ok(end);
     }
     let basic = BasicType::from_name(&field.type_name);
@@ -514,14 +531,10 @@ fn flatten_field(
         // Every element is charged, nested ones too, before its name is
         // built: the budget bounds the work as well as what is kept.
         let cost = field_cost(base_len.saturating_add(field.name.len()).saturating_add(8));
-        if cost > *budget {
+        if let Err(e) = charge(budget, cost, top) {
             prefix.truncate(base_len);
-            return Err(FormatError::new(
-                top,
-                "its flattened fields are over the memory this file allows for layouts",
-            ));
+            return Err(e);
         }
-        *budget -= cost;
         prefix.truncate(base_len);
         prefix.push_str(&field.name);
         if field.array_len.is_some() {
@@ -657,6 +670,26 @@ mod tests {
         let mut budget = 1000;
         let e = flatten(&f, &mut sizes, "big", &mut budget).unwrap_err();
         assert!(e.reason.contains("memory"), "{e:?}");
+    }
+
+    #[test]
+    fn padding_is_charged_to_the_budget() {
+        // Padding keeps nothing, but each visit of a padding field is work:
+        // 10 elements of 100 padding fields are 1 000 visits.
+        let mut pad = String::from("pad:");
+        for _ in 0..100 {
+            pad.push_str("char _padding;");
+        }
+        let f = formats(&[&pad, "top:uint64_t timestamp;pad[10] p"]);
+        let mut sizes = Sizes::default();
+        let mut budget = usize::MAX;
+        let l = flatten(&f, &mut sizes, "top", &mut budget).unwrap();
+        assert_eq!(l.fields.len(), 1, "only the timestamp is kept");
+        let spent = usize::MAX - budget;
+        assert!(
+            spent >= 1_000 * std::mem::size_of::<FlatField>(),
+            "{spent} bytes charged for 1 000 padding fields"
+        );
     }
 
     #[test]

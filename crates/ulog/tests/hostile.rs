@@ -489,3 +489,43 @@ fn malformed_definitions_are_errors_with_offsets() {
         Err(Error::Definitions { offset: 16, .. })
     ));
 }
+
+#[test]
+fn padding_fields_are_charged_to_the_layout_budget() {
+    // The file: a format of 4 360 one-byte padding fields, nested
+    // 15 times in each of 9 999 subscribed formats. Padding keeps nothing,
+    // but each field is still visited once per layout, so uncharged it cost
+    // 65 416 visits a layout (seconds for a 0.5 MB file).
+    let padding_fields = 4_360;
+    let mut pad = String::from("pad:");
+    for _ in 0..padding_fields {
+        pad.push_str("char _padding;");
+    }
+    let topics = 9_999u16;
+    let mut parts = vec![format(&pad)];
+    for i in 0..topics {
+        parts.push(format(&format!("t{i}:uint64_t timestamp;pad[15] p")));
+    }
+    for i in 0..topics {
+        parts.push(add(0, i, &format!("t{i}")));
+    }
+    let bytes = log_of(&parts);
+    let log = Log::read(&bytes).unwrap();
+    // Layouts may take 1 MiB and 2 bytes per input byte; however a field is
+    // charged, it costs at least one byte of that, so no more fields can be
+    // visited than the budget has bytes.
+    let visits_per_layout = 1 + 15 * (1 + padding_fields);
+    let visits = log.topics.len() * visits_per_layout;
+    let budget = (1 << 20) + 2 * bytes.len();
+    assert!(
+        visits <= budget,
+        "{} layouts visited {visits} fields, more than the {budget}-byte budget",
+        log.topics.len()
+    );
+    assert_eq!(log.topics.len() + log.corrupt_total, usize::from(topics));
+    assert!(
+        log.corrupt[0].reason.contains("memory"),
+        "{:?}",
+        log.corrupt[0]
+    );
+}
