@@ -233,17 +233,28 @@ def test_a_scenario_dict_is_the_file():
 
 
 def test_the_gil_is_released_while_it_flies(pitch):
-    # A batch of some 1,600 rollouts on another thread: this thread keeps
-    # running Python meanwhile, which it could not if the batch held the GIL.
-    X = np.tile(pitch.x0, (100, 1))
-    done = threading.Event()
-    worker = threading.Thread(target=lambda: (pitch.batch(X), done.set()))
+    # A batch of some seconds on another thread, and on this one a piece of
+    # Python work that must end while the batch still flies. Counting this
+    # thread's loops while the batch runs would not do: CPython hands the
+    # GIL over every 5 ms, and this thread loops thousands of times before
+    # the other even starts the batch, GIL held or not.
+    X = np.tile(pitch.x0, (200, 1))
+    started = threading.Event()
+    ended = []
+
+    def fly():
+        started.set()
+        pitch.batch(X)
+        ended.append(time.monotonic())
+
+    worker = threading.Thread(target=fly)
     worker.start()
-    spins = 0
-    while not done.is_set():
-        spins += 1
+    started.wait()
+    time.sleep(0.1)  # the batch is under way; a held GIL would keep this thread asleep
+    sum(i * i for i in range(200_000))
+    worked = time.monotonic()
     worker.join()
-    assert spins > 10_000
+    assert ended and worked < ended[0], "this thread ran no Python while the batch flew"
 
 
 def test_ctrl_c_stops_a_long_batch(pitch):
