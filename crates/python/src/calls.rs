@@ -5,7 +5,7 @@
 //! `identify --out` writes).
 
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use numpy::PyArray1;
@@ -19,7 +19,7 @@ use quadtune_tune::search::Progress;
 use quadtune_tune::tuning;
 
 use crate::{
-    Loaded, interruptible, load_gains, load_suite, problems_error, to_python, tune_error,
+    Loaded, Stop, interruptible, load_gains, load_suite, problems_error, to_python, tune_error,
     tune_options,
 };
 
@@ -72,20 +72,26 @@ pub fn simulate<'py>(
         },
     };
     let seed = seed.unwrap_or(scenario.monte_carlo.seed);
-    let stop = AtomicBool::new(false);
-    let (report, columns) = interruptible(
+    // A case is one rollout with no check of its own: an interrupt
+    // abandons the flight, which ends after the case it is flying.
+    let stop = Arc::new(AtomicBool::new(false));
+    let stopped = stop.clone();
+    let flown = interruptible(
         py,
-        &stop,
+        Stop::Abandons(Some(&stop)),
         |_| Ok(()),
-        || {
+        move || {
+            let scenario = &loaded.scenario;
             let mut columns: Vec<Vec<Vec<f64>>> = Vec::new();
-            let mut record = |_: usize, t: &Trajectory| -> Result<(), std::convert::Infallible> {
+            let mut record = |_: usize, t: &Trajectory| -> Result<(), Cut> {
+                if stopped.load(Ordering::SeqCst) {
+                    return Err(Cut);
+                }
                 columns.push(trajectory_columns(t));
                 Ok(())
             };
             let (outcomes, margins) =
-                simulation::fly(scenario, &gains, &cases, None, seed, Some(&mut record))
-                    .unwrap_or_else(|e| match e {});
+                simulation::fly(scenario, &gains, &cases, None, seed, Some(&mut record))?;
             let report = Report {
                 margins: &margins,
                 scenario,
@@ -96,9 +102,12 @@ pub fn simulate<'py>(
                 outcomes: &outcomes,
             }
             .json();
-            (report, columns)
+            Ok((report, columns))
         },
     )?;
+    // Only an abandoned flight is cut, and its call has raised.
+    let (report, columns) =
+        flown.map_err(|Cut| PyRuntimeError::new_err("quadtune: a flight cut, not abandoned"))?;
     let doc = to_python(py, &report)?.cast_into::<PyDict>()?;
     let listed = doc
         .get_item("cases")?
@@ -114,6 +123,9 @@ pub fn simulate<'py>(
     }
     Ok(doc)
 }
+
+/// A flight stopped between cases.
+struct Cut;
 
 /// A trajectory as the columns of its CSV (spec section 6), in order.
 fn trajectory_columns(t: &Trajectory) -> Vec<Vec<f64>> {
@@ -206,10 +218,12 @@ pub fn optimize<'py>(
         }
         Ok(())
     };
-    let outcome = interruptible(py, &stop, tick, || {
-        tuning::run(&request, latest.clone(), stop.clone())
-    })?
-    .map_err(tune_error)?;
+    let (searched, stop_) = (latest.clone(), stop.clone());
+    let (request, outcome) = interruptible(py, Stop::Waits(&stop), tick, move || {
+        let outcome = tuning::run(&request, searched, stop_);
+        (request, outcome)
+    })?;
+    let outcome = outcome.map_err(tune_error)?;
     let text = outcome.gain_file(&request).to_text();
     let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
         PyOSError::new_err(format!("quadtune: the gain file does not read back: {e}"))
@@ -233,15 +247,17 @@ pub fn assess<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let loaded = load_suite_or(py, suite, "paper")?;
     let (gains, gains_source) = load_gains(gains.as_ref(), &loaded.scenario)?;
-    let stop = AtomicBool::new(false);
+    let Loaded {
+        scenario, source, ..
+    } = loaded;
     let mut doc = interruptible(
         py,
-        &stop,
+        Stop::Abandons(None),
         |_| Ok(()),
-        || LoopModel::new(&loaded.scenario).assess(gains).to_json(),
+        move || LoopModel::new(&scenario).assess(gains).to_json(),
     )?;
     doc["gains"] = gains_source.into();
-    doc["scenario"] = loaded.source.into();
+    doc["scenario"] = source.into();
     to_python(py, &doc)
 }
 
@@ -262,27 +278,37 @@ pub fn identify<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let axes = rate_axes(axes)?;
     let shown = path.display().to_string();
-    let bytes = quadtune_ulog::read_file_bytes(&path).map_err(|e| match e {
-        quadtune_ulog::Error::FileTooLarge { size, limit, .. } => PyValueError::new_err(format!(
-            "{shown}: {size} bytes, more than the {limit} a log may have; cut it to the flight"
-        )),
-        quadtune_ulog::Error::Io { source, .. } => {
-            std::io::Error::new(source.kind(), format!("{shown}: cannot read: {source}")).into()
-        }
-        e => PyValueError::new_err(format!("{shown}: {e}")),
-    })?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let stop = AtomicBool::new(false);
+    // The read too is off the GIL: a log may be 2 GiB, and a path may name
+    // a FIFO whose writer never comes.
+    let read_as = shown.clone();
     let found = interruptible(
         py,
-        &stop,
+        Stop::Abandons(None),
         |_| Ok(()),
-        || quadtune_identify::identify(&bytes, &name, &quadtune_identify::Settings { axes }),
-    )?
-    .map_err(|refusal| PyValueError::new_err(format!("{shown}: cannot identify: {refusal}")))?;
+        move || {
+            let shown = read_as;
+            let bytes = quadtune_ulog::read_file_bytes(&path).map_err(|e| match e {
+            quadtune_ulog::Error::FileTooLarge { size, limit, .. } => {
+                PyValueError::new_err(format!(
+                    "{shown}: {size} bytes, more than the {limit} a log may have; cut it to the flight"
+                ))
+            }
+            quadtune_ulog::Error::Io { source, .. } => {
+                std::io::Error::new(source.kind(), format!("{shown}: cannot read: {source}"))
+                    .into()
+            }
+            e => PyValueError::new_err(format!("{shown}: {e}")),
+        })?;
+            let name = path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            quadtune_identify::identify(&bytes, &name, &quadtune_identify::Settings { axes })
+                .map_err(|refusal| {
+                    PyValueError::new_err(format!("{shown}: cannot identify: {refusal}"))
+                })
+        },
+    )??;
     if !found.warnings.is_empty() {
         let warnings = py.import("warnings")?;
         for w in &found.warnings {
@@ -337,12 +363,12 @@ pub fn flight_log<'py>(
             "log_hz: must be in (0, {control_hz}] Hz (the loop's rate), got {hz}"
         )));
     }
-    let stop = AtomicBool::new(false);
+    // One rollout, with no check of its own.
     let bytes = interruptible(
         py,
-        &stop,
+        Stop::Abandons(None),
         |_| Ok(()),
-        || quadtune_identify::flight_log::write_log(&scenario, 0, log_hz),
+        move || quadtune_identify::flight_log::write_log(&scenario, 0, log_hz),
     )?
     .map_err(|e| PyValueError::new_err(format!("suite: {e}")))?;
     Ok(pyo3::types::PyBytes::new(py, &bytes))

@@ -11,11 +11,14 @@
 //!   on every core);
 //! - [`calls`]: `simulate`, `optimize`, `assess` and `identify`.
 //!
-//! Every call that flies rollouts runs on a thread of its own with the GIL
-//! released ([`interruptible`]): Python's other threads go on, and Ctrl-C
-//! stops the work at its next check and raises `KeyboardInterrupt`. A
-//! panic in the engine becomes a `RuntimeError`, bad input a `ValueError`
-//! naming the field, an unreadable file an `OSError`.
+//! Every call's work (rollouts, a log's reading and identification, a
+//! linearisation) runs on a thread of its own with the GIL released
+//! ([`interruptible`]): Python's other threads go on, and Ctrl-C raises
+//! `KeyboardInterrupt` within [`POLL`], stopping the call's work (and
+//! only that call's: each has its own stop flag) at its next check, or
+//! leaving it to end unseen where it has none ([`Stop`]). A panic in the
+//! engine becomes a `RuntimeError`, bad input a `ValueError` naming the
+//! field, an unreadable file an `OSError`.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
@@ -52,61 +55,92 @@ fn quadtune_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
 /// `RuntimeError` like any panic of the engine's would.
 #[pyfunction]
 #[pyo3(name = "_panic")]
-fn panic(py: Python<'_>, message: &str) -> PyResult<()> {
+fn panic(py: Python<'_>, message: String) -> PyResult<()> {
     interruptible(
         py,
-        &AtomicBool::new(false),
+        Stop::Abandons(None),
         |_| Ok(()),
-        || panic!("{message}"),
+        move || panic!("{message}"),
     )
 }
 
 /// How often a waiting call looks at Python's signals and its progress.
 const POLL: Duration = Duration::from_millis(50);
 
+/// What a call's interrupt does to its work. Each call has a stop flag of
+/// its own: an interrupt of one call (Ctrl-C reaches the main thread's)
+/// never cuts another's.
+#[derive(Clone, Copy)]
+pub(crate) enum Stop<'a> {
+    /// The work checks the flag within a rollout's time (the objective's
+    /// rollouts, a search): it is set and the call waits for the work to
+    /// end, so that nothing of the call outlives it.
+    Waits(&'a AtomicBool),
+    /// The work has no check of its own to wait for (identify, assess, a
+    /// flight log), or may not look at it for long (simulate, between
+    /// cases): the call raises at once and leaves the work to end on its
+    /// thread, its result dropped; the flag, if any, is set so that it ends
+    /// at its next check.
+    Abandons(Option<&'a AtomicBool>),
+}
+
 /// Runs `work` on a thread of its own with the GIL released, and waits
 /// for it, every [`POLL`] checking Python's signals and calling `tick`
 /// (with the GIL: a progress callback). A signal's exception (Ctrl-C's
-/// `KeyboardInterrupt`), or `tick`'s, sets `stop`, waits for the work to
-/// end at its next check of it, and is raised. A panic in the work is a
-/// `RuntimeError`.
-pub(crate) fn interruptible<T: Send>(
+/// `KeyboardInterrupt`), or `tick`'s, ends the call as `stop` says and is
+/// raised: a call that was cut never returns what its work made. A panic
+/// in the work is a `RuntimeError`.
+///
+/// The work owns what it uses (`'static`): a call may return before it
+/// ends ([`Stop::Abandons`]).
+pub(crate) fn interruptible<T: Send + 'static>(
     py: Python<'_>,
-    stop: &AtomicBool,
+    stop: Stop<'_>,
     mut tick: impl FnMut(Python<'_>) -> PyResult<()>,
-    work: impl FnOnce() -> T + Send,
+    work: impl FnOnce() -> T + Send + 'static,
 ) -> PyResult<T> {
-    std::thread::scope(|scope| {
-        let (tx, mut rx) = mpsc::sync_channel(1);
-        scope.spawn(move || {
+    let (tx, mut rx) = mpsc::sync_channel(1);
+    std::thread::Builder::new()
+        .name("quadtune".into())
+        .spawn(move || {
+            // The receiver is gone when the call was abandoned.
             let _ = tx.send(catch_unwind(AssertUnwindSafe(work)));
+        })
+        .map_err(|e| PyRuntimeError::new_err(format!("quadtune: cannot start a thread: {e}")))?;
+    loop {
+        let (back, got) = py.detach(move || {
+            let got = rx.recv_timeout(POLL);
+            (rx, got)
         });
-        loop {
-            let (back, got) = py.detach(move || {
-                let got = rx.recv_timeout(POLL);
-                (rx, got)
-            });
-            rx = back;
-            match got {
-                Ok(Ok(value)) => return Ok(value),
-                Ok(Err(panic)) => return Err(panicked(panic)),
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    return Err(PyRuntimeError::new_err(
-                        "quadtune: the engine's thread ended without a result",
-                    ));
-                }
-                Err(mpsc::RecvTimeoutError::Timeout) => {
-                    if let Err(e) = py.check_signals().and_then(|()| tick(py)) {
-                        stop.store(true, Ordering::SeqCst);
-                        // The work ends at its next check of `stop`; its
-                        // result (cut short) is dropped.
-                        let _ = py.detach(move || rx.recv());
-                        return Err(e);
+        rx = back;
+        match got {
+            Ok(Ok(value)) => return Ok(value),
+            Ok(Err(panic)) => return Err(panicked(panic)),
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(PyRuntimeError::new_err(
+                    "quadtune: the engine's thread ended without a result",
+                ));
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if let Err(e) = py.check_signals().and_then(|()| tick(py)) {
+                    match stop {
+                        Stop::Waits(flag) => {
+                            flag.store(true, Ordering::SeqCst);
+                            // The work ends at its next check of the flag;
+                            // what it made, cut short, is dropped.
+                            let _ = py.detach(move || rx.recv());
+                        }
+                        Stop::Abandons(flag) => {
+                            if let Some(flag) = flag {
+                                flag.store(true, Ordering::SeqCst);
+                            }
+                        }
                     }
+                    return Err(e);
                 }
             }
         }
-    })
+    }
 }
 
 /// A panic's payload as a `RuntimeError`.

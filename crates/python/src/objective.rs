@@ -21,12 +21,17 @@ use quadtune_tune::suite::Suite;
 use quadtune_tune::tuning::score_record;
 
 use crate::{
-    gain_file, interruptible, json_text, load_suite, problems_error, to_python, tune_options,
+    Stop, gain_file, interruptible, json_text, load_suite, problems_error, to_python, tune_options,
 };
 
 /// Most rows one `batch` call may score: its rollouts are held in memory
 /// together (a million rows of a 16-rollout loop would be some 2 GB).
 const MAX_BATCH_ROWS: usize = 100_000;
+
+/// Rows a batch scores between looks at its stop flag: enough rollouts
+/// to keep many cores busy (4,096 on the flight suite), few enough
+/// margins to work out that Ctrl-C waits a fraction of a second for them.
+const SLICE_ROWS: usize = 256;
 
 /// One loop's tuning objective: `Objective(suite, axis, **options)`.
 ///
@@ -47,10 +52,11 @@ const MAX_BATCH_ROWS: usize = 100_000;
 /// holds for this loop.
 #[pyclass(frozen, module = "quadtune")]
 pub struct Objective {
+    /// The objective; each call flies a copy with a stop flag of its own
+    /// ([`Objective::run`]).
     objective: AxisObjective,
     request: TuningRequest,
-    suite: Suite,
-    stop: Arc<AtomicBool>,
+    suite: Arc<Suite>,
     budget: usize,
 }
 
@@ -94,27 +100,24 @@ impl Objective {
                 return Err(problems_error(problems));
             }
         }
-        let stop = Arc::new(AtomicBool::new(false));
         // The suite's draws' loop models and the baseline's score (which
         // the objective holds each part to, where the suite asks) take a
         // moment: without the GIL.
-        let (suite, mut objective) = interruptible(
+        let (request, suite, objective) = interruptible(
             py,
-            &stop,
+            Stop::Abandons(None),
             |_| Ok(()),
-            || {
+            move || {
                 let suite = request.suite();
                 let objective = request.search_objective(axis_of, &suite);
-                (suite, objective)
+                (request, suite, objective)
             },
         )?;
-        objective.stop = Some(stop.clone());
         let budget = request.budget();
         Ok(Objective {
             objective,
             request,
-            suite,
-            stop,
+            suite: Arc::new(suite),
             budget,
         })
     }
@@ -313,15 +316,16 @@ impl Objective {
         let seed = (self.request.seed_gains != baseline).then_some(self.request.seed_gains);
         let axis = self.objective.axis;
         let gains: ControlGains = file.axes;
+        let suite = self.suite.clone();
         let (mine, paper, seed) = interruptible(
             py,
-            &self.stop,
+            Stop::Abandons(None),
             |_| Ok(()),
-            || {
+            move || {
                 (
-                    self.suite.score_axis(axis, &gains),
-                    self.suite.score_axis(axis, &baseline),
-                    seed.map(|s| self.suite.score_axis(axis, &s)),
+                    suite.score_axis(axis, &gains),
+                    suite.score_axis(axis, &baseline),
+                    seed.map(|s| suite.score_axis(axis, &s)),
                 )
             },
         )?;
@@ -399,17 +403,73 @@ impl Objective {
         Ok(x)
     }
 
-    /// The objective at each of `xs`, without the GIL; Ctrl-C stops it.
+    /// The objective at each of `xs`, without the GIL. Ctrl-C stops it
+    /// and raises: its rollouts cut short (valued `+inf` by the engine)
+    /// are never returned. The call flies a copy of the objective with a
+    /// stop flag of its own, so that one thread's interrupt cuts no other
+    /// thread's call; the copies share the rollout count.
     fn run(&self, py: Python<'_>, xs: Vec<Vec<f64>>) -> PyResult<Vec<f64>> {
-        self.stop.store(false, Ordering::SeqCst);
+        let stop = Arc::new(AtomicBool::new(false));
+        let objective = with_stop(&self.objective, stop.clone());
         interruptible(
             py,
-            &self.stop,
+            Stop::Waits(&stop),
             |_| Ok(()),
-            || {
-                let refs: Vec<&Vec<f64>> = xs.iter().collect();
-                self.objective.evaluate_batch(&refs)
+            move || {
+                // In slices, the flag looked at between them: a batch's
+                // margins, worked out before its rollouts fly, do not
+                // look at it (20,000 rows' took 17 s on 2 cores). Each
+                // value is its row's alone, so the slices change none.
+                let stop = objective.stop.clone();
+                let mut values = Vec::with_capacity(xs.len());
+                for rows in xs.chunks(SLICE_ROWS) {
+                    if stop.as_deref().is_some_and(|s| s.load(Ordering::SeqCst)) {
+                        break;
+                    }
+                    let refs: Vec<&Vec<f64>> = rows.iter().collect();
+                    values.extend(objective.evaluate_batch(&refs));
+                }
+                values
             },
         )
+    }
+}
+
+/// `objective` with the stop flag `stop`: the same problem, the same
+/// rollout counts (shared). Every field is named, so that a field the
+/// engine adds is a compile error here rather than a copy that leaves it
+/// out.
+fn with_stop(objective: &AxisObjective, stop: Arc<AtomicBool>) -> AxisObjective {
+    let AxisObjective {
+        scenario,
+        axis,
+        base,
+        cases,
+        draws,
+        draw_seed,
+        settings,
+        space,
+        loops,
+        rollouts,
+        spared,
+        stop: _,
+        noise_limit,
+        baseline_parts,
+    } = objective;
+    AxisObjective {
+        scenario: scenario.clone(),
+        axis: *axis,
+        base: *base,
+        cases: cases.clone(),
+        draws: draws.clone(),
+        draw_seed: *draw_seed,
+        settings: *settings,
+        space: space.clone(),
+        loops: loops.clone(),
+        rollouts: rollouts.clone(),
+        spared: spared.clone(),
+        stop: Some(stop),
+        noise_limit: *noise_limit,
+        baseline_parts: *baseline_parts,
     }
 }

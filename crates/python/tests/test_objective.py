@@ -257,13 +257,57 @@ def test_the_gil_is_released_while_it_flies(pitch):
     assert ended and worked < ended[0], "this thread ran no Python while the batch flew"
 
 
+def test_ctrl_c_cuts_only_the_call_it_interrupts(pitch):
+    # Ctrl-C reaches the main thread's call, and no other: a batch flying
+    # on another thread meanwhile returns its real values (not the +inf of
+    # a rollout cut short), and calls begun meanwhile on a third thread
+    # neither are cut nor clear the interrupt.
+    value = pitch(pitch.x0)
+    start = time.monotonic()
+    pitch.batch(np.tile(pitch.x0, (100, 1)))
+    whole = 40 * (time.monotonic() - start)
+    others = {}
+
+    def batch():
+        others["batch"] = pitch.batch(np.tile(pitch.x0, (200, 1)))
+
+    quit_singles = threading.Event()
+    singles = []
+
+    def single_calls():
+        while not quit_singles.is_set():
+            singles.append(pitch(pitch.x0))
+
+    threads = [threading.Thread(target=batch), threading.Thread(target=single_calls)]
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        for t in threads:
+            t.start()
+        timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
+        start = time.monotonic()
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            pitch.batch(np.tile(pitch.x0, (4_000, 1)))  # 40 times the calibration
+        elapsed = time.monotonic() - start
+    finally:
+        quit_singles.set()
+        for t in threads:
+            t.join()
+        signal.signal(signal.SIGINT, previous)
+    assert elapsed < whole / 4
+    assert "batch" in others and np.all(others["batch"] == value)
+    assert singles and all(v == value for v in singles)
+
+
 def test_ctrl_c_stops_a_long_batch(pitch):
-    # What the whole batch would take, from a hundredth of it on this
-    # machine and build; a SIGINT 0.3 s in must end it in a small part of
-    # that (a bound in the build's own time, not in seconds).
+    # A hundredth of the batch, timed on this machine and build: a SIGINT
+    # 0.3 s into the whole must end it within that much more (a bound in
+    # the build's own time, not in seconds). Stopping at the rollouts alone
+    # would not do: the whole batch's margins, worked out before them,
+    # took 17 s, 4.5 hundredths, on 2 cores.
     start = time.monotonic()
     pitch.batch(np.tile(pitch.x0, (200, 1)))
-    whole = 100 * (time.monotonic() - start)
+    hundredth = time.monotonic() - start
     X = np.tile(pitch.x0, (20_000, 1))  # some 320,000 rollouts: minutes
     # Python's own Ctrl-C handler, whatever this process inherited: one
     # started in the background by a shell without job control ignores
@@ -275,7 +319,7 @@ def test_ctrl_c_stops_a_long_batch(pitch):
         timer.start()
         with pytest.raises(KeyboardInterrupt):
             pitch.batch(X)
-        assert time.monotonic() - start < whole / 10
+        assert time.monotonic() - start < 0.3 + hundredth
     finally:
         signal.signal(signal.SIGINT, previous)
     # And the objective still works afterwards.
