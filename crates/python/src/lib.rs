@@ -47,12 +47,15 @@ fn quadtune_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(calls::assess, m)?)?;
     m.add_function(wrap_pyfunction!(calls::identify, m)?)?;
     m.add_function(wrap_pyfunction!(calls::flight_log, m)?)?;
+    #[cfg(feature = "test-hooks")]
     m.add_function(wrap_pyfunction!(panic, m)?)?;
     Ok(())
 }
 
-/// For the tests: a panic on the engine's thread, which arrives as a
-/// `RuntimeError` like any panic of the engine's would.
+/// For the tests (built only with the `test-hooks` feature, which the
+/// public wheel leaves out): a panic on the engine's thread, which arrives
+/// as a `RuntimeError` like any panic of the engine's would.
+#[cfg(feature = "test-hooks")]
 #[pyfunction]
 #[pyo3(name = "_panic")]
 fn panic(py: Python<'_>, message: String) -> PyResult<()> {

@@ -326,11 +326,6 @@ def test_ctrl_c_stops_a_long_batch(pitch):
     assert pitch(pitch.x0) == pitch.batch([pitch.x0])[0]
 
 
-def test_a_panic_is_a_python_exception():
-    with pytest.raises(RuntimeError, match="internal error \\(a bug\\): on purpose"):
-        quadtune._panic("on purpose")
-
-
 def test_it_does_not_pickle(pitch):
     import pickle
 
