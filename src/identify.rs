@@ -69,6 +69,17 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     }
     let text = serde_json::to_string_pretty(&found.plant).context("plant file")? + "\n";
     if let Some(out) = &args.out {
+        // What `optimize --plant` would refuse is not written: a plant
+        // with nothing trusted has nothing to fly.
+        let p = &found.plant.axes;
+        if ![&p.roll, &p.pitch, &p.yaw].iter().any(|a| a.trusted) {
+            print!("{}", table(&found));
+            bail!(
+                "{}: no axis is trusted (the table says why), so there is no plant to fly: nothing written to {}",
+                args.log.display(),
+                out.display()
+            );
+        }
         output::write_atomically(out, |w| w.write_all(text.as_bytes()))?;
         eprintln!("quadtune: wrote {}", out.display());
     }

@@ -1,13 +1,19 @@
 //! The fit of one axis (spec 8). Each window is cut into segments of
-//! [`SEGMENT_S`]; every third is held out. For a delay d and a motor
-//! constant tau the logged rate is linear in E, the bias beta and one
-//! initial rate per segment ([`crate::model::regressors`]), so those come
-//! from least squares (the initial rates by taking each segment's mean
-//! out) and only (d, tau) are searched: every whole delay up to
+//! [`SEGMENT_S`], dealt in turn into three folds. For a delay d and a
+//! motor constant tau the logged rate is linear in E, the bias beta and
+//! one initial rate per segment ([`crate::model::regressors`]), so those
+//! come from least squares (the initial rates by taking each segment's
+//! mean out) and only (d, tau) are searched: every whole delay up to
 //! [`MAX_DELAY_S`], tau on a log grid and then by golden section. The
 //! held-out segments are then simulated free-running from the logged
 //! torque, each from its own initial rate (as MATLAB's `compare`
 //! estimates initial conditions), and scored by the NRMSE fit.
+//!
+//! The model reported is fitted on folds 0 and 1 and judged on fold 2;
+//! the same fit is made twice more, holding out fold 0 and then fold 1
+//! ([`AxisFit::folds`]): three-fold cross-validation. Three fits on
+//! disjoint thirds of the data that agree, each predicting the third it
+//! never saw, are the evidence that the data determine the plant.
 
 use crate::model::{GyroFilter, RateModel, regressors};
 
@@ -27,9 +33,10 @@ const WARM_UP_S: f64 = 0.25;
 /// One fitted axis.
 #[derive(Debug, Clone)]
 pub struct AxisFit {
-    /// The model.
+    /// The model (fitted on folds 0 and 1).
     pub model: RateModel,
-    /// NRMSE fit on the held-out segments [%].
+    /// NRMSE fit on the held-out segments (fold 2) [%]; NaN where the
+    /// data held a non-finite value.
     pub fit_pct: f64,
     /// NRMSE fit on the segments it was fitted on [%].
     pub train_fit_pct: f64,
@@ -39,6 +46,25 @@ pub struct AxisFit {
     pub samples: (usize, usize),
     /// tau came out at an end of its range.
     pub tau_at_bound: bool,
+    /// The delay came out at the longest searched ([`MAX_DELAY_S`]).
+    pub delay_at_bound: bool,
+    /// The longest delay searched [periods].
+    pub max_delay: usize,
+    /// The three cross-validation fits, by held-out fold (the third is
+    /// [`AxisFit::model`]'s own).
+    pub folds: [FoldFit; 3],
+}
+
+/// One cross-validation fit: the model fitted with fold `held_out`
+/// left out, and its NRMSE fit on that fold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FoldFit {
+    /// The fold held out.
+    pub held_out: usize,
+    /// The model fitted on the other two.
+    pub model: RateModel,
+    /// Its fit on the fold held out [%].
+    pub fit_pct: f64,
 }
 
 /// A stretch of samples: the model runs over `run`, the data are `data`.
@@ -49,7 +75,10 @@ struct Segment {
     held_out: bool,
 }
 
-fn segments(windows: &[(usize, usize)], fs: f64) -> Vec<Segment> {
+/// The segments of `windows`, each with its warm-up: up to [`WARM_UP_S`]
+/// before it, but never over a non-finite torque sample (the windows
+/// themselves hold none; the warm-up may reach outside them).
+fn segments(u: &[f64], windows: &[(usize, usize)], fs: f64) -> Vec<Segment> {
     let total: usize = windows.iter().map(|w| w.1 - w.0).sum();
     // At least three segments, so that one is held out.
     let len = ((SEGMENT_S * fs) as usize).min(total / 3).max(1);
@@ -60,18 +89,29 @@ fn segments(windows: &[(usize, usize)], fs: f64) -> Vec<Segment> {
         for j in 0..count {
             let s = a + j * len;
             let e = if j + 1 == count { b } else { s + len };
+            let mut run_start = s;
+            while run_start > 0 && s - run_start < warm && u[run_start - 1].is_finite() {
+                run_start -= 1;
+            }
             out.push(Segment {
-                run_start: s.saturating_sub(warm),
+                run_start,
                 data: (s, e),
                 held_out: false,
             });
         }
     }
-    for (j, s) in out.iter_mut().enumerate() {
-        s.held_out = j % 3 == 2;
-    }
     out
 }
+
+/// Marks fold `fold` (every third segment from the `fold`-th) held out.
+fn hold_out(segs: &mut [Segment], fold: usize) {
+    for (j, s) in segs.iter_mut().enumerate() {
+        s.held_out = j % FOLDS == fold;
+    }
+}
+
+/// The folds of the cross-validation.
+pub const FOLDS: usize = 3;
 
 /// Sums over the fit segments of the demeaned products of y, z and r.
 #[derive(Debug, Default, Clone, Copy)]
@@ -113,8 +153,9 @@ impl Normal {
         } else {
             (0.0, 0.0)
         };
-        let sse = (self.yy - e * self.zy - b * self.ry).max(0.0);
-        (e, b, sse)
+        // A NaN stays NaN (f64::max would make it a perfect fit).
+        let sse = self.yy - e * self.zy - b * self.ry;
+        (e, b, if sse < 0.0 { 0.0 } else { sse })
     }
 }
 
@@ -168,12 +209,66 @@ pub fn fit_axis(
     fs: f64,
     gyro: GyroFilter,
 ) -> Option<AxisFit> {
-    let ts = 1.0 / fs;
-    let segs = segments(windows, fs);
-    if segs.len() < 3 || segs.iter().any(|s| s.data.1 - s.data.0 < 4) {
+    let mut segs = segments(u, windows, fs);
+    if segs.len() < FOLDS || segs.iter().any(|s| s.data.1 - s.data.0 < 4) {
         return None;
     }
-    let max_d = ((MAX_DELAY_S * fs).round() as usize).min(64);
+    // Every whole delay up to MAX_DELAY_S, whatever the log's rate.
+    let max_d = (MAX_DELAY_S * fs).round() as usize;
+    let mut fold = |held: usize| {
+        hold_out(&mut segs, held);
+        fit_fold(u, y, &segs, fs, gyro, max_d)
+    };
+    let (f0, f1, main) = (fold(0), fold(1), fold(2));
+    let folds = [
+        FoldFit {
+            held_out: 0,
+            model: f0.model,
+            fit_pct: f0.fit_pct,
+        },
+        FoldFit {
+            held_out: 1,
+            model: f1.model,
+            fit_pct: f1.fit_pct,
+        },
+        FoldFit {
+            held_out: 2,
+            model: main.model,
+            fit_pct: main.fit_pct,
+        },
+    ];
+    let tau = main.model.tau_s;
+    Some(AxisFit {
+        model: main.model,
+        fit_pct: main.fit_pct,
+        train_fit_pct: main.train_fit_pct,
+        held_out: main.held_out,
+        samples: main.samples,
+        tau_at_bound: tau <= TAU_RANGE_S.0 * 1.05 || tau >= TAU_RANGE_S.1 / 1.05,
+        delay_at_bound: main.model.delay >= max_d,
+        max_delay: max_d,
+        folds,
+    })
+}
+
+/// One fit: on the segments not held out, judged on those held out.
+struct Fold {
+    model: RateModel,
+    fit_pct: f64,
+    train_fit_pct: f64,
+    held_out: Vec<Vec<(usize, f64, f64)>>,
+    samples: (usize, usize),
+}
+
+fn fit_fold(
+    u: &[f64],
+    y: &[f64],
+    segs: &[Segment],
+    fs: f64,
+    gyro: GyroFilter,
+    max_d: usize,
+) -> Fold {
+    let ts = 1.0 / fs;
     let (lo, hi) = (TAU_RANGE_S.0.ln(), TAU_RANGE_S.1.ln());
     const GRID: usize = 24;
     let grid: Vec<f64> = (0..GRID)
@@ -184,15 +279,15 @@ pub fn fit_axis(
     let sse: Vec<Vec<f64>> = grid
         .iter()
         .map(|&ln_tau| {
-            let resp = responses(u, &segs, ts, ln_tau.exp(), gyro);
+            let resp = responses(u, segs, ts, ln_tau.exp(), gyro);
             (0..=max_d)
-                .map(|d| normal(y, &segs, &resp, d, false).solve().2)
+                .map(|d| normal(y, segs, &resp, d, false).solve().2)
                 .collect()
         })
         .collect();
     let at = |ln_tau: f64, d: usize| {
-        let resp = responses(u, &segs, ts, ln_tau.exp(), gyro);
-        normal(y, &segs, &resp, d, false).solve().2
+        let resp = responses(u, segs, ts, ln_tau.exp(), gyro);
+        normal(y, segs, &resp, d, false).solve().2
     };
     // The three delays whose best grid point is lowest, each refined by
     // golden section on ln tau between that point's neighbours (with the
@@ -207,7 +302,7 @@ pub fn fit_axis(
         .collect();
     by_delay.sort_by(|a, b| a.0.total_cmp(&b.0));
     let phi = 0.5 * (5f64.sqrt() - 1.0);
-    let (mut best_sse, mut tau, mut delay) = (f64::INFINITY, 0.0, 0);
+    let (mut best_sse, mut tau, mut delay) = (f64::INFINITY, grid[0].exp(), 0);
     for &(grid_sse, d, i) in by_delay.iter().take(3) {
         if grid_sse < best_sse {
             (best_sse, tau, delay) = (grid_sse, grid[i].exp(), d);
@@ -231,8 +326,8 @@ pub fn fit_axis(
             (best_sse, tau, delay) = (fx, x.exp(), d);
         }
     }
-    let resp = responses(u, &segs, ts, tau, gyro);
-    let train = normal(y, &segs, &resp, delay, false);
+    let resp = responses(u, segs, ts, tau, gyro);
+    let train = normal(y, segs, &resp, delay, false);
     let (e, beta, sse) = train.solve();
     let model = RateModel {
         effectiveness: e,
@@ -274,22 +369,23 @@ pub fn fit_axis(
         }
         held_out.push(trace);
     }
-    let fit_pct = nrmse_fit(num, den);
-    let train_fit_pct = nrmse_fit(sse, train.yy);
-    Some(AxisFit {
+    Fold {
         model,
-        fit_pct,
-        train_fit_pct,
+        fit_pct: nrmse_fit(num, den),
+        train_fit_pct: nrmse_fit(sse, train.yy),
         held_out,
         samples: (train_samples, held_samples),
-        tau_at_bound: tau <= TAU_RANGE_S.0 * 1.05 || tau >= TAU_RANGE_S.1 / 1.05,
-    })
+    }
 }
 
 /// `100 (1 - ||y - y_hat|| / ||y - mean(y)||)` from the two sums of
-/// squares; 0 where the data do not vary.
+/// squares; 0 where the data do not vary, NaN where either sum is not a
+/// number (a non-finite sample reached it: no score at all, not a
+/// perfect one).
 pub fn nrmse_fit(residual_ss: f64, spread_ss: f64) -> f64 {
-    if spread_ss > 0.0 {
+    if !(residual_ss.is_finite() && spread_ss.is_finite()) {
+        f64::NAN
+    } else if spread_ss > 0.0 {
         100.0 * (1.0 - (residual_ss / spread_ss).sqrt())
     } else {
         0.0

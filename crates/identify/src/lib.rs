@@ -43,12 +43,20 @@ use crate::fit::AxisFit;
 use crate::model::GyroFilter;
 use crate::series::{LOG_ADVICE, Series};
 
-/// An axis is trusted when its held-out fit is at least this [%].
+/// An axis is trusted when every cross-validation fit's held-out fit is
+/// at least this [%] ...
 pub const TRUSTED_FIT_PCT: f64 = 60.0;
 
-/// ... and when the log's torque-to-rate coherence is at least this from
-/// the lowest frequency up to twice the model's corner.
-pub const COHERENCE: f64 = 0.6;
+/// ... its windows last at least this long in all [s], so that each of
+/// the three folds holds a stretch of excitation of its own ...
+pub const MIN_EXCITED_S: f64 = 5.0;
+
+/// ... and the cross-validation fits, each on two thirds of the data,
+/// agree with the reported one: E within this fraction of its E ...
+pub const FOLD_E_BAND: f64 = 0.10;
+
+/// ... and tau_m + T_d within this fraction of its tau_m + T_d.
+pub const FOLD_LAG_BAND: f64 = 0.20;
 
 /// Why a log cannot be identified: one line, with what to log instead.
 #[derive(Debug, thiserror::Error)]
@@ -92,6 +100,22 @@ pub enum Refusal {
         /// Its samples.
         samples: usize,
     },
+    /// A parameter the plant file records is not a number, or out of
+    /// its range.
+    #[error("the log's parameter {name} is {value}, {why}; set it and log the flight again")]
+    BadParameter {
+        /// The parameter.
+        name: String,
+        /// Its logged value.
+        value: f64,
+        /// What it must be.
+        why: &'static str,
+    },
+    /// What identification found would not make a plant file that
+    /// `optimize --plant` reads (a bug, not the log's fault: reported
+    /// rather than written).
+    #[error("the plant file would be invalid: {0}")]
+    Invalid(String),
     /// No axis is excited in flight for long enough.
     #[error(
         "no excited, airborne window of at least {} s on roll, pitch or yaw{detail}; fly rate or attitude doublets (or PX4's system-identification mode) for 10 s or more per axis, with the log at the loop rate",
@@ -216,7 +240,17 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
         ));
     }
     let series = series::read(&log)?;
+    warnings.extend(series.non_finite.iter().map(|n| {
+        format!(
+            "{}: {} non-finite sample{} (the first at {:.3} s); the windows are cut there",
+            n.field,
+            n.count,
+            if n.count == 1 { "" } else { "s" },
+            n.first_s
+        )
+    }));
     let gains = logged_gains(&log);
+    check_params(&log, &gains)?;
     let param = |n: &str| log.param(n).unwrap_or(0.0);
     let filters = LoggedFilters {
         gyro_cutoff_hz: param("IMU_GYRO_CUTOFF"),
@@ -279,43 +313,9 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
             out.effectiveness_rad_s2 = Some(f.model.effectiveness);
             out.motor_time_constant_s = Some(f.model.tau_s);
             out.delay_s = Some(f.model.delay as f64 * ts);
-            out.fit_pct = Some(round(f.fit_pct, 2));
-            let why = if f.model.effectiveness <= 0.0 {
-                Some("the torque does not drive the rate (E <= 0)".to_string())
-            } else if f.fit_pct < TRUSTED_FIT_PCT {
-                Some(format!(
-                    "the held-out fit is {:.1} %, below {TRUSTED_FIT_PCT} %",
-                    f.fit_pct
-                ))
-            } else if f.tau_at_bound {
-                Some(format!(
-                    "tau_m came out at an end of its range [{}, {}] s",
-                    fit::TAU_RANGE_S.0,
-                    fit::TAU_RANGE_S.1
-                ))
-            } else {
-                // tau_m and T_d shape the response about the corner
-                // 1 / (2 pi (tau_m + T_d)): the log must show it there.
-                let lag = f.model.tau_s + f.model.delay as f64 * ts;
-                let needed = 2.0 / (2.0 * std::f64::consts::PI * lag);
-                match frf.as_ref().map(|r| r.coherent_band_hz(COHERENCE)) {
-                    None => Some("the windows are too short for a frequency response".into()),
-                    Some(band) if band < needed => Some(format!(
-                        "the log's torque-to-rate coherence is {COHERENCE} or more {}, short of the {needed:.1} Hz where tau_m and T_d are told apart; excite the axis faster{}",
-                        if band > 0.0 {
-                            format!("only up to {band:.1} Hz")
-                        } else {
-                            "at no frequency".to_string()
-                        },
-                        if axis == Axis::Yaw {
-                            " (MC_YAW_TQ_CUTOFF low-passes the yaw torque)"
-                        } else {
-                            ""
-                        }
-                    )),
-                    Some(_) => None,
-                }
-            };
+            out.fit_pct = f.fit_pct.is_finite().then(|| round(f.fit_pct, 2));
+            let excited_s = out.samples as f64 / fs;
+            let why = distrust(f, excited_s, ts);
             out.trusted = why.is_none();
             out.reason = why;
             if let (Some(g), Some(sp)) = (&baseline, &series.rate_setpoint) {
@@ -328,7 +328,15 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
                     gyro_cutoff_hz: filters.gyro_cutoff_hz,
                 };
                 let (pct, traces) = replay::replay(&f.model, &lp, fs, &sp[slot], y, u, &wins);
-                out.replay_fit_pct = Some(round(pct, 2));
+                if pct.is_finite() {
+                    out.replay_fit_pct = Some(round(pct, 2));
+                } else if out.trusted {
+                    out.trusted = false;
+                    out.reason = Some(
+                        "the replay's fit could not be computed (a non-finite sample reached it)"
+                            .into(),
+                    );
+                }
                 replayed = traces;
             }
         } else if !wins.is_empty() {
@@ -355,7 +363,7 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
         return Err(Refusal::NoExcitation { detail });
     }
     let [roll, pitch, yaw] = found;
-    let plant = PlantFile {
+    let mut plant = PlantFile {
         schema: quadtune_sim::PLANT_SCHEMA.to_string(),
         source: PlantSource {
             file: file.to_string(),
@@ -370,12 +378,148 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
         baseline_gains: baseline,
         axes: RateAxes { roll, pitch, yaw },
     };
+    sanitise(&mut plant)?;
     Ok(Identification {
         plant,
         series,
         axes: reports,
         warnings,
     })
+}
+
+/// Why the fit `f` of an axis with `excited_s` of windows is not to be
+/// trusted, or None where it is: every figure it rests on finite, E > 0,
+/// enough data for three folds, every fold's held-out fit at least
+/// [`TRUSTED_FIT_PCT`], tau_m and T_d inside their ranges, and the three
+/// cross-validation fits agreeing ([`FOLD_E_BAND`], [`FOLD_LAG_BAND`]).
+fn distrust(f: &AxisFit, excited_s: f64, ts: f64) -> Option<String> {
+    let lag = |m: &model::RateModel| m.tau_s + m.delay as f64 * ts;
+    let mut figures = vec![
+        ("E", f.model.effectiveness),
+        ("tau_m", f.model.tau_s),
+        ("the held-out fit", f.fit_pct),
+    ];
+    for k in &f.folds {
+        figures.push(("a cross-validation fit", k.fit_pct));
+        figures.push(("a cross-validation E", k.model.effectiveness));
+    }
+    if let Some((name, _)) = figures.iter().find(|(_, v)| !v.is_finite()) {
+        return Some(format!(
+            "{name} could not be computed (a non-finite sample reached it)"
+        ));
+    }
+    if f.model.effectiveness <= 0.0 {
+        return Some("the torque does not drive the rate (E <= 0)".into());
+    }
+    if excited_s < MIN_EXCITED_S {
+        return Some(format!(
+            "the windows hold {excited_s:.1} s of excitation, short of the {MIN_EXCITED_S} s three held-out folds need: excite the axis {:.1} s longer",
+            MIN_EXCITED_S - excited_s
+        ));
+    }
+    if let Some(worst) = f
+        .folds
+        .iter()
+        .min_by(|a, b| a.fit_pct.total_cmp(&b.fit_pct))
+        && worst.fit_pct < TRUSTED_FIT_PCT
+    {
+        return Some(format!(
+            "the held-out fit of fold {} is {:.1} %, below {TRUSTED_FIT_PCT} %",
+            worst.held_out, worst.fit_pct
+        ));
+    }
+    if f.tau_at_bound {
+        return Some(format!(
+            "tau_m came out at an end of its range [{}, {}] s",
+            fit::TAU_RANGE_S.0,
+            fit::TAU_RANGE_S.1
+        ));
+    }
+    if f.delay_at_bound {
+        return Some(format!(
+            "T_d came out at the longest delay searched, {:.1} ms",
+            f.max_delay as f64 * ts * 1e3
+        ));
+    }
+    let (e, l) = (f.model.effectiveness, lag(&f.model));
+    for k in &f.folds {
+        let (de, dl) = (k.model.effectiveness / e - 1.0, lag(&k.model) / l - 1.0);
+        if de.abs() > FOLD_E_BAND || dl.abs() > FOLD_LAG_BAND {
+            return Some(format!(
+                "the fit is not determined by the data: holding out fold {} gives E {:+.0} % and tau_m + T_d {:+.0} % off the reported fit (at most {:.0} % and {:.0} %); excite the axis longer or harder",
+                k.held_out,
+                100.0 * de,
+                100.0 * dl,
+                100.0 * FOLD_E_BAND,
+                100.0 * FOLD_LAG_BAND
+            ));
+        }
+    }
+    None
+}
+
+/// The parameters the plant file records, each a number in its range, or
+/// the refusal that names the first that is not.
+fn check_params(log: &Log, gains: &BTreeMap<String, f64>) -> Result<(), Refusal> {
+    let bad = |name: &str, value: f64, why| Refusal::BadParameter {
+        name: name.to_string(),
+        value,
+        why,
+    };
+    for name in ["IMU_GYRO_CUTOFF", "IMU_DGYRO_CUTOFF", "MC_YAW_TQ_CUTOFF"] {
+        if let Some(v) = log.param(name)
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return Err(bad(name, v, "a cutoff must be a number >= 0 Hz"));
+        }
+    }
+    if let Some((name, v)) = gains.iter().find(|(_, v)| !v.is_finite()) {
+        return Err(bad(name, *v, "a gain must be a number"));
+    }
+    Ok(())
+}
+
+/// Makes `plant` a file that `optimize --plant` reads: an axis whose
+/// figures fall outside the plant file's ranges (an E <= 0 of a sign
+/// flipped in the log, say) is recorded as untrusted with the figures in
+/// its reason, not as a plant; anything else the file's own validation
+/// finds is refused.
+fn sanitise(plant: &mut PlantFile) -> Result<(), Refusal> {
+    for axis in [Axis::Roll, Axis::Pitch, Axis::Yaw] {
+        let prefix = format!("axes.{axis}.");
+        let bad: Vec<String> = plant
+            .problems()
+            .0
+            .into_iter()
+            .filter(|p| p.path.starts_with(&prefix))
+            .map(|p| format!("{} {}", &p.path[prefix.len()..], p.reason))
+            .collect();
+        if bad.is_empty() {
+            continue;
+        }
+        let a = match axis {
+            Axis::Roll => &mut plant.axes.roll,
+            Axis::Pitch => &mut plant.axes.pitch,
+            _ => &mut plant.axes.yaw,
+        };
+        let why = a.reason.take();
+        a.reason = Some(format!(
+            "{}the fit is no plant: {}",
+            why.map_or(String::new(), |w| format!("{w}; ")),
+            bad.join("; ")
+        ));
+        a.trusted = false;
+        a.effectiveness_rad_s2 = None;
+        a.motor_time_constant_s = None;
+        a.delay_s = None;
+        a.fit_pct = a.fit_pct.filter(|f| f.is_finite() && *f <= 100.0);
+        a.replay_fit_pct = a.replay_fit_pct.filter(|f| f.is_finite() && *f <= 100.0);
+    }
+    let problems = plant.problems();
+    match problems.0.first() {
+        None => Ok(()),
+        Some(p) => Err(Refusal::Invalid(format!("{}: {}", p.path, p.reason))),
+    }
 }
 
 fn round(x: f64, digits: i32) -> f64 {

@@ -185,9 +185,17 @@ fn draw(svg: &mut String, found: &Identification, axis: &AxisReport) -> Result<(
             .label("model")
             .legend(key(RED));
         legend(&mut chart)?;
+        let title = if frf.averages < crate::frf::MIN_AVERAGES {
+            format!(
+                "coherence (from {} averages: too few to read)",
+                frf.averages
+            )
+        } else {
+            "coherence".to_string()
+        };
         let mut chart = frame(
             &panels[2],
-            "coherence",
+            &title,
             x,
             (0.0, 1.05),
             ("log10 frequency [Hz]", "coherence"),

@@ -57,7 +57,13 @@ pub fn replay(
         let mut m = u0;
         for (i, slot) in ring.iter_mut().enumerate() {
             // ring[i] is the command of i + 1 periods before.
-            *slot = start.checked_sub(i + 1).map_or(u0, |k| u[k]);
+            // (A sample before the window may be non-finite: the window
+            // starts after it.)
+            *slot = start
+                .checked_sub(i + 1)
+                .map(|k| u[k])
+                .filter(|v| v.is_finite())
+                .unwrap_or(u0);
         }
         let mut control = CascadeLoop::lanes(&[gains], 1.0, ts, false)
             .with_integrator_factor(PX4_INTEGRATOR_ZERO_RAD_S)

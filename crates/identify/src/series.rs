@@ -49,6 +49,33 @@ pub struct Series {
     /// Where the log has a gap longer than three periods: the index of
     /// the sample after it.
     pub gaps: Vec<usize>,
+    /// The fields read that hold non-finite samples (NaN or infinite):
+    /// no window holds one, and no fit runs over one.
+    pub non_finite: Vec<NonFinite>,
+}
+
+/// A field with non-finite samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NonFinite {
+    /// `topic.field`.
+    pub field: String,
+    /// How many.
+    pub count: usize,
+    /// When the first is [s from the log's first rate sample].
+    pub first_s: f64,
+}
+
+/// The [`NonFinite`] of `values` (at `stamps`, from `t0`), if any.
+fn non_finite(topic: &Topic, name: &str, values: &[f64], t0: u64) -> Option<NonFinite> {
+    let first = values.iter().position(|v| !v.is_finite())?;
+    Some(NonFinite {
+        field: format!("{}.{name}", topic.name),
+        count: values.iter().filter(|v| !v.is_finite()).count(),
+        first_s: topic
+            .timestamps()
+            .get(first)
+            .map_or(0.0, |&s| s.saturating_sub(t0) as f64 * 1e-6),
+    })
 }
 
 fn first_of<'a>(log: &'a Log, names: &[&'a str], fields: &[&str]) -> Option<&'a Topic> {
@@ -83,7 +110,7 @@ pub fn read(log: &Log) -> Result<Series, Refusal> {
             Some(t) => (t, gyro_fields),
             None => {
                 return Err(Refusal::MissingTopic {
-                    what: "the body rate (vehicle_angular_velocity, or sensor_combined.gyro_rad)",
+                    what: "body rate (vehicle_angular_velocity, or sensor_combined.gyro_rad)",
                 });
             }
         },
@@ -100,7 +127,7 @@ pub fn read(log: &Log) -> Result<Series, Refusal> {
             Some(t) => (t, control_fields),
             None => {
                 return Err(Refusal::MissingTopic {
-                    what: "the torque setpoint (vehicle_torque_setpoint, or actuator_controls_0 before PX4 1.14)",
+                    what: "torque setpoint (vehicle_torque_setpoint, or actuator_controls_0 before PX4 1.14)",
                 });
             }
         },
@@ -133,15 +160,23 @@ pub fn read(log: &Log) -> Result<Series, Refusal> {
         .map(|&s| s.saturating_sub(t0) as f64 * 1e-6)
         .collect();
     let column = |topic: &Topic, name: &str| topic.field(name).unwrap_or_default();
-    let rate = rate_names.map(|n| column(rate_topic, n));
+    let mut non_finite_fields = Vec::new();
+    let mut checked = |topic: &Topic, name: &str| {
+        let v = column(topic, name);
+        non_finite_fields.extend(non_finite(topic, name, &v, t0));
+        v
+    };
+    let rate = rate_names.map(|n| checked(rate_topic, n));
     // Each other topic is held from its own stamps onto the rate's: the
     // latest sample at or before each rate sample.
+    let torque =
+        torque_names.map(|n| hold(torque_topic.timestamps(), &checked(torque_topic, n), stamps));
+    let setpoint = first_of(log, &["vehicle_rates_setpoint"], &["roll", "pitch", "yaw"]);
+    let rate_setpoint = setpoint
+        .map(|s| ["roll", "pitch", "yaw"].map(|n| hold(s.timestamps(), &checked(s, n), stamps)));
     let held = |topic: &Topic, name: &str| -> Vec<f64> {
         hold(topic.timestamps(), &column(topic, name), stamps)
     };
-    let torque = torque_names.map(|n| held(torque_topic, n));
-    let setpoint = first_of(log, &["vehicle_rates_setpoint"], &["roll", "pitch", "yaw"]);
-    let rate_setpoint = setpoint.map(|s| ["roll", "pitch", "yaw"].map(|n| held(s, n)));
     let land = first_of(log, &["vehicle_land_detected"], &["landed"]);
     let airborne = match land {
         Some(l) => held(l, "landed").iter().map(|&x| x == 0.0).collect(),
@@ -180,6 +215,7 @@ pub fn read(log: &Log) -> Result<Series, Refusal> {
         achieved,
         topics,
         gaps,
+        non_finite: non_finite_fields,
     })
 }
 

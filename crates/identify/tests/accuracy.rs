@@ -1,9 +1,11 @@
 //! Identification on logs the simulator writes with known plants (spec 8):
-//! E within 10 %, tau_m + T_d within 20 %, T_d within one sample and a
-//! held-out fit of at least 60 % on roll and pitch; yaw as accurate or
-//! marked untrusted with its reason. The truth is the simulator's own
-//! hover linearisation of the vehicle ([`Scenario::rate_plants`]) and its
-//! delay line's whole periods.
+//! every axis trusted, with E within 10 %, tau_m + T_d within 20 % and a
+//! held-out fit of at least 60 %, and on roll and pitch T_d within one
+//! sample. Yaw's bandwidth sits far below the delay's corner, so its log
+//! tells tau_m + T_d but not how it splits (the uneven frame's yaw puts
+//! 5 ms of its 30 ms motor lag in T_d): its split is not held to a
+//! sample. The truth is the simulator's own hover linearisation of the
+//! vehicle ([`Scenario::rate_plants`]) and its delay line's whole periods.
 
 use quadtune_identify::{Settings, flight_log, identify};
 use quadtune_sim::{Axis, Scenario, x500_scenario};
@@ -66,10 +68,6 @@ fn check(name: &str, scenario: &Scenario) {
             got.reason,
             got.windows_s
         );
-        if axis == Axis::Yaw && !got.trusted {
-            assert!(got.reason.is_some(), "{name}: untrusted yaw says why");
-            continue;
-        }
         let e = got.effectiveness_rad_s2.unwrap();
         let tau = got.motor_time_constant_s.unwrap();
         let d = got.delay_s.unwrap();
@@ -87,7 +85,7 @@ fn check(name: &str, scenario: &Scenario) {
             tau + d
         );
         assert!(
-            (d - delay).abs() <= 1.0 / hz + 1e-12,
+            axis == Axis::Yaw || (d - delay).abs() <= 1.0 / hz + 1e-12,
             "{name} {axis}: T_d {d} vs {delay}"
         );
     }

@@ -3,12 +3,116 @@
 //! instead; a log cut short or mangled is identified as far as it goes
 //! or refused, never a panic.
 
+mod common;
+
+use std::sync::OnceLock;
+
 use proptest::prelude::*;
 use quadtune_identify::{Refusal, Settings, flight_log, identify};
 use quadtune_sim::{Axis, x500_scenario};
 
 fn roll_log() -> Vec<u8> {
-    flight_log::sysid_log(&x500_scenario(), &[Axis::Roll], 6.0).unwrap()
+    static LOG: OnceLock<Vec<u8>> = OnceLock::new();
+    LOG.get_or_init(|| flight_log::sysid_log(&x500_scenario(), &[Axis::Roll], 6.0).unwrap())
+        .clone()
+}
+
+/// How a real log breaks.
+#[derive(Debug, Clone)]
+enum Mutation {
+    /// A rate or torque sample's field set to a value (NaN, +-inf, huge).
+    Sample {
+        torque: bool,
+        at: f64,
+        axis: usize,
+        value: f32,
+    },
+    /// A torque axis logged with its sign flipped.
+    Flip { axis: usize },
+    /// Data messages dropped and others written twice (fractions of the
+    /// message list).
+    Messages { drop: Vec<f64>, twice: Vec<f64> },
+    /// The file cut at a fraction of its length.
+    Cut { at: f64 },
+    /// A float parameter set to a value.
+    Param { name: &'static str, value: f32 },
+}
+
+fn mutation() -> impl Strategy<Value = Mutation> {
+    let value = prop_oneof![
+        Just(f32::NAN),
+        Just(f32::INFINITY),
+        Just(f32::NEG_INFINITY),
+        Just(1e30f32),
+        -10.0f32..10.0,
+    ];
+    prop_oneof![
+        (any::<bool>(), 0.0f64..1.0, 0usize..3, value.clone()).prop_map(
+            |(torque, at, axis, value)| Mutation::Sample {
+                torque,
+                at,
+                axis,
+                value
+            }
+        ),
+        (0usize..3).prop_map(|axis| Mutation::Flip { axis }),
+        (
+            proptest::collection::vec(0.0f64..1.0, 0..200),
+            proptest::collection::vec(0.0f64..1.0, 0..200)
+        )
+            .prop_map(|(drop, twice)| Mutation::Messages { drop, twice }),
+        (0.0f64..1.0).prop_map(|at| Mutation::Cut { at }),
+        (
+            prop_oneof![
+                Just("IMU_GYRO_CUTOFF"),
+                Just("IMU_DGYRO_CUTOFF"),
+                Just("MC_ROLLRATE_P"),
+                Just("MC_ROLLRATE_K"),
+                Just("MPC_THR_HOVER"),
+            ],
+            value
+        )
+            .prop_map(|(name, value)| Mutation::Param { name, value }),
+    ]
+}
+
+fn apply(log: &mut Vec<u8>, m: &Mutation) {
+    match m {
+        Mutation::Sample {
+            torque,
+            at,
+            axis,
+            value,
+        } => {
+            let topic = if *torque {
+                "vehicle_torque_setpoint"
+            } else {
+                "vehicle_angular_velocity"
+            };
+            let n = common::data_messages(log)
+                .iter()
+                .filter(|d| d.topic == topic)
+                .count();
+            let k = ((n as f64 * at) as usize).min(n - 1);
+            let off = common::f32_at(log, topic, k, 2, *axis);
+            common::set_f32(log, off, *value);
+        }
+        Mutation::Flip { axis } => common::negate_torque(log, *axis),
+        Mutation::Messages { drop, twice } => {
+            let n = common::data_messages(log).len();
+            let pick = |v: &[f64]| -> Vec<usize> {
+                v.iter()
+                    .map(|f| ((n as f64 * f) as usize).min(n - 1))
+                    .collect()
+            };
+            *log = common::rewrite(log, &pick(drop), &pick(twice));
+        }
+        Mutation::Cut { at } => log.truncate(((log.len() as f64 * at) as usize).max(1)),
+        Mutation::Param { name, value } => {
+            // MPC_THR_HOVER is not in every log: only where it is.
+            let _ = common::set_param(log, name, *value);
+        }
+    }
 }
 
 fn refusal(bytes: &[u8]) -> Refusal {
@@ -137,6 +241,31 @@ proptest! {
         for (at, byte) in flips {
             log[((n as f64 * at) as usize).min(n - 1)] ^= byte;
         }
-        let _ = identify(&log, "mangled.ulg", &Settings::default());
+        if let Ok(found) = identify(&log, "mangled.ulg", &Settings::default()) {
+            common::assert_flyable(&found, "mangled");
+        }
+    }
+
+    /// The simulator's log broken as real logs break (non-finite and wild
+    /// samples, a flipped sign, dropped and duplicated messages, a cut
+    /// file, a NaN or wild parameter), one to three ways at once: either
+    /// a refusal of one line, or a plant whose trusted axes rest on
+    /// finite figures and a fit of at least 60 %, in a file that
+    /// `optimize --plant` reads.
+    #[test]
+    fn a_broken_log_is_refused_or_makes_a_plant_that_flies(
+        mutations in proptest::collection::vec(mutation(), 1..4),
+    ) {
+        let mut log = roll_log();
+        for m in &mutations {
+            apply(&mut log, m);
+        }
+        match identify(&log, "broken.ulg", &Settings::default()) {
+            Ok(found) => common::assert_flyable(&found, &format!("{mutations:?}")),
+            Err(r) => {
+                let text = r.to_string();
+                prop_assert!(!text.is_empty() && !text.contains('\n'), "{text:?}");
+            }
+        }
     }
 }
