@@ -180,10 +180,32 @@ fn logs_that_cannot_be_identified_exit_2_with_the_reason_and_write_nothing() {
 fn optimize_refuses_a_plant_with_no_trusted_axis_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    fly_log(d, &["--excite", "yaw", "--excite-s", "6"]);
+    fly_log(d, &["--excite", "roll", "--excite-s", "6"]);
     let ran = TestCommand::new(&["identify", "flight.ulg", "--out", "plant.json"])
         .current_dir(d)
         .run();
     assert_eq!(ran.status, 0, "{}", ran.stderr);
+    // A plant file with nothing trusted (identify writes none: below).
+    let mut plant: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("plant.json")).unwrap()).unwrap();
+    plant["axes"]["roll"]["trusted"] = false.into();
+    plant["axes"]["roll"]["reason"] = "a test's".into();
+    std::fs::write(d.join("plant.json"), plant.to_string()).unwrap();
     optimize_on(d, "100", &[]).assert_bad_input(&["plant.json", "axes: no axis is trusted"]);
+}
+
+/// A log whose every axis is untrusted (1.2 s of yaw: too short for the
+/// three folds trust needs) prints its table and why, but writes no
+/// plant file: `optimize --plant` would refuse it.
+#[test]
+fn identify_writes_no_plant_file_with_nothing_trusted() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    fly_log(d, &["--excite", "yaw", "--excite-s", "1.2"]);
+    let ran = TestCommand::new(&["identify", "flight.ulg", "--out", "plant.json"])
+        .current_dir(d)
+        .run();
+    ran.assert_bad_input(&["no axis is trusted", "nothing written to plant.json"]);
+    assert!(ran.stdout.contains("s longer"), "{}", ran.stdout);
+    assert_eq!(files_in(d), ["flight.ulg"], "nothing written");
 }
