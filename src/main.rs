@@ -158,7 +158,8 @@ pub(crate) mod exit {
             }
             if let Some(e) = cause.downcast_ref::<quadtune_service::StartError>() {
                 return match e {
-                    quadtune_service::StartError::Exposed(_) => BAD_INPUT,
+                    quadtune_service::StartError::Exposed(_)
+                    | quadtune_service::StartError::Named(_) => BAD_INPUT,
                     _ => IO,
                 };
             }

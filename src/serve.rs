@@ -20,12 +20,14 @@ pub struct Args {
     /// Jobs run at once, each on the shared thread pool.
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=64))]
     workers: u64,
-    /// A file holding the bearer token that writes need (and, beyond
-    /// loopback, every request).
+    /// A file holding the bearer token that every API request then needs
+    /// (the page at / does not). Required beyond loopback and with
+    /// --allow-host.
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
     /// A host name requests may name besides the bound address and
     /// localhost (a DNS name or a proxy's), repeatable; others get 421.
+    /// Needs --token-file.
     #[arg(long = "allow-host", value_name = "NAME")]
     allow_host: Vec<String>,
     /// Days an ended job (done, failed, cancelled) is kept; 0 keeps them

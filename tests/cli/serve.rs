@@ -22,20 +22,21 @@ struct Server {
 
 impl Server {
     fn start(db: &Path, workers: u32, token_file: Option<&Path>) -> Server {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_quadtune"));
-        cmd.args([
-            "serve",
-            "--addr",
-            "127.0.0.1:0",
-            "--workers",
-            &workers.to_string(),
-        ])
-        .arg("--db")
-        .arg(db)
-        .stderr(Stdio::piped());
+        let mut args = vec!["--workers".to_string(), workers.to_string()];
         if let Some(t) = token_file {
-            cmd.arg("--token-file").arg(t);
+            args.extend(["--token-file".to_string(), t.display().to_string()]);
         }
+        Server::start_with(db, &args)
+    }
+
+    /// A server on a loopback ephemeral port with these flags besides.
+    fn start_with(db: &Path, args: &[String]) -> Server {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_quadtune"));
+        cmd.args(["serve", "--addr", "127.0.0.1:0"])
+            .arg("--db")
+            .arg(db)
+            .args(args)
+            .stderr(Stdio::piped());
         let mut child = cmd.spawn().unwrap();
         let mut stderr = BufReader::new(child.stderr.take().unwrap());
         let mut line = String::new();
@@ -104,14 +105,60 @@ fn is_run(line: &str) -> bool {
 }
 
 fn get(s: &Server, path: &str) -> (u16, Value) {
-    reply(agent().get(&s.url(path)).call())
+    get_as(s, path, None)
+}
+
+/// A GET with the bearer token when there is one.
+fn get_as(s: &Server, path: &str, token: Option<&str>) -> (u16, Value) {
+    let mut req = agent().get(&s.url(path));
+    if let Some(t) = token {
+        req = req.header("Authorization", &format!("Bearer {t}"));
+    }
+    reply(req.call())
+}
+
+/// A request written by hand, as a proxy forwards it: `head` is the
+/// request line's method and path, `headers` include `Host` (which ureq
+/// would take from the URL). (status, body); the connection is closed.
+fn raw(s: &Server, head: &str, headers: &[(&str, &str)], body: &str) -> (u16, String) {
+    let mut tcp = std::net::TcpStream::connect(s.base.trim_start_matches("http://")).unwrap();
+    tcp.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let mut request = format!("{head} HTTP/1.1\r\n");
+    for (k, v) in headers {
+        request.push_str(&format!("{k}: {v}\r\n"));
+    }
+    request.push_str(&format!(
+        "Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    ));
+    std::io::Write::write_all(&mut tcp, request.as_bytes()).unwrap();
+    let mut reply = String::new();
+    std::io::Read::read_to_string(&mut tcp, &mut reply).unwrap();
+    let status = reply
+        .strip_prefix("HTTP/1.1 ")
+        .and_then(|r| r.get(..3))
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("not an HTTP reply: {reply:?}"));
+    let body = reply.split_once("\r\n\r\n").map_or("", |(_, b)| b);
+    (status, body.to_string())
 }
 
 /// Polls job `id` until `done(job)` holds, for at most `secs`.
 fn wait_for(s: &Server, id: i64, secs: u64, done: impl Fn(&Value) -> bool) -> Value {
+    wait_for_as(s, id, secs, None, done)
+}
+
+/// [`wait_for`] with the bearer token.
+fn wait_for_as(
+    s: &Server,
+    id: i64,
+    secs: u64,
+    token: Option<&str>,
+    done: impl Fn(&Value) -> bool,
+) -> Value {
     let start = Instant::now();
     loop {
-        let (status, job) = get(s, &format!("/v1/jobs/{id}"));
+        let (status, job) = get_as(s, &format!("/v1/jobs/{id}"), token);
         assert_eq!(status, 200, "{job}");
         if done(&job) {
             return job;
@@ -593,7 +640,7 @@ fn bad_requests_get_the_right_4xx_and_a_message() {
     assert!(status_line.starts_with("HTTP/1.1 413"), "{status_line}");
     sender.join().unwrap();
     // A page rebound to this address names its own host: refused before
-    // any route, though reads need no token on loopback.
+    // any route (and before the token is asked for).
     for (host, origin) in [
         ("evil.example", ""),
         ("localhost", "Origin: http://evil.example\r\n"),
@@ -609,14 +656,14 @@ fn bad_requests_get_the_right_4xx_and_a_message() {
         assert!(reply.contains("--allow-host"), "{reply}");
     }
     for path in ["/v1/jobs/12345", "/v1/jobs/abc", "/v1/jobs/7/gains"] {
-        let (status, v) = get(&s, path);
+        let (status, v) = get_as(&s, path, t);
         assert_eq!(status, 404, "{path}");
         said(&v, "no job");
     }
-    // Reads need no token on loopback; the one accepted job is the only job.
+    // The one accepted job is the only job.
     let (status, v) = post(&s, body, t);
     assert_eq!(status, 201, "{v}");
-    let (status, list) = get(&s, "/v1/jobs");
+    let (status, list) = get_as(&s, "/v1/jobs", t);
     assert_eq!(status, 200);
     assert_eq!(list["jobs"].as_array().unwrap().len(), 1);
 }
@@ -744,4 +791,116 @@ fn a_finished_job_reports_and_exports_as_the_command_line_does() {
     let (status, v) = get(&s, &format!("/v1/jobs/{}/export?format=px4", ids[1]));
     assert_eq!(status, 409);
     assert!(v["errors"].to_string().contains("structure pid"), "{v}");
+}
+
+/// Issue 41, finding 7: behind a proxy (`--allow-host`) a server bound to
+/// loopback answered every read without its token. Once it has a token,
+/// every route but the page needs it, whatever the `Host` and wherever it
+/// is bound.
+#[test]
+fn with_a_token_every_route_but_the_page_needs_it_wherever_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let token = dir.path().join("token");
+    std::fs::write(&token, "t0ken\n").unwrap();
+    let s = Server::start_with(
+        &dir.path().join("q.db"),
+        &[
+            "--allow-host".into(),
+            "tuner.example.com".into(),
+            "--token-file".into(),
+            token.display().to_string(),
+        ],
+    );
+    let t = Some("t0ken");
+    let (status, job) = post(
+        &s,
+        r#"{"scenario": "paper", "axis": "roll", "budget": 20, "seed": 5}"#,
+        t,
+    );
+    assert_eq!(status, 201, "{job}");
+    let id = job["id"].as_i64().unwrap();
+    wait_for_as(&s, id, 60, t, |j| j["state"] == "done");
+    for host in ["tuner.example.com", "localhost", "127.0.0.1"] {
+        for route in [
+            "GET /v1/jobs",
+            "GET /v1/jobs/1",
+            "GET /v1/jobs/1/events",
+            "GET /v1/jobs/1/gains",
+            "GET /v1/jobs/1/report",
+            "GET /v1/jobs/1/export?format=px4",
+            "GET /v1/jobs/1/plots/roll-step.svg",
+            "GET /v1/jobs/999",
+            "POST /v1/jobs/1/cancel",
+            "DELETE /v1/jobs/1",
+        ] {
+            let (status, body) = raw(&s, route, &[("Host", host)], "");
+            assert_eq!(status, 401, "{route} with Host {host}: {body}");
+            assert!(body.contains("Authorization: Bearer"), "{body}");
+        }
+        let (status, body) = raw(
+            &s,
+            "GET /v1/jobs",
+            &[("Host", host), ("Authorization", "Bearer guess")],
+            "",
+        );
+        assert_eq!(status, 401, "{body}");
+        assert!(body.contains("wrong bearer token"), "{body}");
+        // The page itself has nothing to hide: it asks for the token.
+        let (status, page) = raw(&s, "GET /", &[("Host", host)], "");
+        assert_eq!(status, 200, "{page}");
+        assert!(page.contains(r#"<form id="submit""#));
+    }
+    let (status, list) = raw(
+        &s,
+        "GET /v1/jobs",
+        &[
+            ("Host", "tuner.example.com"),
+            ("Authorization", "Bearer t0ken"),
+        ],
+        "",
+    );
+    assert_eq!(status, 200, "{list}");
+    assert!(list.contains(r#""state":"done""#), "{list}");
+}
+
+/// Issue 41, finding 7: `--allow-host` says a proxy or a DNS name will
+/// expose the server, so without a token it does not start, as beyond
+/// loopback.
+#[test]
+fn a_server_named_for_a_proxy_needs_a_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_quadtune"))
+        .args([
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--allow-host",
+            "tuner.example.com",
+            "--db",
+        ])
+        .arg(dir.path().join("q.db"))
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A server that starts says so on its first line and never ends it.
+    let mut reader = BufReader::new(child.stderr.take().unwrap());
+    let mut stderr = String::new();
+    reader.read_line(&mut stderr).unwrap();
+    if stderr.contains("listening on") {
+        let _ = child.kill();
+    } else {
+        std::io::Read::read_to_string(&mut reader, &mut stderr).unwrap();
+    }
+    let status = child.wait().unwrap();
+    assert!(!stderr.contains("listening on"), "started: {stderr}");
+    assert_eq!(status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("--allow-host tuner.example.com") && stderr.contains("needs --token-file"),
+        "{stderr}"
+    );
+    assert!(
+        !dir.path().join("q.db").exists(),
+        "refused before the store"
+    );
 }

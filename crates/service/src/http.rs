@@ -1,7 +1,10 @@
 //! The HTTP API, versioned under `/v1` (axum on tokio), and the page at
-//! `/`. Writes need the bearer token when the server has one; every
-//! request does when it listens beyond loopback. Errors are JSON:
-//! `{"error": the status's reason, "errors": [every FIELD.PATH: reason]}`.
+//! `/`. When the server has a bearer token, every `/v1` request needs it
+//! (one layer over the API, `require_token`), wherever the server is
+//! bound and whatever `Host` names it; the page, which holds no job, does
+//! not. A request naming another host gets 421 first ([`Hosts`]).
+//! Errors are JSON: `{"error": the status's reason, "errors": [every
+//! FIELD.PATH: reason]}`.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -30,10 +33,9 @@ pub const MAX_QUEUED: usize = 1000;
 pub struct App {
     /// The job store.
     pub db: Arc<Db>,
-    /// The bearer token, if the server has one.
+    /// The bearer token, if the server has one: then every API request
+    /// needs it.
     pub token: Option<String>,
-    /// Whether reads need the token too (the server listens beyond loopback).
-    pub private: bool,
     /// The hosts a request may name.
     pub hosts: Hosts,
     /// Finished jobs' pictures, computed once each.
@@ -79,7 +81,8 @@ impl Plots {
 /// address literal where it is bound to all of them), `localhost`, and the
 /// names configured. A page whose DNS name was rebound to this machine
 /// sends its own name as `Host`; without this check it would be
-/// same-origin with an API that needs no token on loopback.
+/// same-origin with an API that needs no token on loopback (a server
+/// without a token).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hosts {
     bound: SocketAddr,
@@ -197,10 +200,22 @@ impl From<rusqlite::Error> for ApiError {
 
 type Reply = Result<Response, ApiError>;
 
-/// The routes.
+/// Refuses, before any API route, a request without the server's token
+/// when it has one.
+async fn require_token(
+    State(app): State<Arc<App>>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    match app.authorize(request.headers()) {
+        Ok(()) => next.run(request).await,
+        Err(e) => e.into_response(),
+    }
+}
+
+/// The routes: the page, and the API behind the token.
 pub fn router(app: Arc<App>) -> Router {
-    Router::new()
-        .route("/", get(page))
+    let api = Router::new()
         .route("/v1/jobs", get(list).post(submit))
         .route("/v1/jobs/{id}", get(show).delete(remove))
         .route("/v1/jobs/{id}/cancel", axum::routing::post(cancel))
@@ -209,6 +224,13 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/jobs/{id}/plots/{name}", get(plot))
         .route("/v1/jobs/{id}/report", get(report))
         .route("/v1/jobs/{id}/export", get(export))
+        .route_layer(axum::middleware::from_fn_with_state(
+            app.clone(),
+            require_token,
+        ));
+    Router::new()
+        .route("/", get(page))
+        .merge(api)
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
         .layer(axum::middleware::from_fn_with_state(
             app.clone(),
@@ -218,14 +240,11 @@ pub fn router(app: Arc<App>) -> Router {
 }
 
 impl App {
-    /// Refuses a request without the token where one is needed.
-    fn authorize(&self, headers: &HeaderMap, write: bool) -> Result<(), ApiError> {
+    /// Refuses a request without the token when the server has one.
+    fn authorize(&self, headers: &HeaderMap) -> Result<(), ApiError> {
         let Some(token) = &self.token else {
             return Ok(());
         };
-        if !write && !self.private {
-            return Ok(());
-        }
         let given = headers
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
@@ -310,7 +329,6 @@ async fn page() -> Html<&'static str> {
 }
 
 async fn submit(State(app): State<Arc<App>>, headers: HeaderMap, body: Bytes) -> Reply {
-    app.authorize(&headers, true)?;
     // A JSON content type makes a browser ask first (CORS preflight), so a
     // web page cannot submit jobs to a local server behind its user's back.
     let json_body = headers
@@ -362,8 +380,7 @@ struct Page {
     limit: Option<usize>,
 }
 
-async fn list(State(app): State<Arc<App>>, headers: HeaderMap, Query(page): Query<Page>) -> Reply {
-    app.authorize(&headers, false)?;
+async fn list(State(app): State<Arc<App>>, Query(page): Query<Page>) -> Reply {
     let limit = page.limit.unwrap_or(50).clamp(1, crate::db::MAX_PAGE);
     let rows = app.store(move |db| db.list(page.before, limit)).await?;
     let next = (rows.len() == limit)
@@ -379,31 +396,24 @@ async fn list(State(app): State<Arc<App>>, headers: HeaderMap, Query(page): Quer
     ))
 }
 
-async fn show(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<String>) -> Reply {
-    app.authorize(&headers, false)?;
+async fn show(State(app): State<Arc<App>>, Path(id): Path<String>) -> Reply {
     Ok(json(StatusCode::OK, view(&app.job(&id).await?)))
 }
 
 /// `DELETE`: cancels a queued or running job (202), or removes an ended
 /// one (200).
-async fn remove(app: State<Arc<App>>, headers: HeaderMap, id: Path<String>) -> Reply {
-    cancel_or(app, headers, id, IfEnded::Remove).await
+async fn remove(app: State<Arc<App>>, id: Path<String>) -> Reply {
+    cancel_or(app, id, IfEnded::Remove).await
 }
 
 /// `POST .../cancel`: cancels a queued or running job (202); an ended one
 /// is left as it is (409), so that a cancel which arrives just after the
 /// job ended cannot delete its gains.
-async fn cancel(app: State<Arc<App>>, headers: HeaderMap, id: Path<String>) -> Reply {
-    cancel_or(app, headers, id, IfEnded::Keep).await
+async fn cancel(app: State<Arc<App>>, id: Path<String>) -> Reply {
+    cancel_or(app, id, IfEnded::Keep).await
 }
 
-async fn cancel_or(
-    State(app): State<Arc<App>>,
-    headers: HeaderMap,
-    Path(id): Path<String>,
-    ended: IfEnded,
-) -> Reply {
-    app.authorize(&headers, true)?;
+async fn cancel_or(State(app): State<Arc<App>>, Path(id): Path<String>, ended: IfEnded) -> Reply {
     let job = app.job(&id).await?;
     let n = job.id;
     match app.store(move |db| db.cancel(n, ended)).await? {
@@ -426,8 +436,7 @@ async fn cancel_or(
     }
 }
 
-async fn gains(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<String>) -> Reply {
-    app.authorize(&headers, false)?;
+async fn gains(State(app): State<Arc<App>>, Path(id): Path<String>) -> Reply {
     let job = app.job(&id).await?;
     let n = job.id;
     match app.store(move |db| db.gains(n)).await? {
@@ -465,8 +474,7 @@ async fn gain_file(app: &Arc<App>, job: &JobRow) -> Result<GainFile, ApiError> {
 /// The tuned-vs-paper table of a finished job: per axis the tuned and paper
 /// costs on the same cases and draws, their ratio, and the penalties and Ms
 /// beside them.
-async fn report(State(app): State<Arc<App>>, headers: HeaderMap, Path(id): Path<String>) -> Reply {
-    app.authorize(&headers, false)?;
+async fn report(State(app): State<Arc<App>>, Path(id): Path<String>) -> Reply {
     let job = app.job(&id).await?;
     let file = gain_file(&app, &job).await?;
     let score = file.score.as_ref().ok_or_else(|| {
@@ -508,11 +516,9 @@ struct Format {
 /// (`.parm`) parameters, as `quadtune export` writes them.
 async fn export(
     State(app): State<Arc<App>>,
-    headers: HeaderMap,
     Path(id): Path<String>,
     Query(q): Query<Format>,
 ) -> Reply {
-    app.authorize(&headers, false)?;
     let job = app.job(&id).await?;
     let file = gain_file(&app, &job).await?;
     let ControlGains::Cascade(gains) = file.axes else {
@@ -600,12 +606,7 @@ async fn computed_pictures(
 
 /// `AXIS-KIND.svg` of a finished job: its tuned response beside the
 /// paper gains' (step, motors, envelope, gust, convergence).
-async fn plot(
-    State(app): State<Arc<App>>,
-    headers: HeaderMap,
-    Path((id, name)): Path<(String, String)>,
-) -> Reply {
-    app.authorize(&headers, false)?;
+async fn plot(State(app): State<Arc<App>>, Path((id, name)): Path<(String, String)>) -> Reply {
     let job = app.job(&id).await?;
     if !job.has_gains {
         return Err(no_gain_file(&job));
@@ -632,11 +633,9 @@ async fn plot(
 /// start and when it has fallen behind.
 async fn events(
     State(app): State<Arc<App>>,
-    headers: HeaderMap,
     Path(id): Path<String>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, std::convert::Infallible>>>, ApiError> {
     use tokio::sync::broadcast::error::RecvError;
-    app.authorize(&headers, false)?;
     // Listening before the first read: no change falls between the two.
     let changes = app.db.changes();
     let job = app.job(&id).await?;

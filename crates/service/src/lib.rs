@@ -9,7 +9,12 @@
 //! - [`worker`]: `--workers` threads, each tuning one job at a time on the
 //!   rayon pool as `optimize` does, so a job's gain file is `optimize`'s.
 //! - [`http`]: the JSON API under `/v1` (axum), its events stream, the
-//!   bearer token, the limits, and the page at `/`.
+//!   bearer token (every API request needs it once the server has one),
+//!   the hosts a request may name, the limits, and the page at `/`.
+//!
+//! A server others can reach needs a token: one bound beyond loopback, or
+//! one named for a proxy or a DNS name (`allowed_hosts`), refuses to start
+//! without it ([`StartError`]).
 
 pub mod db;
 pub mod http;
@@ -30,11 +35,12 @@ pub struct Config {
     pub db: PathBuf,
     /// Jobs run at once.
     pub workers: usize,
-    /// The bearer token, if any.
+    /// The bearer token, if any: then every API request needs it.
     pub token: Option<String>,
     /// Host names (without port) that requests may name besides the bound
     /// address and `localhost` ([`http::Hosts`]): a name this server is
-    /// reached by through DNS or a proxy.
+    /// reached by through DNS or a proxy. Any of them means others can
+    /// reach it, so it needs a token.
     pub allowed_hosts: Vec<String>,
     /// Days an ended job is kept before it is removed (None: for ever).
     pub retain_days: Option<u32>,
@@ -49,6 +55,12 @@ pub enum StartError {
     /// A non-loopback address without a token.
     #[error("--addr {0}: a server reachable beyond this machine needs --token-file")]
     Exposed(SocketAddr),
+    /// A host allowed (a proxy's or a DNS name) without a token: whoever
+    /// reaches that name reaches the server.
+    #[error(
+        "--allow-host {0}: a server reached through a proxy or a DNS name is reachable by others and needs --token-file"
+    )]
+    Named(String),
     /// The job store cannot be opened.
     #[error("{}: {source}", path.display())]
     Db {
@@ -64,9 +76,13 @@ pub enum StartError {
 
 /// Serves until Ctrl-C or SIGTERM; `ready` gets the address bound.
 pub fn serve(config: Config, ready: impl FnOnce(SocketAddr)) -> Result<(), StartError> {
-    let private = !http::is_loopback(&config.addr);
-    if private && config.token.is_none() {
-        return Err(StartError::Exposed(config.addr));
+    if config.token.is_none() {
+        if !http::is_loopback(&config.addr) {
+            return Err(StartError::Exposed(config.addr));
+        }
+        if let Some(name) = config.allowed_hosts.first() {
+            return Err(StartError::Named(name.clone()));
+        }
     }
     let db = Arc::new(db::Db::open(&config.db).map_err(|source| StartError::Db {
         path: config.db.clone(),
@@ -100,7 +116,6 @@ pub fn serve(config: Config, ready: impl FnOnce(SocketAddr)) -> Result<(), Start
         let app = Arc::new(http::App {
             db,
             token: config.token.clone(),
-            private,
             hosts: http::Hosts::new(bound, &config.allowed_hosts),
             plots: http::Plots::default(),
         });
