@@ -6,7 +6,8 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
+use quadtune_service::http::AllowedHost;
 
 /// Flags of `quadtune serve`.
 #[derive(Debug, clap::Args)]
@@ -25,10 +26,10 @@ pub struct Args {
     /// --allow-host.
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
-    /// A host name requests may name besides the bound address and
-    /// localhost (a DNS name or a proxy's), repeatable; others get 421.
-    /// Needs --token-file.
-    #[arg(long = "allow-host", value_name = "NAME")]
+    /// A host requests may name besides the bound address and localhost at
+    /// its port: NAME (at the bound port) or NAME:PORT (a proxy's name and
+    /// port), repeatable; others get 421. Needs --token-file.
+    #[arg(long = "allow-host", value_name = "NAME[:PORT]")]
     allow_host: Vec<String>,
     /// Days an ended job (done, failed, cancelled) is kept; 0 keeps them
     /// for ever. A `DELETE` removes one at once.
@@ -52,24 +53,21 @@ pub fn run(args: &Args) -> Result<ExitCode> {
             Some(token)
         }
     };
-    for name in &args.allow_host {
-        let valid = !name.is_empty()
-            && name.len() <= 253
-            && name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '.');
-        if !valid {
-            bail!(
-                "--allow-host: {name:?}: must be a host name (letters, digits, '-' and '.'), without a port"
-            );
-        }
-    }
+    let allowed_hosts = args
+        .allow_host
+        .iter()
+        .map(|given| {
+            given
+                .parse::<AllowedHost>()
+                .map_err(|e| anyhow!("--allow-host {given:?}: {e}"))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let config = quadtune_service::Config {
         addr: args.addr,
         db: args.db.clone(),
         workers: args.workers as usize,
         token,
-        allowed_hosts: args.allow_host.clone(),
+        allowed_hosts,
         retain_days: (args.retain_days > 0).then_some(args.retain_days),
     };
     quadtune_service::serve(config, |addr| {

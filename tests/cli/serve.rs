@@ -904,3 +904,114 @@ fn a_server_named_for_a_proxy_needs_a_token() {
         "refused before the store"
     );
 }
+
+/// Issue 41, finding 8, and docs/service.md's proxy section: a proxy on
+/// https://tuner.example.com:8443 in front of 127.0.0.1:8000 forwards the
+/// browser's `Host: tuner.example.com:8443` and `Origin:
+/// https://tuner.example.com:8443`; the server is started as the doc says
+/// (on an ephemeral port here) and takes them, and refuses every other
+/// port or name with 421.
+#[test]
+fn the_documented_proxy_set_up_is_served_and_other_ports_get_421() {
+    let doc = std::fs::read_to_string(repo().join("docs/service.md")).unwrap();
+    for documented in [
+        "quadtune serve --addr 127.0.0.1:8000 --allow-host tuner.example.com:8443 --token-file token",
+        "listen 8443 ssl;",
+        "server_name tuner.example.com;",
+        "proxy_pass http://127.0.0.1:8000;",
+        "proxy_set_header Host $http_host;",
+    ] {
+        assert!(doc.contains(documented), "docs/service.md: {documented:?}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let token = dir.path().join("token");
+    std::fs::write(&token, "t0ken\n").unwrap();
+    let s = Server::start_with(
+        &dir.path().join("q.db"),
+        &[
+            "--allow-host".into(),
+            "tuner.example.com:8443".into(),
+            "--token-file".into(),
+            token.display().to_string(),
+        ],
+    );
+    let proxied = [
+        ("Host", "tuner.example.com:8443"),
+        ("Origin", "https://tuner.example.com:8443"),
+        ("Authorization", "Bearer t0ken"),
+    ];
+    let (status, page) = raw(&s, "GET /", &proxied[..1], "");
+    assert_eq!(status, 200, "{page}");
+    let (status, v) = raw(
+        &s,
+        "POST /v1/jobs",
+        &[&proxied[..], &[("Content-Type", "application/json")]].concat(),
+        r#"{"scenario": "paper", "axis": "roll", "budget": 20, "seed": 5}"#,
+    );
+    assert_eq!(status, 201, "{v}");
+    let (status, list) = raw(&s, "GET /v1/jobs", &proxied, "");
+    assert_eq!(status, 200, "{list}");
+    assert!(list.contains(r#""id":1"#), "{list}");
+    // The name without a port is the default port (443 or 80), not the
+    // proxy's; another port, scheme's default or name is another server.
+    for (host, origin) in [
+        ("tuner.example.com:8444", "https://tuner.example.com:8443"),
+        ("tuner.example.com", "https://tuner.example.com:8443"),
+        ("tuner.example.com:8443", "https://tuner.example.com:8444"),
+        ("tuner.example.com:8443", "https://tuner.example.com"),
+        ("tuner.example.com:8443", "https://evil.example:8443"),
+        ("evil.example:8443", "https://tuner.example.com:8443"),
+    ] {
+        let headers = [
+            ("Host", host),
+            ("Origin", origin),
+            ("Authorization", "Bearer t0ken"),
+        ];
+        let (status, body) = raw(&s, "GET /v1/jobs", &headers, "");
+        assert_eq!(status, 421, "Host {host}, Origin {origin}: {body}");
+        assert!(body.contains("--allow-host"), "{body}");
+    }
+    // The bound address and localhost at the bound port still are.
+    let bound = s.base.trim_start_matches("http://").to_string();
+    let port = bound.rsplit(':').next().unwrap().to_string();
+    for host in [bound, format!("localhost:{port}")] {
+        let (status, body) = raw(&s, "GET /", &[("Host", &host)], "");
+        assert_eq!(status, 200, "{host}: {body}");
+    }
+}
+
+/// `--allow-host` takes NAME or NAME:PORT; anything else is bad input
+/// named in one line (exit 2), before the server starts.
+#[test]
+fn a_malformed_allow_host_is_refused_with_its_form() {
+    let dir = tempfile::tempdir().unwrap();
+    let token = dir.path().join("token");
+    std::fs::write(&token, "t0ken\n").unwrap();
+    for bad in [
+        "tuner.example.com:",
+        "tuner.example.com:0",
+        "tuner.example.com:65536",
+        "tuner.example.com:https",
+        "https://tuner.example.com",
+        "tuner.example.com/v1",
+        ":8443",
+        "tuner example.com",
+        "",
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_quadtune"))
+            .args(["serve", "--addr", "127.0.0.1:0", "--allow-host", bad])
+            .arg("--token-file")
+            .arg(&token)
+            .arg("--db")
+            .arg(dir.path().join("q.db"))
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{bad:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+        assert!(
+            stderr.contains(&format!("--allow-host {bad:?}")) && stderr.contains("NAME:PORT"),
+            "{bad:?}: {stderr}"
+        );
+    }
+}

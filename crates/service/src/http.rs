@@ -2,7 +2,7 @@
 //! `/`. When the server has a bearer token, every `/v1` request needs it
 //! (one layer over the API, `require_token`), wherever the server is
 //! bound and whatever `Host` names it; the page, which holds no job, does
-//! not. A request naming another host gets 421 first ([`Hosts`]).
+//! not. A request naming another host or port gets 421 first ([`Hosts`]).
 //! Errors are JSON: `{"error": the status's reason, "errors": [every
 //! FIELD.PATH: reason]}`.
 
@@ -77,42 +77,163 @@ impl Plots {
     }
 }
 
+/// A name requests may give as `Host` and `Origin` besides the bound
+/// address and `localhost` (`quadtune serve --allow-host NAME[:PORT]`): a
+/// DNS name or a proxy's this server is reached by. Without a port it is
+/// allowed at the bound port (or with none given); with one, at that port
+/// only, which is how a proxy on another port than the server's is named.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AllowedHost {
+    /// The host, lowercase: a DNS name, or an IP address (IPv6 in
+    /// brackets) as [`canonical_host`] writes it.
+    pub name: String,
+    /// The port requests name with it; None: the bound one.
+    pub port: Option<u16>,
+}
+
+/// Why an `--allow-host` value is not `NAME` or `NAME:PORT`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{reason}; expected NAME or NAME:PORT (a host name of letters, digits, '-' and '.', or an IP address, IPv6 in brackets; a port 1-65535)"
+)]
+#[non_exhaustive]
+pub struct AllowedHostError {
+    /// What is wrong with it.
+    pub reason: &'static str,
+}
+
+impl std::str::FromStr for AllowedHost {
+    type Err = AllowedHostError;
+
+    fn from_str(given: &str) -> Result<Self, Self::Err> {
+        let bad = |reason| Err(AllowedHostError { reason });
+        if given.is_empty() {
+            return bad("it is empty");
+        }
+        if given.contains('/') {
+            return bad("it is a URL, not a host: give its host and port only");
+        }
+        let (name, port) = if given.starts_with('[') {
+            match given.split_once(']') {
+                Some((v6, rest)) if rest.is_empty() || rest.starts_with(':') => {
+                    if v6[1..].parse::<std::net::Ipv6Addr>().is_err() {
+                        return bad("an address in brackets must be an IPv6 address");
+                    }
+                    (&given[..=v6.len()], rest.strip_prefix(':'))
+                }
+                _ => {
+                    return bad("an IPv6 address in brackets ends at ']', then ':PORT' or nothing");
+                }
+            }
+        } else {
+            match given.split_once(':') {
+                Some((_, rest)) if rest.contains(':') => {
+                    return bad("an IPv6 address goes in brackets, as [::1]:8443");
+                }
+                Some((name, port)) => (name, Some(port)),
+                None => (given, None),
+            }
+        };
+        let valid_name = name.starts_with('[')
+            || (!name.is_empty()
+                && name.len() <= 253
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '.'));
+        if !valid_name {
+            return bad("a host name has only letters, digits, '-' and '.'");
+        }
+        let port = match port {
+            None => None,
+            Some(p) => match p.parse::<u16>() {
+                Ok(n) if n > 0 && p.bytes().all(|b| b.is_ascii_digit()) => Some(n),
+                _ => return bad("the port must be a number from 1 to 65535"),
+            },
+        };
+        Ok(AllowedHost {
+            name: canonical_host(name),
+            port,
+        })
+    }
+}
+
+impl std::fmt::Display for AllowedHost {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.port {
+            Some(p) => write!(f, "{}:{p}", self.name),
+            None => write!(f, "{}", self.name),
+        }
+    }
+}
+
+/// `host` lowercase, and an IP address as Rust writes it (IPv6 in
+/// brackets), so that `[0::1]` and `[::1]` are one host.
+pub fn canonical_host(host: &str) -> String {
+    let bare = host.trim_start_matches('[').trim_end_matches(']');
+    match bare.parse::<std::net::IpAddr>() {
+        Ok(std::net::IpAddr::V6(ip)) => format!("[{ip}]"),
+        Ok(ip) => ip.to_string(),
+        Err(_) => host.to_ascii_lowercase(),
+    }
+}
+
 /// The `Host` (and `Origin`) a request may name: the bound address (any
-/// address literal where it is bound to all of them), `localhost`, and the
-/// names configured. A page whose DNS name was rebound to this machine
-/// sends its own name as `Host`; without this check it would be
-/// same-origin with an API that needs no token on loopback (a server
-/// without a token).
+/// address literal where it is bound to all of them) and `localhost`, at
+/// the bound port, and the [`AllowedHost`]s configured. A page whose DNS
+/// name was rebound to this machine sends its own name as `Host`; without
+/// this check it would be same-origin with an API that needs no token on
+/// loopback (a server without a token).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hosts {
     bound: SocketAddr,
-    names: Vec<String>,
+    names: Vec<AllowedHost>,
 }
 
 impl Hosts {
     /// The hosts of a server bound to `bound` that also answers to `names`.
-    pub fn new(bound: SocketAddr, names: &[String]) -> Self {
-        let mut names: Vec<String> = names.iter().map(|n| n.to_ascii_lowercase()).collect();
-        names.push("localhost".into());
-        Hosts { bound, names }
+    pub fn new(bound: SocketAddr, names: &[AllowedHost]) -> Self {
+        Hosts {
+            bound,
+            names: names.to_vec(),
+        }
     }
 
     /// Whether `authority` (`host[:port]`, as a `Host` header gives it)
-    /// names this server: an allowed host, and the bound port if any.
+    /// names this server. A `Host` without a port means its scheme's
+    /// default, which it does not say: a name allowed at port 80 or 443
+    /// takes it.
     pub fn allows(&self, authority: &str) -> bool {
+        self.allows_at(authority, None)
+    }
+
+    /// [`Hosts::allows`] for an authority whose missing port means
+    /// `default_port` (an `Origin`'s scheme's), when it is known.
+    fn allows_at(&self, authority: &str, default_port: Option<u16>) -> bool {
         let (host, port) = split_authority(authority);
-        if port.is_some_and(|p| p != self.bound.port()) {
-            return false;
-        }
-        let host = host.to_ascii_lowercase();
-        match host
+        let at_bound = port.is_none_or(|p| p == self.bound.port());
+        let host = canonical_host(host);
+        let this_machine = match host
             .trim_start_matches('[')
             .trim_end_matches(']')
             .parse::<std::net::IpAddr>()
         {
             Ok(ip) => ip == self.bound.ip() || self.bound.ip().is_unspecified(),
-            Err(_) => self.names.contains(&host),
+            Err(_) => host == "localhost",
+        };
+        if this_machine && at_bound {
+            return true;
         }
+        self.names.iter().any(|n| {
+            n.name == host
+                && match (n.port, port) {
+                    (None, _) => at_bound,
+                    (Some(wanted), Some(p)) => wanted == p,
+                    (Some(wanted), None) => match default_port {
+                        Some(d) => wanted == d,
+                        None => wanted == 80 || wanted == 443,
+                    },
+                }
+        })
     }
 
     /// The 421 of a request whose `Host` or `Origin` names another server.
@@ -121,7 +242,7 @@ impl Hosts {
             ApiError::new(
                 StatusCode::MISDIRECTED_REQUEST,
                 format!(
-                    "{what}: {v:?} is not this server's address or localhost (quadtune serve --allow-host NAME allows a name)"
+                    "{what}: {v:?} is not this server's address or localhost at its port (quadtune serve --allow-host NAME or NAME:PORT allows a name, or a proxy's name and port)"
                 ),
             )
         };
@@ -133,10 +254,12 @@ impl Hosts {
         }
         if let Some(origin) = headers.get(header::ORIGIN) {
             let o = origin.to_str().unwrap_or("");
-            let authority = o
-                .strip_prefix("http://")
-                .or_else(|| o.strip_prefix("https://"));
-            if !authority.is_some_and(|a| self.allows(a)) {
+            let allowed = match (o.strip_prefix("http://"), o.strip_prefix("https://")) {
+                (Some(a), _) => self.allows_at(a, Some(80)),
+                (_, Some(a)) => self.allows_at(a, Some(443)),
+                _ => false,
+            };
+            if !allowed {
                 return Err(refused("Origin", o));
             }
         }
@@ -697,7 +820,10 @@ mod tests {
 
     #[test]
     fn a_host_is_the_bound_address_localhost_or_a_name_allowed() {
-        let loopback = Hosts::new("127.0.0.1:8080".parse().unwrap(), &["Tuner.Lab".into()]);
+        let loopback = Hosts::new(
+            "127.0.0.1:8080".parse().unwrap(),
+            &["Tuner.Lab".parse().unwrap()],
+        );
         for ok in [
             "127.0.0.1:8080",
             "127.0.0.1",
@@ -726,16 +852,119 @@ mod tests {
         assert!(all.allows("192.168.1.20:8080") && !all.allows("evil.example:8080"));
     }
 
+    fn headers(pairs: &[(header::HeaderName, &str)]) -> HeaderMap {
+        let mut h = HeaderMap::new();
+        for (k, v) in pairs {
+            h.insert(k, v.parse().unwrap());
+        }
+        h
+    }
+
+    #[test]
+    fn an_allowed_host_is_a_name_or_a_name_and_port() {
+        let parsed = |s: &str| s.parse::<AllowedHost>().unwrap();
+        let host = |name: &str, port| AllowedHost {
+            name: name.into(),
+            port,
+        };
+        assert_eq!(parsed("Tuner.Example.com"), host("tuner.example.com", None));
+        assert_eq!(
+            parsed("tuner.example.com:8443"),
+            host("tuner.example.com", Some(8443))
+        );
+        assert_eq!(parsed("10.0.0.5:443"), host("10.0.0.5", Some(443)));
+        assert_eq!(parsed("[0::1]:8443"), host("[::1]", Some(8443)));
+        assert_eq!(parsed("[::1]"), host("[::1]", None));
+        assert_eq!(
+            parsed("tuner.example.com:8443").to_string(),
+            "tuner.example.com:8443"
+        );
+        for bad in [
+            "",
+            ":8443",
+            "tuner.example.com:",
+            "tuner.example.com:0",
+            "tuner.example.com:65536",
+            "tuner.example.com:+8443",
+            "tuner.example.com:https",
+            "https://tuner.example.com",
+            "tuner.example.com/",
+            "tuner example.com",
+            "::1",
+            "[::1",
+            "[tuner]:8443",
+            "[::1]8443",
+        ] {
+            let e = bad.parse::<AllowedHost>().unwrap_err();
+            assert!(e.to_string().contains("NAME:PORT"), "{bad:?}: {e}");
+        }
+    }
+
+    /// Issue 41, finding 8: a proxy on another port than the server's
+    /// (https://tuner.example.com:8443 in front of 127.0.0.1:8000) is
+    /// named with its port; the name alone is at the bound port.
+    #[test]
+    fn a_proxy_is_allowed_at_its_own_port_and_no_other() {
+        let proxied = Hosts::new(
+            "127.0.0.1:8000".parse().unwrap(),
+            &["tuner.example.com:8443".parse().unwrap()],
+        );
+        let check = |host: &str, origin: &str| {
+            proxied
+                .check(&headers(&[(header::HOST, host), (header::ORIGIN, origin)]))
+                .map_err(|e| e.0)
+        };
+        assert_eq!(
+            check("tuner.example.com:8443", "https://tuner.example.com:8443"),
+            Ok(())
+        );
+        assert_eq!(check("localhost:8000", "http://localhost:8000"), Ok(()));
+        for (host, origin) in [
+            ("tuner.example.com:8000", "https://tuner.example.com:8443"),
+            ("tuner.example.com", "https://tuner.example.com:8443"),
+            ("tuner.example.com:8443", "https://tuner.example.com"),
+            ("tuner.example.com:8443", "https://tuner.example.com:8444"),
+            ("localhost:8443", "https://tuner.example.com:8443"),
+        ] {
+            assert_eq!(
+                check(host, origin),
+                Err(StatusCode::MISDIRECTED_REQUEST),
+                "{host} {origin}"
+            );
+        }
+        // A proxy on 443: browsers leave the default port out of both.
+        let on_443 = Hosts::new(
+            "127.0.0.1:8000".parse().unwrap(),
+            &["tuner.example.com:443".parse().unwrap()],
+        );
+        assert!(on_443.allows("tuner.example.com") && on_443.allows("tuner.example.com:443"));
+        assert!(on_443.allows_at("tuner.example.com", Some(443)));
+        assert!(
+            !on_443.allows_at("tuner.example.com", Some(80)),
+            "http://, port 80"
+        );
+        // The name alone: the bound port, or none.
+        let named = Hosts::new(
+            "127.0.0.1:8000".parse().unwrap(),
+            &["tuner.example.com".parse().unwrap()],
+        );
+        assert!(named.allows("tuner.example.com:8000") && named.allows("tuner.example.com"));
+        assert!(!named.allows("tuner.example.com:8443"));
+        // An address allowed by name, as a proxy addressed by IP gives it.
+        let by_ip = Hosts::new(
+            "127.0.0.1:8000".parse().unwrap(),
+            &[
+                "[::1]:8443".parse().unwrap(),
+                "10.0.0.5:8443".parse().unwrap(),
+            ],
+        );
+        assert!(by_ip.allows("[0:0::1]:8443") && by_ip.allows("10.0.0.5:8443"));
+        assert!(!by_ip.allows("10.0.0.5:8000") && !by_ip.allows("[::1]:8000"));
+    }
+
     #[test]
     fn an_origin_must_name_an_allowed_host_too() {
         let hosts = Hosts::new("127.0.0.1:8080".parse().unwrap(), &[]);
-        let headers = |pairs: &[(header::HeaderName, &str)]| {
-            let mut h = HeaderMap::new();
-            for (k, v) in pairs {
-                h.insert(k, v.parse().unwrap());
-            }
-            h
-        };
         let ok = headers(&[
             (header::HOST, "localhost:8080"),
             (header::ORIGIN, "http://localhost:8080"),

@@ -10,7 +10,8 @@
 //!   rayon pool as `optimize` does, so a job's gain file is `optimize`'s.
 //! - [`http`]: the JSON API under `/v1` (axum), its events stream, the
 //!   bearer token (every API request needs it once the server has one),
-//!   the hosts a request may name, the limits, and the page at `/`.
+//!   the hosts and ports a request may name, the limits, and the page at
+//!   `/`.
 //!
 //! A server others can reach needs a token: one bound beyond loopback, or
 //! one named for a proxy or a DNS name (`allowed_hosts`), refuses to start
@@ -37,11 +38,11 @@ pub struct Config {
     pub workers: usize,
     /// The bearer token, if any: then every API request needs it.
     pub token: Option<String>,
-    /// Host names (without port) that requests may name besides the bound
-    /// address and `localhost` ([`http::Hosts`]): a name this server is
-    /// reached by through DNS or a proxy. Any of them means others can
-    /// reach it, so it needs a token.
-    pub allowed_hosts: Vec<String>,
+    /// Hosts (a name, or a name and port) that requests may name besides
+    /// the bound address and `localhost` ([`http::Hosts`]): a name this
+    /// server is reached by through DNS or a proxy. Any of them means
+    /// others can reach it, so it needs a token.
+    pub allowed_hosts: Vec<http::AllowedHost>,
     /// Days an ended job is kept before it is removed (None: for ever).
     pub retain_days: Option<u32>,
 }
@@ -60,7 +61,7 @@ pub enum StartError {
     #[error(
         "--allow-host {0}: a server reached through a proxy or a DNS name is reachable by others and needs --token-file"
     )]
-    Named(String),
+    Named(http::AllowedHost),
     /// The job store cannot be opened.
     #[error("{}: {source}", path.display())]
     Db {
