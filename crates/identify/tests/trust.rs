@@ -98,18 +98,24 @@ fn a_flipped_torque_sign_is_an_untrusted_axis_in_a_file_that_reads_back() {
     );
 }
 
-/// Finding 3: a NaN in a training segment gave roll E = 0 in the file.
+/// Finding 3: a NaN in a training segment gave roll E = 0 in the file
+/// (in the torque; in the rate, too, it is cut out).
 #[test]
-fn a_nan_rate_sample_in_a_training_segment_leaves_a_file_that_reads_back() {
+fn a_nan_sample_in_a_training_segment_leaves_a_file_that_reads_back() {
     let clean = found(x500_log(), "clean");
     let roll = &clean.plant.axes.roll;
     let t0 = roll.windows_s[0][0];
-    for offset_s in [0.5, 1.0, 3.0] {
+    for (topic, offset_s) in [
+        ("vehicle_torque_setpoint", 0.5),
+        ("vehicle_torque_setpoint", 1.0),
+        ("vehicle_torque_setpoint", 3.0),
+        ("vehicle_angular_velocity", 1.0),
+    ] {
         let sample = ((t0 + offset_s) * 400.0) as usize;
         let mut log = x500_log().to_vec();
-        let at = common::f32_at(&log, "vehicle_angular_velocity", sample, 2, 0);
+        let at = common::f32_at(&log, topic, sample, 2, 0);
         common::set_f32(&mut log, at, f32::NAN);
-        let what = format!("NaN rate {offset_s} s into the roll window");
+        let what = format!("NaN {topic} {offset_s} s into the roll window");
         let got = found(&log, &what);
         assert_flyable(&got, &what);
         assert!(
