@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Result, bail};
-use quadtune_sim::Trajectory;
+use quadtune_identify::flight_log::SysidFlight;
+use quadtune_sim::{ExcitationKind, Trajectory};
 use quadtune_tune::output::plots;
 use quadtune_tune::output::simulation::{self, Report};
 
@@ -38,7 +39,8 @@ pub struct Args {
     /// Fly K Monte Carlo draws of each case and print their spread (median, worst).
     #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     samples: Option<u64>,
-    /// Seed of the Monte Carlo draws and sensor noise (default: the scenario's).
+    /// Seed of the Monte Carlo draws and sensor noise (default: the
+    /// scenario's; for --ulog, 0).
     #[arg(long, value_name = "N")]
     seed: Option<u64>,
     /// Write the flight as the PX4 log (.ulg) it would leave, instead of
@@ -46,16 +48,25 @@ pub struct Args {
     /// baseline gains (spec 8).
     #[arg(long, value_name = "LOG.ulg")]
     ulog: Option<PathBuf>,
-    /// Fly a system-identification flight instead of the cases: attitude
-    /// doublets on these axes in turn (comma-separated: roll,pitch,yaw).
+    /// Fly a system-identification flight instead of the cases: each of
+    /// these axes excited in turn (comma-separated: roll,pitch,yaw).
     #[arg(long, value_delimiter = ',', value_parser = ["roll", "pitch", "yaw"], requires = "ulog")]
     excite: Vec<String>,
-    /// Seconds of doublets per excited axis.
+    /// What excites them: attitude doublets, PX4 autotune's steps on the
+    /// rate setpoint, or a logarithmic sine sweep (1-20 Hz) on the rate
+    /// setpoint.
+    #[arg(long, value_name = "KIND", default_value = "doublets", value_parser = ["doublets", "rate_steps", "chirp"], requires = "excite")]
+    excite_kind: String,
+    /// Seconds of excitation per excited axis.
     #[arg(long, value_name = "S", default_value_t = 10.0, requires = "excite")]
     excite_s: f64,
-    /// The doublets' size [rad], in (0, 0.5].
-    #[arg(long, value_name = "RAD", default_value_t = quadtune_identify::flight_log::AMPLITUDE_RAD, requires = "excite")]
-    excite_rad: f64,
+    /// The doublets' size [rad], in (0, 0.5] (default 0.15).
+    #[arg(long, value_name = "RAD", requires = "excite")]
+    excite_rad: Option<f64>,
+    /// The rate steps' or the chirp's size [rad/s], in (0, 6] (default 0.7,
+    /// PX4's MC_AT_SYSID_AMP).
+    #[arg(long, value_name = "RAD_S", requires = "excite")]
+    excite_rad_s: Option<f64>,
     /// Log the topics at this rate [Hz] (default: every control sample;
     /// 50 is PX4's default logging profile).
     #[arg(long, value_name = "HZ", requires = "ulog")]
@@ -95,12 +106,20 @@ fn write_ulog(args: &Args, path: &Path) -> Result<ExitCode> {
             .iter()
             .map(|a| quadtune_sim::Axis::from_name(a).expect("clap checked the axis"))
             .collect();
-        scenario = quadtune_identify::flight_log::sysid_scenario(
-            &scenario,
-            &axes,
-            args.excite_s,
-            args.excite_rad,
-        );
+        let kind = ExcitationKind::from_name(&args.excite_kind).expect("clap checked the kind");
+        let mut flight = SysidFlight::new(&axes, kind);
+        flight.axis_s = args.excite_s;
+        match (kind.sets_rate(), args.excite_rad, args.excite_rad_s) {
+            (false, _, Some(_)) => {
+                bail!("--excite-rad-s sizes rate_steps and chirp; doublets take --excite-rad")
+            }
+            (true, Some(_), _) => {
+                bail!("--excite-rad sizes doublets; {kind} takes --excite-rad-s")
+            }
+            (_, Some(a), _) | (_, _, Some(a)) => flight.amplitude = a,
+            (_, None, None) => {}
+        }
+        scenario = flight.scenario(&scenario);
         let problems = scenario.problems();
         if !problems.0.is_empty() {
             bail!("--excite: {}", problems);
@@ -115,7 +134,10 @@ fn write_ulog(args: &Args, path: &Path) -> Result<ExitCode> {
             scenario.simulation.control_hz
         );
     }
-    let bytes = quadtune_identify::flight_log::write_log(&scenario, case, args.log_hz)
+    // A log's noise is seeded by --seed, else by 0 as before --seed was
+    // read here (the scenario's own seed would change every log's bytes).
+    let seed = args.seed.unwrap_or(0);
+    let bytes = quadtune_identify::flight_log::write_log_seeded(&scenario, case, args.log_hz, seed)
         .map_err(|e| anyhow::anyhow!("--ulog: {e}"))?;
     output::write_atomically(path, |w| w.write_all(&bytes))?;
     eprintln!(

@@ -376,3 +376,94 @@ fn simulate_reports_a_gust_case_under_its_axis_with_the_regulation_keys() {
     );
     assert!(table.stdout.contains("pitch-gust"), "{}", table.stdout);
 }
+
+/// The rate setpoint (`vehicle_rates_setpoint.roll`) and its times [s]
+/// of the log at `path`.
+fn roll_rate_setpoint(path: &std::path::Path) -> (Vec<f64>, Vec<f64>) {
+    let log = quadtune_ulog::Log::read_file(path).unwrap();
+    let topic = log.topic("vehicle_rates_setpoint", 0).unwrap();
+    let t0 = topic.timestamps()[0];
+    let t = topic
+        .timestamps()
+        .iter()
+        .map(|&us| (us - t0) as f64 * 1e-6)
+        .collect();
+    (t, topic.field("roll").unwrap())
+}
+
+#[test]
+fn excite_kind_rate_steps_adds_px4_autotunes_steps_to_the_logged_rate_setpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let x500 = repo().join("scenarios/x500.json").display().to_string();
+    let fly = |kind: &str, extra: &[&str], out: &str| {
+        let mut args = vec![
+            "simulate",
+            "--scenario",
+            &x500,
+            "--ulog",
+            out,
+            "--excite",
+            "roll",
+            "--excite-s",
+            "3",
+            "--excite-kind",
+            kind,
+        ];
+        args.extend_from_slice(extra);
+        TestCommand::new(&args).current_dir(d).run()
+    };
+    let ran = fly("rate_steps", &["--excite-rad-s", "0.5"], "steps.ulg");
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    let (t, roll) = roll_rate_setpoint(&d.join("steps.ulg"));
+    // The first step, at 2 s (the hover before the excitation), is the
+    // whole amplitude: the attitude loop's part moves little in one sample.
+    let k = t.iter().position(|&t| t >= 2.0 - 1e-9).unwrap();
+    let jump = roll[k] - roll[k - 1];
+    assert!((jump - 0.5).abs() < 0.02, "jump {jump} at {}", t[k]);
+    assert!(roll[..k].iter().all(|r| r.abs() < 0.05), "hover before");
+
+    // The default kind is today's doublets, byte for byte.
+    for (out, extra) in [
+        ("default.ulg", &[][..]),
+        ("doublets.ulg", &["--excite-kind", "doublets"][..]),
+    ] {
+        let mut args = vec![
+            "simulate",
+            "--scenario",
+            &x500,
+            "--ulog",
+            out,
+            "--excite",
+            "roll",
+            "--excite-s",
+            "3",
+        ];
+        args.extend_from_slice(extra);
+        let ran = TestCommand::new(&args).current_dir(d).run();
+        assert_eq!(ran.status, 0, "{}", ran.stderr);
+    }
+    assert_eq!(
+        std::fs::read(d.join("default.ulg")).unwrap(),
+        std::fs::read(d.join("doublets.ulg")).unwrap()
+    );
+
+    let ran = fly("chirp", &[], "chirp.ulg");
+    assert_eq!(ran.status, 0, "{}", ran.stderr);
+    let (_, chirp) = roll_rate_setpoint(&d.join("chirp.ulg"));
+    let peak = chirp.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+    assert!(
+        peak > 0.6 && peak < 1.0,
+        "PX4's 0.7 rad/s by default: {peak}"
+    );
+
+    // A size in the other kind's unit, or out of range, is refused by name.
+    fly("chirp", &["--excite-rad", "0.1"], "no.ulg")
+        .assert_bad_input(&["--excite-rad sizes doublets; chirp takes --excite-rad-s"]);
+    fly("doublets", &["--excite-rad-s", "0.5"], "no.ulg")
+        .assert_bad_input(&["--excite-rad-s sizes rate_steps and chirp"]);
+    fly("rate_steps", &["--excite-rad-s", "7"], "no.ulg")
+        .assert_bad_input(&["cases[0].excitation.amplitude_rad_s: must be in (0, 6] rad/s, got 7"]);
+    fly("sweep", &[], "no.ulg").assert_bad_input(&["--excite-kind"]);
+    assert!(!d.join("no.ulg").exists());
+}

@@ -5,27 +5,103 @@
 //! read (after the gyro's noise and low-pass), `vehicle_torque_setpoint`
 //! the normalised torque they command (yaw after its low-pass),
 //! `control_allocator_status` whether the mixer delivered it,
-//! `vehicle_rates_setpoint` the attitude loop's rate setpoint, and the
-//! parameters are PX4's export of the gains and filters flown, so the
-//! plant behind the log is known exactly.
+//! `vehicle_rates_setpoint` the rate setpoint (the attitude loop's, plus
+//! a rate excitation's signal, as PX4 logs it), and the parameters are
+//! PX4's export of the gains and filters flown, so the plant behind the
+//! log is known exactly.
+//!
+//! A system-identification flight ([`SysidFlight`], [`sysid_flight_log`])
+//! hovers [`HOVER_S`], excites each axis in turn with one
+//! [`ExcitationKind`] (attitude doublets, PX4 autotune's rate-setpoint
+//! steps, or a logarithmic sweep on the rate setpoint), and hovers again.
 
 use quadtune_sim::{
-    Axis, Case, ControlGains, Draw, Excitation, Mixer, Observer, RolloutSpec, RolloutStatus,
-    Sample, Scenario, SensorNoise, Structure,
+    Axis, Case, ControlGains, Draw, Excitation, ExcitationKind, Mixer, Observer, RolloutSpec,
+    RolloutStatus, Sample, Scenario, SensorNoise, Structure,
 };
 use quadtune_ulog::Writer;
 
-/// Hover before the first doublet and after the last [s].
+/// Hover before the first axis's excitation and after the last [s].
 pub const HOVER_S: f64 = 2.0;
 
 /// The attitude doublets' default size [rad].
 pub const AMPLITUDE_RAD: f64 = 0.15;
 
-/// A system-identification flight: hover, then doublets of
-/// `amplitude_rad` on each of `axes` for `axis_s`, then hover;
-/// `control_hz` makes its length a whole number of periods.
-pub fn sysid_case(axes: &[Axis], axis_s: f64, amplitude_rad: f64, control_hz: f64) -> Case {
-    let duration = 2.0 * HOVER_S + axis_s * axes.len() as f64;
+/// The rate excitations' default size [rad/s]: PX4's `MC_AT_SYSID_AMP`
+/// default.
+pub const AMPLITUDE_RAD_S: f64 = 0.7;
+
+/// A system-identification flight: what excites each axis, how hard and
+/// how long, and how its log is written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SysidFlight {
+    /// The axes excited, in turn.
+    pub axes: Vec<Axis>,
+    /// What excites them (default: doublets).
+    pub kind: ExcitationKind,
+    /// The excitation's size in its kind's unit: the doublets' attitude
+    /// [rad] (default [`AMPLITUDE_RAD`]), the rate excitations' rate
+    /// [rad/s] (default [`AMPLITUDE_RAD_S`]).
+    pub amplitude: f64,
+    /// Seconds of excitation per axis (default 10).
+    pub axis_s: f64,
+    /// A chirp's band [Hz] (None: [`Excitation::CHIRP_HZ`]).
+    pub chirp_hz: Option<[f64; 2]>,
+    /// The topics' rate [Hz] (None, the default: every control sample).
+    pub log_hz: Option<f64>,
+    /// The seed of the rollout, as `simulate --seed` gives it: the gyro's
+    /// and the case's sensor noise come from it (default 0, the seed every
+    /// log was written with before it could be chosen).
+    pub seed: u64,
+}
+
+impl SysidFlight {
+    /// `kind` on `axes` with its default size, 10 s per axis, every
+    /// sample logged, seed 0.
+    pub fn new(axes: &[Axis], kind: ExcitationKind) -> Self {
+        Self {
+            axes: axes.to_vec(),
+            kind,
+            amplitude: if kind.sets_rate() {
+                AMPLITUDE_RAD_S
+            } else {
+                AMPLITUDE_RAD
+            },
+            axis_s: 10.0,
+            chirp_hz: None,
+            log_hz: None,
+            seed: 0,
+        }
+    }
+
+    /// The excitation it flies, from [`HOVER_S`].
+    pub fn excitation(&self) -> Excitation {
+        let rate = self.kind.sets_rate();
+        Excitation {
+            axes: self.axes.clone(),
+            start_s: HOVER_S,
+            axis_s: self.axis_s,
+            kind: self.kind,
+            amplitude_rad: (!rate).then_some(self.amplitude),
+            amplitude_rad_s: rate.then_some(self.amplitude),
+            chirp_hz: self.chirp_hz,
+        }
+    }
+
+    /// `scenario` with its cases replaced by this flight's one case,
+    /// [`excitation_case`] at the scenario's loop rate.
+    pub fn scenario(&self, scenario: &Scenario) -> Scenario {
+        let mut s = scenario.clone();
+        s.cases = vec![excitation_case(self.excitation(), s.simulation.control_hz)];
+        s
+    }
+}
+
+/// A system-identification flight: hover, then `excitation` (which starts
+/// at [`HOVER_S`]), then hover; `control_hz` makes its length a whole
+/// number of periods.
+pub fn excitation_case(excitation: Excitation, control_hz: f64) -> Case {
+    let duration = 2.0 * HOVER_S + excitation.axis_s * excitation.axes.len() as f64;
     Case {
         name: "sysid".into(),
         duration_s: (duration * control_hz).round() / control_hz,
@@ -33,13 +109,18 @@ pub fn sysid_case(axes: &[Axis], axis_s: f64, amplitude_rad: f64, control_hz: f6
         disturbances: Vec::new(),
         noise: SensorNoise::default(),
         regulation: None,
-        excitation: Some(Excitation {
-            axes: axes.to_vec(),
-            start_s: HOVER_S,
-            axis_s,
-            amplitude_rad,
-        }),
+        excitation: Some(excitation),
     }
+}
+
+/// A system-identification flight: hover, then doublets of
+/// `amplitude_rad` on each of `axes` for `axis_s`, then hover;
+/// `control_hz` makes its length a whole number of periods.
+pub fn sysid_case(axes: &[Axis], axis_s: f64, amplitude_rad: f64, control_hz: f64) -> Case {
+    let mut flight = SysidFlight::new(axes, ExcitationKind::Doublets);
+    flight.axis_s = axis_s;
+    flight.amplitude = amplitude_rad;
+    excitation_case(flight.excitation(), control_hz)
 }
 
 /// `scenario` with its cases replaced by [`sysid_case`] of doublets of
@@ -58,6 +139,19 @@ pub fn sysid_scenario(
         s.simulation.control_hz,
     )];
     s
+}
+
+/// The log of `flight` flown on `scenario` (its vehicle, loop rate,
+/// filters, delay, gyro noise and baseline cascade; its cases replaced by
+/// the flight's): an error naming the field where the flight or the
+/// scenario is invalid, or where the flight does not complete.
+pub fn sysid_flight_log(scenario: &Scenario, flight: &SysidFlight) -> Result<Vec<u8>, String> {
+    let s = flight.scenario(scenario);
+    let problems = s.problems();
+    if !problems.0.is_empty() {
+        return Err(problems.to_string());
+    }
+    write_log_seeded(&s, 0, flight.log_hz, flight.seed)
 }
 
 /// What one control sample leaves in the log.
@@ -90,9 +184,21 @@ impl Observer for Recorder {
 
 /// Flies case `case` of `scenario` (a cascade) with its baseline gains and
 /// returns the ULog of it, its topics at `log_hz` (None: every control
-/// sample); an error where the scenario is not a cascade or the flight
-/// diverges.
+/// sample), its noise from seed 0 ([`write_log_seeded`]); an error where
+/// the scenario is not a cascade or the flight diverges.
 pub fn write_log(scenario: &Scenario, case: usize, log_hz: Option<f64>) -> Result<Vec<u8>, String> {
+    write_log_seeded(scenario, case, log_hz, 0)
+}
+
+/// [`write_log`] with the rollout seeded by `seed` (the nominal vehicle
+/// flies whatever the seed; the gyro's noise and the case's sensor noise
+/// are drawn from it, as [`RolloutSpec::new`] seeds them).
+pub fn write_log_seeded(
+    scenario: &Scenario,
+    case: usize,
+    log_hz: Option<f64>,
+    seed: u64,
+) -> Result<Vec<u8>, String> {
     if scenario.controller.structure != Structure::Cascade {
         return Err(
             "a flight log is written for the cascade (controller.structure \"cascade\")".into(),
@@ -108,7 +214,7 @@ pub fn write_log(scenario: &Scenario, case: usize, log_hz: Option<f64>) -> Resul
         None => 1,
     };
     let mixer = Mixer::of(&scenario.vehicle, &scenario.controller, Structure::Cascade);
-    let spec = RolloutSpec::new(scenario, case, scenario.baseline(), Draw::Nominal, 0);
+    let spec = RolloutSpec::new(scenario, case, scenario.baseline(), Draw::Nominal, seed);
     let mut rec = Recorder {
         rows: Vec::with_capacity(scenario.simulation.periods(scenario.cases[case].duration_s) + 1),
         scale: scenario.controller.output_scale(&mixer, &scenario.vehicle),

@@ -295,9 +295,27 @@ impl<const L: usize> CascadeLoop<L> {
     /// with the integrator of the previous sample; advances the derivative.
     #[inline(always)]
     pub fn output_lanes(&mut self, r: Lanes<L>, y: Lanes<L>, w: Lanes<L>) -> CascadeOutput<L> {
-        let w_sp = (self.outer_p * (r - y))
+        self.output_offset_lanes(r, y, w, None)
+    }
+
+    /// [`CascadeLoop::output_lanes`] with `offset` [rad/s] added to the
+    /// attitude loop's rate setpoint after its rate limit, where PX4's
+    /// autotune adds its signal (an identification flight's
+    /// [`crate::Excitation::rate_offset`]); None adds nothing, not even 0.
+    #[inline(always)]
+    pub fn output_offset_lanes(
+        &mut self,
+        r: Lanes<L>,
+        y: Lanes<L>,
+        w: Lanes<L>,
+        offset: Option<Lanes<L>>,
+    ) -> CascadeOutput<L> {
+        let mut w_sp = (self.outer_p * (r - y))
             .min(self.rate_max)
             .max(-self.rate_max);
+        if let Some(offset) = offset {
+            w_sp += offset;
+        }
         let e_w = w_sp - w;
         let raw = match self.last_rate {
             Some(last) => (w - last) * (1.0 / self.ts),

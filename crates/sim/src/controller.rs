@@ -396,6 +396,23 @@ impl<const L: usize> FlightController<L> {
         measured: &[Lanes<L>; 4],
         rates: &[Lanes<L>; 4],
     ) -> ControlOutput<Lanes<L>, Mask<L>> {
+        self.update_offset_lanes(reference, measured, rates, None)
+    }
+
+    /// [`FlightController::update_lanes`] with `rate_offset` (roll, pitch,
+    /// yaw [rad/s]) added to the cascade's rate setpoints after the
+    /// attitude loops ([`CascadeLoop::output_offset_lanes`]): an
+    /// identification flight's rate excitation. The one-loop PID has no
+    /// rate setpoint and takes none (a scenario that asks for it is
+    /// refused).
+    #[inline(always)]
+    pub fn update_offset_lanes(
+        &mut self,
+        reference: &[Lanes<L>; 4],
+        measured: &[Lanes<L>; 4],
+        rates: &[Lanes<L>; 4],
+        rate_offset: Option<&[Lanes<L>; 3]>,
+    ) -> ControlOutput<Lanes<L>, Mask<L>> {
         let mut loop_output = [Lanes::splat(0.0); 4];
         let mut errors = [Lanes::splat(0.0); 4];
         for i in 0..4 {
@@ -405,7 +422,9 @@ impl<const L: usize> FlightController<L> {
                     (out.u, out.error)
                 }
                 Loops::Cascade(loops) => {
-                    let out = loops[i].output_lanes(reference[i], measured[i], rates[i]);
+                    let offset = rate_offset.and_then(|o| o.get(i).copied());
+                    let out =
+                        loops[i].output_offset_lanes(reference[i], measured[i], rates[i], offset);
                     (out.u, out.rate_error)
                 }
             };

@@ -74,11 +74,12 @@ pub use rollout::{
     run_batch_observed, run_batch_with,
 };
 pub use scenario::{
-    Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, Excitation, FLIGHT_SCENARIO_JSON,
-    GyroTone, MAX_CONTROL_HZ, MAX_DURATION_S, MAX_GYRO_NOISE, MAX_GYRO_TONES, MAX_SAMPLES,
-    MAX_SUBSTEPS, MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON, ReferenceStep, Regulation,
-    SCENARIO_SCHEMA, Scenario, SensorNoise, Sensors, SimSettings, Source, Uncertainty,
-    X500_SCENARIO_JSON, flight_scenario, mix_seed, paper_scenario, x500_scenario,
+    Case, Disturbance, DisturbanceAxis, DisturbanceKind, Draw, Excitation, ExcitationKind,
+    FLIGHT_SCENARIO_JSON, GyroTone, MAX_CONTROL_HZ, MAX_DURATION_S, MAX_GYRO_NOISE, MAX_GYRO_TONES,
+    MAX_SAMPLES, MAX_SUBSTEPS, MonteCarlo, PAPER_SCENARIO_JSON, ROBUST_SCENARIO_JSON,
+    ReferenceStep, Regulation, SCENARIO_SCHEMA, Scenario, SensorNoise, Sensors, SimSettings,
+    Source, Uncertainty, X500_SCENARIO_JSON, flight_scenario, mix_seed, paper_scenario,
+    x500_scenario,
 };
 pub use structure::{ControlGains, LoopGains, Structure};
 pub use validate::{Problem, Problems};

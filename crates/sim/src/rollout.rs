@@ -713,6 +713,11 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
     for step in &case.steps {
         schedule[step.axis.index()] = (sim.first_sample_at(step.time_s), step.value);
     }
+    // An identification flight's excitation: doublets set attitude
+    // references, the other kinds add to the rate setpoints.
+    let excitation = case.excitation.as_ref();
+    let doublets = excitation.filter(|e| !e.kind.sets_rate());
+    let rate_excitation = excitation.filter(|e| e.kind.sets_rate());
     let noise_std = case.noise.std_devs();
     let noisy = case.noise.is_active();
     let t_d = case.first_disturbance_s().unwrap_or(f64::INFINITY);
@@ -742,7 +747,7 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
                 reference_lanes[i] = Lanes::splat(schedule[i].1);
             }
         }
-        if let Some(e) = &case.excitation {
+        if let Some(e) = doublets {
             for &a in &e.axes {
                 let r = e.reference(a, t).unwrap_or(0.0);
                 reference[a.index()] = r;
@@ -768,7 +773,14 @@ fn fly<'s, S: Stepper, const L: usize, B: BatchObserver<L>, C: Cutoff<B, L>>(
             rates[a.index()] = x[a.rate_state_index()];
         }
         gyro.read(&mut rates, t, first.sensors, &mut rngs);
-        let control = controller.update_lanes(&reference_lanes, &measured, &rates);
+        let control = match rate_excitation {
+            None => controller.update_lanes(&reference_lanes, &measured, &rates),
+            Some(e) => {
+                let offset =
+                    [Axis::Roll, Axis::Pitch, Axis::Yaw].map(|a| Lanes::splat(e.rate_offset(a, t)));
+                controller.update_offset_lanes(&reference_lanes, &measured, &rates, Some(&offset))
+            }
+        };
         let mut flying_lanes = [false; L];
         for l in 0..L {
             flying_lanes[l] = ended[l].is_none();

@@ -176,32 +176,127 @@ pub struct Case {
     pub excitation: Option<Excitation>,
 }
 
-/// Attitude doublets for a system-identification flight: each axis of
-/// `axes` in turn, for `axis_s` from `start_s`, has a reference that
-/// switches between +/- `amplitude_rad` after half-periods cycling through
-/// [`Excitation::HALF_PERIODS_S`] (from about the rate loop's bandwidth
-/// down to the attitude loop's), and is 0 between and after. The rate
-/// setpoint and the torque then vary over the band a rate-plant fit needs.
+/// A system-identification flight's excitation: each axis of `axes` in
+/// turn, for `axis_s` from `start_s`, is excited by `kind`, and is left
+/// alone between and after. The rate setpoint and the torque then vary
+/// over the band a rate-plant fit needs.
+///
+/// - [`ExcitationKind::Doublets`] (the default): the attitude reference
+///   switches between +/- `amplitude_rad` after half-periods cycling
+///   through [`Excitation::HALF_PERIODS_S`] (from about the rate loop's
+///   bandwidth down to the attitude loop's), and is 0 between and after.
+/// - [`ExcitationKind::RateSteps`]: PX4's multicopter autotune, steps of
+///   `amplitude_rad_s` added to the rate setpoint after the attitude loop
+///   ([`Excitation::rate_step`]).
+/// - [`ExcitationKind::Chirp`]: a logarithmic sine sweep of
+///   `amplitude_rad_s` over `chirp_hz` added at the same point
+///   ([`Excitation::chirp`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Excitation {
     /// The axes excited, in turn: roll, pitch or yaw, each at most once.
     pub axes: Vec<Axis>,
-    /// When the first axis's doublets begin [s].
+    /// When the first axis's excitation begins [s].
     pub start_s: f64,
     /// How long each axis is excited [s].
     pub axis_s: f64,
-    /// The reference's size [rad], in (0, 0.5].
-    pub amplitude_rad: f64,
+    /// What is injected, and where (default: `doublets`).
+    #[serde(default, skip_serializing_if = "ExcitationKind::is_doublets")]
+    pub kind: ExcitationKind,
+    /// `doublets` only, and needed there: the attitude reference's size
+    /// [rad], in (0, 0.5].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub amplitude_rad: Option<f64>,
+    /// `rate_steps` and `chirp` only, and needed there: the size of what is
+    /// added to the rate setpoint [rad/s], in (0, 6] (PX4's
+    /// `MC_AT_SYSID_AMP`, default 0.7, range 0.1 to 6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub amplitude_rad_s: Option<f64>,
+    /// `chirp` only: the band swept [Hz], from and to, 0 < from < to <= half
+    /// the loop's rate (default: [`Excitation::CHIRP_HZ`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chirp_hz: Option<[f64; 2]>,
+}
+
+/// What an [`Excitation`] injects, and where.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum ExcitationKind {
+    /// Attitude-reference doublets of `amplitude_rad`.
+    #[default]
+    Doublets,
+    /// PX4 autotune's steps of `amplitude_rad_s` on the rate setpoint.
+    RateSteps,
+    /// A logarithmic sine sweep of `amplitude_rad_s` on the rate setpoint.
+    Chirp,
+}
+
+impl ExcitationKind {
+    /// Every kind, in the order of their names.
+    pub const ALL: [ExcitationKind; 3] = [Self::Doublets, Self::RateSteps, Self::Chirp];
+
+    /// The name a file gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Doublets => "doublets",
+            Self::RateSteps => "rate_steps",
+            Self::Chirp => "chirp",
+        }
+    }
+
+    /// Parses a name as written by [`ExcitationKind::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// Whether it is the default, [`ExcitationKind::Doublets`].
+    pub fn is_doublets(&self) -> bool {
+        *self == Self::Doublets
+    }
+
+    /// Whether it adds to the rate setpoint (and so needs the cascade).
+    pub fn sets_rate(self) -> bool {
+        self != Self::Doublets
+    }
+}
+
+impl std::fmt::Display for ExcitationKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 impl Excitation {
-    /// The half-periods the square wave cycles through [s].
+    /// The half-periods the doublets' square wave cycles through [s].
     pub const HALF_PERIODS_S: [f64; 6] = [0.1, 0.2, 0.4, 0.15, 0.3, 0.6];
 
-    /// The reference of `axis` at `t` where the excitation sets it.
+    /// The period of PX4 autotune's signal [s]: it is computed in
+    /// `mc_autotune_attitude_control`'s publishing loop
+    /// (`_publishing_dt_s = 100e-3f`) and held in between.
+    pub const RATE_STEP_TICK_S: f64 = 0.1;
+
+    /// The coefficient of the low-pass whose output the steps lose:
+    /// `_signal_filter.setParameters(_publishing_dt_s, .2f)`, PX4's
+    /// `AlphaFilter`, alpha = dt / (dt + tau) = 0.1 / (0.1 + 0.2).
+    pub const RATE_STEP_ALPHA: f64 = 0.1 / (0.1 + 0.2);
+
+    /// The chirp's default band [Hz]: PX4's `FW_AT_SYSID_F0` and
+    /// `FW_AT_SYSID_F1` defaults (fixed-wing autotune, the PX4 autotune
+    /// that sweeps).
+    pub const CHIRP_HZ: [f64; 2] = [1.0, 20.0];
+
+    /// The largest `amplitude_rad_s` (`MC_AT_SYSID_AMP`'s maximum) [rad/s].
+    pub const MAX_AMPLITUDE_RAD_S: f64 = 6.0;
+
+    /// The attitude reference of `axis` at `t` where the excitation sets it
+    /// (doublets only).
     #[inline]
     pub fn reference(&self, axis: Axis, t: f64) -> Option<f64> {
+        if self.kind != ExcitationKind::Doublets {
+            return None;
+        }
         let slot = self.axes.iter().position(|&a| a == axis)?;
         let from = self.start_s + slot as f64 * self.axis_s;
         let mut s = t - from;
@@ -218,10 +313,110 @@ impl Excitation {
             s -= half;
             sign = -sign;
         }
-        Some(sign * self.amplitude_rad)
+        Some(sign * self.amplitude_rad.unwrap_or(0.0))
     }
 
-    fn validate(&self, path: &str, case: &Case, p: &mut Problems) {
+    /// What the excitation adds to the rate setpoint of `axis` at `t`
+    /// [rad/s]: 0 for doublets, for an axis not excited, and outside the
+    /// axis's `axis_s`.
+    #[inline]
+    pub fn rate_offset(&self, axis: Axis, t: f64) -> f64 {
+        let Some(slot) = self.axes.iter().position(|&a| a == axis) else {
+            return 0.0;
+        };
+        let s = t - (self.start_s + slot as f64 * self.axis_s);
+        if s < 0.0 || s >= self.axis_s {
+            return 0.0;
+        }
+        let a = self.amplitude_rad_s.unwrap_or(0.0);
+        match self.kind {
+            ExcitationKind::Doublets => 0.0,
+            ExcitationKind::RateSteps => a * Self::rate_step(s),
+            ExcitationKind::Chirp => {
+                let [f0, f1] = self.chirp_hz.unwrap_or(Self::CHIRP_HZ);
+                a * Self::chirp(f0, f1, self.axis_s, s)
+            }
+        }
+    }
+
+    /// PX4 multicopter autotune's signal `s` seconds into an axis, per unit
+    /// of `MC_AT_SYSID_AMP`, as
+    /// `McAutotuneAttitudeControl::getIdentificationSignal`
+    /// (src/modules/mc_autotune_attitude_control/mc_autotune_attitude_control.cpp)
+    /// computes it every [`Excitation::RATE_STEP_TICK_S`] and
+    /// `MulticopterAttitudeControl::Run` (src/modules/mc_att_control/
+    /// mc_att_control_main.cpp) adds it to the attitude loop's rate
+    /// setpoint (`rates_sp += Vector3f(pid_autotune.rate_sp)`, after the
+    /// attitude loop's own rate limit), in the states roll, pitch and yaw:
+    /// a step between 0 and 1 (`_signal_sign` 1 or 0) that switches after
+    /// 6, then 10, 9, ..., 2, then 6, 5, 4, 3, 2 (repeated) ticks
+    /// (`_steps_counter` from 5, `_max_steps` from 10 down to 1, then from
+    /// 5), less its own low-pass ([`Excitation::RATE_STEP_ALPHA`], the
+    /// filter's state before the tick's update): a high-passed square
+    /// wave that jumps by 1 at each switch and decays with 0.2 s.
+    ///
+    /// The low-pass is summed over the last 128 ticks only (the older ones
+    /// weigh less than (2/3)^128, 3e-23), so the signal is a function of
+    /// `s` and costs the same at any point of a long excitation.
+    pub fn rate_step(s: f64) -> f64 {
+        let n = (s / Self::RATE_STEP_TICK_S + 1e-9).floor() as usize;
+        let first = n.saturating_sub(128);
+        let (mut segment, mut left) = Self::rate_step_segment(first);
+        let mut lowpass = 0.0;
+        for _ in first..n {
+            let level = if segment % 2 == 0 { 1.0 } else { 0.0 };
+            lowpass += Self::RATE_STEP_ALPHA * (level - lowpass);
+            left -= 1;
+            if left == 0 {
+                segment += 1;
+                left = Self::rate_step_length(segment);
+            }
+        }
+        let level = if segment % 2 == 0 { 1.0 } else { 0.0 };
+        level - lowpass
+    }
+
+    /// How many ticks segment `i` of [`Excitation::rate_step`] lasts.
+    fn rate_step_length(i: usize) -> usize {
+        match i {
+            0 => 6,
+            1..=9 => 11 - i,
+            _ => 6 - (i - 10) % 5,
+        }
+    }
+
+    /// The segment tick `n` falls in and the ticks left in it, itself
+    /// included.
+    fn rate_step_segment(n: usize) -> (usize, usize) {
+        // The first ten segments last 60 ticks, each later cycle of five 20.
+        let (mut i, mut rest) = if n < 60 {
+            (0, n)
+        } else {
+            (10 + 5 * ((n - 60) / 20), (n - 60) % 20)
+        };
+        while rest >= Self::rate_step_length(i) {
+            rest -= Self::rate_step_length(i);
+            i += 1;
+        }
+        (i, Self::rate_step_length(i) - rest)
+    }
+
+    /// PX4's logarithmic sine sweep `s` seconds into a sweep of
+    /// `duration_s` from `f0_hz` to `f1_hz`, per unit of amplitude:
+    /// `signal_generator::getLogSineSweep` (src/lib/system_identification/
+    /// signal_generator.hpp), sin(2 pi f0 T (r^(s/T) - 1) / ln r), r =
+    /// f1 / f0, the instantaneous frequency f0 r^(s/T). PX4's fixed-wing
+    /// autotune injects it (`FW_AT_SYSID_TYPE` 2, its band
+    /// `FW_AT_SYSID_F0`/`F1`); the multicopter autotune has only steps, so
+    /// here it is added where those are, to the rate setpoint.
+    pub fn chirp(f0_hz: f64, f1_hz: f64, duration_s: f64, s: f64) -> f64 {
+        let ratio = f1_hz / f0_hz;
+        let phase = std::f64::consts::TAU * f0_hz * duration_s * (ratio.powf(s / duration_s) - 1.0)
+            / ratio.ln();
+        phase.sin()
+    }
+
+    fn validate(&self, path: &str, case: &Case, sim: &SimSettings, p: &mut Problems) {
         for (j, &axis) in self.axes.iter().enumerate() {
             let ap = format!("{path}.axes[{j}]");
             if axis == Axis::Altitude {
@@ -238,12 +433,67 @@ impl Excitation {
         }
         p.non_negative(&format!("{path}.start_s"), self.start_s);
         p.positive(&format!("{path}.axis_s"), self.axis_s);
-        let a = self.amplitude_rad;
-        if p.finite(&format!("{path}.amplitude_rad"), a) && !(a > 0.0 && a <= 0.5) {
+        let kind = self.kind;
+        let (needed, other, max, unit) = if kind.sets_rate() {
+            (
+                ("amplitude_rad_s", self.amplitude_rad_s),
+                ("amplitude_rad", self.amplitude_rad),
+                Self::MAX_AMPLITUDE_RAD_S,
+                "rad/s",
+            )
+        } else {
+            (
+                ("amplitude_rad", self.amplitude_rad),
+                ("amplitude_rad_s", self.amplitude_rad_s),
+                0.5,
+                "rad",
+            )
+        };
+        let field = format!("{path}.{}", needed.0);
+        match needed.1 {
+            None => p.push(&field, format!("{kind} needs it")),
+            Some(a) => {
+                if p.finite(&field, a) && !(a > 0.0 && a <= max) {
+                    p.push(&field, format!("must be in (0, {max}] {unit}, got {a}"));
+                }
+            }
+        }
+        if other.1.is_some() {
             p.push(
-                format!("{path}.amplitude_rad"),
-                format!("must be in (0, 0.5] rad, got {a}"),
+                format!("{path}.{}", other.0),
+                format!("{kind} takes {}, not {}", needed.0, other.0),
             );
+        }
+        match (kind, self.chirp_hz) {
+            (ExcitationKind::Chirp, Some([f0, f1])) => {
+                let field = format!("{path}.chirp_hz");
+                let nyquist = sim.control_hz / 2.0;
+                if p.finite(&field, f0)
+                    && p.finite(&field, f1)
+                    && !(f0 > 0.0 && f0 < f1 && f1 <= nyquist)
+                {
+                    p.push(
+                        &field,
+                        format!(
+                            "must be [from, to] with 0 < from < to <= {nyquist} Hz (half the loop's rate), got [{f0}, {f1}]"
+                        ),
+                    );
+                }
+            }
+            (ExcitationKind::Chirp, None) => {
+                let [_, f1] = Self::CHIRP_HZ;
+                if sim.control_hz.is_finite() && f1 > sim.control_hz / 2.0 {
+                    p.push(
+                        format!("{path}.chirp_hz"),
+                        format!(
+                            "the default band ends at {f1} Hz, above half the loop's rate, {} Hz: give chirp_hz",
+                            sim.control_hz / 2.0
+                        ),
+                    );
+                }
+            }
+            (_, Some(_)) => p.push(format!("{path}.chirp_hz"), format!("{kind} sweeps no band")),
+            (_, None) => {}
         }
         if case.regulation.is_some() {
             p.push(path, "a regulation case holds every reference at hover");
@@ -761,6 +1011,18 @@ impl Scenario {
         }
         for (i, case) in self.cases.iter().enumerate() {
             case.validate(&format!("cases[{i}]"), sim, &mut p);
+            if let Some(e) = &case.excitation
+                && e.kind.sets_rate()
+                && self.controller.structure != Structure::Cascade
+            {
+                p.push(
+                    format!("cases[{i}].excitation.kind"),
+                    format!(
+                        "{} adds to the cascade's rate setpoint; the one-loop PID (controller.structure \"pid\") has none",
+                        e.kind
+                    ),
+                );
+            }
             if self.cases[..i].iter().any(|c| c.name == case.name) {
                 p.push(
                     format!("cases[{i}].name"),
@@ -1012,7 +1274,7 @@ impl Case {
             }
         }
         if let Some(e) = &self.excitation {
-            e.validate(&format!("{path}.excitation"), self, p);
+            e.validate(&format!("{path}.excitation"), self, sim, p);
         }
         let n = &self.noise;
         for (field, value) in [
