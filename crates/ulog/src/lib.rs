@@ -72,12 +72,14 @@ pub const MAX_TOPICS: usize = 65_536;
 /// them all.
 pub const MAX_CORRUPTIONS_KEPT: usize = 100;
 
-/// The bound on [`Log::stored_bytes`] per byte of input.
+/// The bound on the heap [`Log::read`] takes at its peak (what it keeps
+/// and what it drops on the way), per byte of input; the tests measure
+/// the peak with a counting allocator.
 #[doc(hidden)]
 pub const STORED_BYTES_PER_INPUT_BYTE: usize = 24;
 
-/// The part of the bound on [`Log::stored_bytes`] that any input may use,
-/// however small (mostly the flattened layouts of its formats).
+/// The part of the bound on [`Log::read`]'s peak heap that any input may
+/// use, however small (mostly the flattened layouts of its formats).
 #[doc(hidden)]
 pub const STORED_BYTES_ALLOWANCE: usize = 2 << 20;
 
@@ -453,7 +455,7 @@ impl Log {
     /// [`STORED_BYTES_PER_INPUT_BYTE`] per byte read plus
     /// [`STORED_BYTES_ALLOWANCE`] (the worst cases are formats of one-letter
     /// fields and info arrays of int16_t; a real log takes about 1.1 to 1.5
-    /// bytes per byte). The tests check it.
+    /// bytes per byte). An estimate: the tests bound the heap measured.
     #[doc(hidden)]
     pub fn stored_bytes(&self) -> usize {
         use std::mem::size_of;

@@ -1,14 +1,87 @@
 //! Mutated logs: random bytes flipped, message sizes overwritten, cuts,
-//! splices. Reading never panics, and what is kept stays within the
-//! documented bound on memory per byte read.
+//! splices. Reading never panics, and the heap it takes at its peak,
+//! measured by a counting allocator, stays within the documented bound per
+//! byte read.
 
 mod common;
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::LazyLock;
 
 use proptest::prelude::*;
 use proptest::sample::Index;
 use quadtune_ulog::{Log, STORED_BYTES_ALLOWANCE, STORED_BYTES_PER_INPUT_BYTE};
+
+/// The system allocator, counting each thread's heap in use and its peak:
+/// per thread, so that the tests this binary runs side by side do not
+/// count each other's (the reader allocates on its caller's thread only).
+struct Counting;
+
+thread_local! {
+    static LIVE: Cell<isize> = const { Cell::new(0) };
+    static PEAK: Cell<isize> = const { Cell::new(0) };
+}
+
+fn count(bytes: isize) {
+    // try_with: a thread's last frees may come after its counters are gone.
+    let _ = LIVE.try_with(|live| {
+        let now = live.get() + bytes;
+        live.set(now);
+        let _ = PEAK.try_with(|peak| peak.set(peak.get().max(now)));
+    });
+}
+
+// SAFETY: every call is passed to `System` unchanged; the counters are
+// const-initialised thread-locals of Cell<isize>, which never allocate.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            count(layout.size() as isize);
+        }
+        p
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc_zeroed(layout) };
+        if !p.is_null() {
+            count(layout.size() as isize);
+        }
+        p
+    }
+
+    unsafe fn dealloc(&self, p: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(p, layout) };
+        count(-(layout.size() as isize));
+    }
+
+    unsafe fn realloc(&self, p: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let q = unsafe { System.realloc(p, layout, new_size) };
+        if !q.is_null() {
+            count(new_size as isize - layout.size() as isize);
+        }
+        q
+    }
+}
+
+#[global_allocator]
+static COUNTING: Counting = Counting;
+
+/// What `f` returns, and the most heap this thread held while it ran
+/// beyond what it held before (what it returns included).
+fn peak_heap<T>(f: impl FnOnce() -> T) -> (T, usize) {
+    let before = LIVE.with(Cell::get);
+    PEAK.with(|peak| peak.set(before));
+    let out = f();
+    let peak = PEAK.with(Cell::get) - before;
+    (out, usize::try_from(peak).unwrap_or(0))
+}
+
+/// The heap bound on reading `len` bytes.
+fn bound(len: usize) -> usize {
+    STORED_BYTES_PER_INPUT_BYTE * len + STORED_BYTES_ALLOWANCE
+}
 
 struct Input {
     bytes: Vec<u8>,
@@ -35,26 +108,28 @@ fn input(bytes: Vec<u8>) -> Input {
 static REAL: LazyLock<Input> = LazyLock::new(|| input(common::sample("sample_log_small.ulg")));
 static MADE: LazyLock<Input> = LazyLock::new(|| input(common::writer_log()));
 
-/// Reads `bytes`, uses what was read, and checks the memory bound.
-/// `tight` adds the bound a mutated real log should keep to: a few
-/// mutated bytes cannot make the reader keep much more than the log.
+/// Reads `bytes`, uses what was read, and checks the memory bound on the
+/// heap the read took at its peak, refused or not. `tight` adds the bound
+/// a mutated real log should keep to: a few mutated bytes cannot make the
+/// reader take much more than the log (pyulog's real logs peak at 1.7 to
+/// 2.7 bytes per byte read).
 fn check(bytes: &[u8], tight: bool) -> Result<(), TestCaseError> {
-    let Ok(log) = Log::read(bytes) else {
-        return Ok(());
-    };
-    let stored = log.stored_bytes();
+    let (read, peak) = peak_heap(|| Log::read(bytes));
     prop_assert!(
-        stored <= STORED_BYTES_PER_INPUT_BYTE * bytes.len() + STORED_BYTES_ALLOWANCE,
-        "{stored} bytes kept for {} read",
+        peak <= bound(bytes.len()),
+        "{peak} bytes of heap at the peak for {} read",
         bytes.len()
     );
     if tight {
         prop_assert!(
-            stored <= 2 * bytes.len() + (4 << 20),
-            "{stored} for {}",
+            peak <= 3 * bytes.len() + (4 << 20),
+            "{peak} for {}",
             bytes.len()
         );
     }
+    let Ok(log) = read else {
+        return Ok(());
+    };
     for t in &log.topics {
         prop_assert_eq!(t.timestamps().len(), t.len());
         let names: Vec<&str> = t.field_names().collect();
@@ -242,18 +317,53 @@ fn worst_case_inputs_stay_within_the_memory_bound() {
     }
     cases.push(("topics", b));
 
+    // A format of 65 000 one-byte fields with long names, subscribed under
+    // every multi_id: its layout built once, within the memory the file's
+    // size allows, or refused (hostile.rs checks which).
+    let mut b = header.clone();
+    let name = "n".repeat(200);
+    b.extend(msg(b'F', format!("leaf:uint8_t {name}").as_bytes()));
+    b.extend(msg(b'F', b"wide:uint64_t timestamp;leaf[65000] l"));
+    for i in 0..=255u8 {
+        let mut p = vec![i];
+        p.extend_from_slice(&u16::from(i).to_le_bytes());
+        p.extend_from_slice(b"wide");
+        b.extend(msg(b'A', &p));
+    }
+    cases.push(("a layout too large", b));
+
     for (what, bytes) in cases {
-        let log = Log::read(&bytes).unwrap_or_else(|e| panic!("{what}: {e}"));
-        let stored = log.stored_bytes();
+        let (log, peak) = peak_heap(|| Log::read(&bytes));
+        log.unwrap_or_else(|e| panic!("{what}: {e}"));
         eprintln!(
-            "{what}: {:.2} bytes kept per byte read",
-            stored as f64 / bytes.len() as f64
+            "{what}: {:.2} bytes of heap at the peak per byte read",
+            peak as f64 / bytes.len() as f64
         );
         assert!(
-            stored <= STORED_BYTES_PER_INPUT_BYTE * bytes.len() + STORED_BYTES_ALLOWANCE,
-            "{what}: {stored} bytes kept for {} read ({:.1} per byte)",
+            peak <= bound(bytes.len()),
+            "{what}: {peak} bytes of heap at the peak for {} read ({:.1} per byte)",
             bytes.len(),
-            stored as f64 / bytes.len() as f64
+            peak as f64 / bytes.len() as f64
+        );
+    }
+}
+
+/// The allocator counts what the reader takes: pyulog's logs, read whole,
+/// peak at a small multiple of their size, and a 1 MB allocation inside
+/// the measured call counts as 1 MB.
+#[test]
+fn the_counting_allocator_measures_the_reader() {
+    let (v, peak) = peak_heap(|| vec![1u8; 1 << 20]);
+    assert!((1 << 20..(1 << 20) + 1024).contains(&peak), "{peak}");
+    drop(v);
+    for name in ["sample_log_small.ulg", "sample.ulg"] {
+        let bytes = common::sample(name);
+        let (log, peak) = peak_heap(|| Log::read(&bytes).unwrap());
+        assert!(!log.topics.is_empty());
+        assert!(
+            peak > bytes.len() && peak < 3 * bytes.len(),
+            "{name}: {peak} bytes of heap for {}",
+            bytes.len()
         );
     }
 }
