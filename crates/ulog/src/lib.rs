@@ -95,6 +95,15 @@ pub enum Error {
         /// The operating system's error.
         source: std::io::Error,
     },
+    /// The path is not a regular file (a directory, a FIFO, a device): it
+    /// was not opened, since opening a FIFO waits for a writer.
+    #[error("{}: not a regular file but {kind}", path.display())]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+        /// What it is: "a directory", "a FIFO", ...
+        kind: &'static str,
+    },
     /// The file is over [`MAX_FILE_BYTES`]; it was not read.
     #[error("{}: {size} bytes is over the {limit}-byte limit for a ULog file", path.display())]
     FileTooLarge {

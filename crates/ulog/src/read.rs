@@ -55,16 +55,28 @@ impl Log {
     }
 }
 
-/// The bytes of the file at `path`, refusing one over [`MAX_FILE_BYTES`]
-/// without reading it ([`Error::FileTooLarge`]), and bounded again while
-/// reading, since the file may grow after the check.
+/// The bytes of the regular file at `path`: a directory, FIFO or device
+/// is refused before it is opened ([`Error::NotAFile`]), a file over
+/// [`MAX_FILE_BYTES`] before it is read ([`Error::FileTooLarge`]), and the
+/// read is bounded again, since the file may grow after the check.
 pub fn read_file_bytes(path: &Path) -> Result<Vec<u8>, Error> {
     let io = |source| Error::Io {
         path: path.to_path_buf(),
         source,
     };
+    let regular = |meta: &std::fs::Metadata| match not_regular(&meta.file_type()) {
+        Some(kind) => Err(Error::NotAFile {
+            path: path.to_path_buf(),
+            kind,
+        }),
+        None => Ok(()),
+    };
+    regular(&std::fs::metadata(path).map_err(io)?)?;
     let file = std::fs::File::open(path).map_err(io)?;
-    let size = file.metadata().map_err(io)?.len();
+    // What was opened, should the path have changed since.
+    let meta = file.metadata().map_err(io)?;
+    regular(&meta)?;
+    let size = meta.len();
     let too_large = |size| Error::FileTooLarge {
         path: path.to_path_buf(),
         size,
@@ -81,6 +93,30 @@ pub fn read_file_bytes(path: &Path) -> Result<Vec<u8>, Error> {
         return Err(too_large(bytes.len() as u64));
     }
     Ok(bytes)
+}
+
+/// What a file that is not a regular file is, or `None` for a regular one.
+fn not_regular(t: &std::fs::FileType) -> Option<&'static str> {
+    if t.is_file() {
+        return None;
+    }
+    if t.is_dir() {
+        return Some("a directory");
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return Some("a FIFO");
+        }
+        if t.is_socket() {
+            return Some("a socket");
+        }
+        if t.is_block_device() || t.is_char_device() {
+            return Some("a device");
+        }
+    }
+    Some("another kind of file")
 }
 
 /// One message: its offset, type and payload, and where the next starts.

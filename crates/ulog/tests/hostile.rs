@@ -466,6 +466,56 @@ fn read_file_refuses_a_file_over_the_limit_without_reading_it() {
 }
 
 #[test]
+fn read_file_refuses_a_fifo_or_a_directory_without_waiting() {
+    let dir = std::env::temp_dir().join(format!("quadtune-ulog-kinds-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("adir.ulg")).unwrap();
+    match Log::read_file(&dir.join("adir.ulg")) {
+        Err(e @ Error::NotAFile { .. }) => {
+            assert!(
+                e.to_string()
+                    .ends_with("adir.ulg: not a regular file but a directory"),
+                "{e}"
+            )
+        }
+        other => panic!("{other:?}"),
+    }
+    let fifo = dir.join("fifo.ulg");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    // A writer waits at the FIFO throughout: a reader that opened it would
+    // read it empty, never hang; one that refuses it leaves the writer to
+    // be let go by a read-write open, which never waits.
+    let writer = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || drop(std::fs::OpenOptions::new().write(true).open(fifo)))
+    };
+    let result = quadtune_ulog::read_file_bytes(&fifo);
+    // Held until the writer is through: it may not have begun to wait yet.
+    let let_go = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&fifo)
+        .unwrap();
+    writer.join().unwrap();
+    drop(let_go);
+    std::fs::remove_dir_all(&dir).unwrap();
+    match result {
+        Err(e @ Error::NotAFile { .. }) => {
+            assert!(
+                e.to_string()
+                    .ends_with("fifo.ulg: not a regular file but a FIFO"),
+                "{e}"
+            )
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
 fn malformed_definitions_are_errors_with_offsets() {
     let p = msg(b'P', b"\x0dint32_t PARAMxx"); // 2 value bytes
     let parts = vec![flag_bits([0; 8], [0; 3]), p];
