@@ -53,7 +53,7 @@ pub use controller::{
 pub use dynamics::{
     External, Plant, PlantLanes, STATE_LEN, State, StateLanes, idx, rotation_matrix,
 };
-pub use error::{Error, parse_json, read_text, validated};
+pub use error::{Error, MAX_INPUT_BYTES, NamedBy, parse_json, read_text, validated};
 pub use filter::{LowPass2p, LowPass2pState, alpha, alpha_response};
 pub use lanes::{Lanes, Mask};
 pub use linearise::{

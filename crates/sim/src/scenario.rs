@@ -908,8 +908,12 @@ impl Scenario {
         let scenario = Scenario::parsed(&crate::error::read_text(path)?, path)?;
         match &scenario.plant {
             Some(named) => {
+                // Absolute or out of the scenario's folder, the path is
+                // the user's choice; it is read as every input is.
                 let plant_path = path.parent().unwrap_or(Path::new("")).join(named);
-                scenario.flying_plant_at(&plant_path, path)
+                scenario
+                    .flying_plant_at(&plant_path, path)
+                    .map_err(|e| e.named_by(path, "plant"))
             }
             None => {
                 let problems = scenario.problems();

@@ -107,3 +107,119 @@ proptest! {
         }
     }
 }
+
+/// A folder of its own for one test.
+fn folder(what: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("quadtune-{what}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The x500 scenario, its `plant` naming `plant`, written to `dir/s.json`.
+fn scenario_naming(dir: &Path, plant: &str) -> std::path::PathBuf {
+    let mut v: serde_json::Value = serde_json::from_str(quadtune_sim::X500_SCENARIO_JSON).unwrap();
+    v["plant"] = plant.into();
+    let path = dir.join("s.json");
+    std::fs::write(&path, serde_json::to_string(&v).unwrap()).unwrap();
+    path
+}
+
+/// `Scenario::from_file(scenario)`'s error, with a writer waiting at the
+/// FIFO `fifo` the whole time: a reader that opens the FIFO meets it and
+/// reads an empty file instead of hanging, and one that refuses it leaves
+/// the writer to be let go here (a read-write open of a FIFO never waits).
+fn error_with_fifo_writer(scenario: &Path, fifo: &Path) -> String {
+    let writer = {
+        let fifo = fifo.to_path_buf();
+        std::thread::spawn(move || drop(std::fs::OpenOptions::new().write(true).open(fifo)))
+    };
+    let result = Scenario::from_file(scenario).map(|_| ());
+    // Held until the writer is through: it may not have begun to wait yet.
+    let let_go = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(fifo)
+        .unwrap();
+    writer.join().unwrap();
+    drop(let_go);
+    result.unwrap_err().to_string()
+}
+
+/// What a refusal of the plant `plant` of `dir/s.json` starts with.
+fn said(dir: &Path, plant: &str) -> String {
+    format!(
+        "{}: plant: {}: ",
+        dir.join("s.json").display(),
+        dir.join(plant).display()
+    )
+}
+
+#[test]
+fn a_plant_path_that_is_a_directory_is_refused_naming_the_scenario_and_field() {
+    let dir = folder("plant-dir");
+    std::fs::create_dir(dir.join("adir")).unwrap();
+    let s = scenario_naming(&dir, "adir");
+    let e = Scenario::from_file(&s).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        format!("{}not a regular file but a directory", said(&dir, "adir"))
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_plant_file_too_large_is_refused_without_reading_it() {
+    let dir = folder("plant-big");
+    // Sparse: the reader must refuse it by its size, without reading it.
+    std::fs::File::create(dir.join("big.json"))
+        .unwrap()
+        .set_len(quadtune_sim::MAX_INPUT_BYTES + 1)
+        .unwrap();
+    let s = scenario_naming(&dir, "big.json");
+    let e = Scenario::from_file(&s).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        format!(
+            "{}{} bytes, over the {}-byte limit for an input file",
+            said(&dir, "big.json"),
+            quadtune_sim::MAX_INPUT_BYTES + 1,
+            quadtune_sim::MAX_INPUT_BYTES
+        )
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_plant_path_that_is_a_fifo_is_refused_not_waited_on() {
+    let dir = folder("plant-fifo");
+    let fifo = dir.join("fifo");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let s = scenario_naming(&dir, "fifo");
+    let e = error_with_fifo_writer(&s, &fifo);
+    assert_eq!(
+        e,
+        format!("{}not a regular file but a FIFO", said(&dir, "fifo"))
+    );
+    // The scenario file itself, by the same reader.
+    let e = error_with_fifo_writer(&fifo, &fifo);
+    assert_eq!(
+        e,
+        format!("{}: not a regular file but a FIFO", fifo.display())
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_plant_path_may_be_absolute_or_out_of_the_scenarios_folder() {
+    let dir = folder("plant-absolute");
+    let committed =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../results/x500-payload-plant.json");
+    let s = scenario_naming(&dir, committed.canonicalize().unwrap().to_str().unwrap());
+    assert!(Scenario::from_file(&s).is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
