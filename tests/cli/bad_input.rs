@@ -140,17 +140,114 @@ fn a_pi_seed_for_the_cascade_is_refused_not_a_panic() {
         .assert_bad_input(&["pi-cascade.json: gains.roll: the cascade's outer P is kp/kd = 1/0"]);
 }
 
+/// An input that is no regular file, or is too large, is bad input (exit
+/// 2): a directory, a FIFO (refused, not waited on) or a file over the
+/// input limit, as a scenario or as the plant a scenario names, each
+/// refusal naming the scenario, the field and why.
+#[test]
+fn an_input_that_is_no_regular_file_or_too_large_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::create_dir(d.join("adir.json")).unwrap();
+    std::fs::File::create(d.join("big.json"))
+        .unwrap()
+        .set_len(quadtune_sim::MAX_INPUT_BYTES + 1)
+        .unwrap();
+    let fifo = d.join("fifo.json");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let paper = quadtune_sim_paper();
+    for plant in ["adir.json", "big.json", "fifo.json"] {
+        std::fs::write(
+            d.join(format!("names-{plant}")),
+            paper.replacen(
+                "\"cases\": [",
+                &format!("\"plant\": \"{plant}\", \"cases\": ["),
+                1,
+            ),
+        )
+        .unwrap();
+    }
+    let too_large = format!(
+        "{} bytes, over the {}-byte limit for an input file",
+        quadtune_sim::MAX_INPUT_BYTES + 1,
+        quadtune_sim::MAX_INPUT_BYTES
+    );
+    let cases: [(&[&str], &[&str]); 5] = [
+        (
+            &["simulate", "--scenario", "adir.json"],
+            &["adir.json: not a regular file but a directory"],
+        ),
+        (
+            &["simulate", "--scenario", "names-adir.json"],
+            &[
+                "names-adir.json: plant: ",
+                "adir.json: not a regular file but a directory",
+            ],
+        ),
+        (
+            &["simulate", "--scenario", "names-big.json"],
+            &["names-big.json: plant: ", &too_large],
+        ),
+        (
+            &["simulate", "--scenario", "fifo.json"],
+            &["fifo.json: not a regular file but a FIFO"],
+        ),
+        (
+            &["simulate", "--scenario", "names-fifo.json"],
+            &[
+                "names-fifo.json: plant: ",
+                "fifo.json: not a regular file but a FIFO",
+            ],
+        ),
+    ];
+    for (args, expected) in cases {
+        // A writer waits at the FIFO throughout: a command that opened it
+        // would read it empty and fail otherwise, never hang; one that
+        // refuses it leaves the writer to be let go by a read-write open,
+        // which never waits.
+        let writer = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || drop(std::fs::OpenOptions::new().write(true).open(fifo)))
+        };
+        let ran = TestCommand::new(args).current_dir(d).run();
+        // Held until the writer is through: it may not have begun to wait yet.
+        let let_go = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&fifo)
+            .unwrap();
+        writer.join().unwrap();
+        drop(let_go);
+        ran.assert_bad_input(expected);
+    }
+}
+
 /// A file that cannot be read or written is an I/O failure, exit 3 (an
 /// array-job engine retries it), not bad input (exit 2, never retried).
 #[test]
 fn an_io_failure_exits_3_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::create_dir(d.join("adir.json")).unwrap();
+    std::fs::write(
+        d.join("names-missing.json"),
+        quadtune_sim_paper().replacen(
+            "\"cases\": [",
+            "\"plant\": \"missing-plant.json\", \"cases\": [",
+            1,
+        ),
+    )
+    .unwrap();
     let cases: [(&[&str], &[&str]); 4] = [
         (
-            &["simulate", "--scenario", "adir.json"],
-            &["adir.json: cannot read"],
+            &["simulate", "--scenario", "names-missing.json"],
+            &[
+                "names-missing.json: plant: ",
+                "missing-plant.json: cannot read",
+            ],
         ),
         (
             &["report", "--dir", "nowhere"],
