@@ -297,6 +297,8 @@ pub fn identify<'py>(
                 std::io::Error::new(source.kind(), format!("{shown}: cannot read: {source}"))
                     .into()
             }
+            // Names its path itself.
+            e @ quadtune_ulog::Error::NotAFile { .. } => PyValueError::new_err(e.to_string()),
             e => PyValueError::new_err(format!("{shown}: {e}")),
         })?;
             let name = path

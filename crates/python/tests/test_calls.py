@@ -121,6 +121,10 @@ def test_identify_refuses_what_it_cannot_identify(tmp_path):
         quadtune.identify(junk)
     with pytest.raises(FileNotFoundError):
         quadtune.identify(tmp_path / "missing.ulg")
+    # A directory is refused, its path named once.
+    with pytest.raises(ValueError, match="not a regular file") as e:
+        quadtune.identify(tmp_path)
+    assert str(e.value).count(str(tmp_path)) == 1, str(e.value)
     with pytest.raises(ValueError, match="axes: expected roll, pitch or yaw"):
         quadtune.identify(junk, axes=["altitude"])
     with pytest.raises(ValueError, match="seconds: must be in"):
