@@ -368,7 +368,7 @@ fn main() {
         .flat_map_iter(|case| {
             let rows = run(case);
             let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-            if n % 25 == 0 || n == total {
+            if n.is_multiple_of(25) || n == total {
                 eprintln!(
                     "trust_table: {n}/{total} logs, {:.0} s",
                     started.elapsed().as_secs_f64()
