@@ -338,6 +338,19 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
                     );
                 }
                 replayed = traces;
+            } else if out.trusted {
+                // The replay is part of the evidence, and `optimize --plant`
+                // flies the log's gains as its baseline: without them
+                // there is neither.
+                out.trusted = false;
+                out.reason = Some(
+                    if baseline.is_none() {
+                        "the log does not hold every rate and attitude gain as a valid cascade, so its own loop cannot be replayed on the fit (nor flown as the baseline)"
+                    } else {
+                        "the log has no rate setpoint (vehicle_rates_setpoint), so its own loop cannot be replayed on the fit"
+                    }
+                    .into(),
+                );
             }
         } else if !wins.is_empty() {
             out.reason = Some("the windows are too short to hold data out".into());

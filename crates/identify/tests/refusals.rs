@@ -93,6 +93,9 @@ fn apply(log: &mut Vec<u8>, m: &Mutation) {
                 .iter()
                 .filter(|d| d.topic == topic)
                 .count();
+            if n == 0 {
+                return; // cut before the topic's first sample
+            }
             let k = ((n as f64 * at) as usize).min(n - 1);
             let off = common::f32_at(log, topic, k, 2, *axis);
             common::set_f32(log, off, *value);
@@ -100,6 +103,9 @@ fn apply(log: &mut Vec<u8>, m: &Mutation) {
         Mutation::Flip { axis } => common::negate_torque(log, *axis),
         Mutation::Messages { drop, twice } => {
             let n = common::data_messages(log).len();
+            if n == 0 {
+                return;
+            }
             let pick = |v: &[f64]| -> Vec<usize> {
                 v.iter()
                     .map(|f| ((n as f64 * f) as usize).min(n - 1))
