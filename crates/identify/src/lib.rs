@@ -498,14 +498,16 @@ fn check_params(log: &Log, gains: &BTreeMap<String, f64>) -> Result<(), Refusal>
 /// its reason, not as a plant; anything else the file's own validation
 /// finds is refused.
 fn sanitise(plant: &mut PlantFile) -> Result<(), Refusal> {
+    let problems = plant.problems();
     for axis in [Axis::Roll, Axis::Pitch, Axis::Yaw] {
         let prefix = format!("axes.{axis}.");
-        let bad: Vec<String> = plant
-            .problems()
+        let bad: Vec<String> = problems
             .0
-            .into_iter()
-            .filter(|p| p.path.starts_with(&prefix))
-            .map(|p| format!("{} {}", &p.path[prefix.len()..], p.reason))
+            .iter()
+            .filter_map(|p| {
+                let field = p.path.strip_prefix(&prefix)?;
+                Some(format!("{field} {}", p.reason))
+            })
             .collect();
         if bad.is_empty() {
             continue;
@@ -528,8 +530,8 @@ fn sanitise(plant: &mut PlantFile) -> Result<(), Refusal> {
         a.fit_pct = a.fit_pct.filter(|f| f.is_finite() && *f <= 100.0);
         a.replay_fit_pct = a.replay_fit_pct.filter(|f| f.is_finite() && *f <= 100.0);
     }
-    let problems = plant.problems();
-    match problems.0.first() {
+    // What is left is not an axis's: refused.
+    match plant.problems().0.first() {
         None => Ok(()),
         Some(p) => Err(Refusal::Invalid(format!("{}: {}", p.path, p.reason))),
     }

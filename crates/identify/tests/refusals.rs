@@ -191,6 +191,14 @@ fn a_log_without_the_torque_says_which_topic_is_missing() {
     }
     let r = refusal(&w.finish());
     assert!(r.to_string().contains("vehicle_torque_setpoint"), "{r}");
+    // Issue 41, finding 5: it read "the log has no the torque setpoint".
+    let text = r.to_string();
+    assert!(
+        text.starts_with("the log has no torque setpoint (vehicle_torque_setpoint"),
+        "{text}"
+    );
+    let text = refusal(&quadtune_ulog::Writer::new(0).finish()).to_string();
+    assert!(text.starts_with("the log has no body rate ("), "{text}");
 }
 
 #[test]

@@ -179,30 +179,3 @@ fn a_fast_loop_with_a_long_delay_is_fitted_to_its_delay_or_untrusted() {
     let frf = got.axes[0].frf.as_ref().unwrap();
     assert!(frf.hz[0] < 2.0, "lowest bin {} Hz", frf.hz[0]);
 }
-
-/// Finding 5: "the log has no the torque setpoint".
-#[test]
-fn a_missing_topic_reads_as_a_sentence() {
-    let mut w = quadtune_ulog::Writer::new(0);
-    w.format(
-        "vehicle_angular_velocity",
-        "uint64_t timestamp;float[3] xyz;uint8_t[4] _padding0",
-    )
-    .unwrap();
-    let id = w.add_topic("vehicle_angular_velocity", 0).unwrap();
-    for k in 0..1000 {
-        w.data(id, &[f64::from(k) * 2500.0, 0.0, 0.0, 0.0]).unwrap();
-    }
-    let text = identify(&w.finish(), "t", &Settings::default())
-        .unwrap_err()
-        .to_string();
-    assert!(
-        text.starts_with("the log has no torque setpoint (vehicle_torque_setpoint"),
-        "{text}"
-    );
-    let empty = quadtune_ulog::Writer::new(0).finish();
-    let text = identify(&empty, "t", &Settings::default())
-        .unwrap_err()
-        .to_string();
-    assert!(text.starts_with("the log has no body rate ("), "{text}");
-}
