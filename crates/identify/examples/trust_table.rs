@@ -44,24 +44,10 @@ use rayon::prelude::*;
 /// noise are the grid's).
 fn vehicles(quick: bool) -> Vec<(&'static str, Scenario)> {
     let x500 = x500_scenario();
-    // accuracy.rs's slow x500: a heavier frame, motors twice as slow, 8 ms.
-    let mut slow = x500.clone();
-    slow.controller.delay_s = 0.008;
-    slow.controller.gyro_cutoff_hz = 30.0;
-    slow.vehicle.ix_kg_m2 *= 1.6;
-    slow.vehicle.iy_kg_m2 *= 1.6;
-    slow.vehicle.scale_motor_time(2.0);
-    // accuracy.rs's uneven frame: inertias apart, symmetric 30 ms motors,
-    // no delay, a 60 Hz filter.
-    let mut uneven = x500.clone();
-    uneven.controller.delay_s = 0.0;
-    uneven.controller.gyro_cutoff_hz = 60.0;
-    uneven.vehicle.ix_kg_m2 *= 0.7;
-    uneven.vehicle.iy_kg_m2 *= 0.9;
-    uneven.vehicle.iz_kg_m2 *= 1.3;
-    uneven.vehicle.tau_m_s = 0.03;
-    uneven.vehicle.tau_up_s = Some(0.03);
-    uneven.vehicle.tau_down_s = Some(0.03);
+    // accuracy.rs's slow x500 and uneven frame (their rate and noise
+    // are the grid's).
+    let slow = flight_log::slow_x500();
+    let uneven = flight_log::uneven_frame();
     // The x500 behind 20 ms of delay (a slow ESC protocol and a filter).
     let mut delayed = x500.clone();
     delayed.controller.delay_s = 0.020;

@@ -21,6 +21,38 @@ use quadtune_sim::{
 };
 use quadtune_ulog::Writer;
 
+/// A heavier-framed x500 on a 250 Hz loop: inertias 1.6 times, motors
+/// twice as slow, 8 ms of delay, a 30 Hz gyro filter and a rougher gyro
+/// (a known plant of the accuracy tests and the trust table).
+pub fn slow_x500() -> Scenario {
+    let mut s = quadtune_sim::x500_scenario();
+    s.simulation.control_hz = 250.0;
+    s.controller.delay_s = 0.008;
+    s.controller.gyro_cutoff_hz = 30.0;
+    s.sensors.gyro_noise_rad_s_sqrt_hz = 0.005;
+    s.vehicle.ix_kg_m2 *= 1.6;
+    s.vehicle.iy_kg_m2 *= 1.6;
+    s.vehicle.scale_motor_time(2.0);
+    s
+}
+
+/// An uneven frame: the x500 with its axes' inertias apart (0.7, 0.9, 1.3
+/// times), symmetric 30 ms motors, no delay and a 60 Hz gyro filter (a
+/// known plant of the accuracy tests and the trust table).
+pub fn uneven_frame() -> Scenario {
+    let mut s = quadtune_sim::x500_scenario();
+    s.controller.delay_s = 0.0;
+    s.controller.gyro_cutoff_hz = 60.0;
+    s.sensors.gyro_noise_rad_s_sqrt_hz = 0.002;
+    s.vehicle.ix_kg_m2 *= 0.7;
+    s.vehicle.iy_kg_m2 *= 0.9;
+    s.vehicle.iz_kg_m2 *= 1.3;
+    s.vehicle.tau_m_s = 0.03;
+    s.vehicle.tau_up_s = Some(0.03);
+    s.vehicle.tau_down_s = Some(0.03);
+    s
+}
+
 /// Hover before the first axis's excitation and after the last [s].
 pub const HOVER_S: f64 = 2.0;
 

@@ -15,35 +15,6 @@ fn x500() -> Scenario {
     x500_scenario()
 }
 
-/// A heavier-framed x500 on a 250 Hz loop with slow motors and 8 ms.
-fn slow_x500() -> Scenario {
-    let mut s = x500_scenario();
-    s.simulation.control_hz = 250.0;
-    s.controller.delay_s = 0.008;
-    s.controller.gyro_cutoff_hz = 30.0;
-    s.sensors.gyro_noise_rad_s_sqrt_hz = 0.005;
-    s.vehicle.ix_kg_m2 *= 1.6;
-    s.vehicle.iy_kg_m2 *= 1.6;
-    s.vehicle.scale_motor_time(2.0);
-    s
-}
-
-/// An uneven frame: its axes' inertias apart, symmetric 30 ms motors, no
-/// delay, a 60 Hz filter.
-fn uneven() -> Scenario {
-    let mut s = x500_scenario();
-    s.controller.delay_s = 0.0;
-    s.controller.gyro_cutoff_hz = 60.0;
-    s.sensors.gyro_noise_rad_s_sqrt_hz = 0.002;
-    s.vehicle.ix_kg_m2 *= 0.7;
-    s.vehicle.iy_kg_m2 *= 0.9;
-    s.vehicle.iz_kg_m2 *= 1.3;
-    s.vehicle.tau_m_s = 0.03;
-    s.vehicle.tau_up_s = Some(0.03);
-    s.vehicle.tau_down_s = Some(0.03);
-    s
-}
-
 fn check(name: &str, scenario: &Scenario) {
     let log = flight_log::sysid_log(scenario, &[Axis::Roll, Axis::Pitch, Axis::Yaw], 10.0)
         .unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -98,10 +69,10 @@ fn the_x500_at_400_hz_is_identified() {
 
 #[test]
 fn a_slow_x500_at_250_hz_is_identified() {
-    check("slow-x500", &slow_x500());
+    check("slow-x500", &flight_log::slow_x500());
 }
 
 #[test]
 fn an_uneven_frame_without_delay_is_identified() {
-    check("uneven", &uneven());
+    check("uneven", &flight_log::uneven_frame());
 }
