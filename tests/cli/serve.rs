@@ -793,6 +793,22 @@ fn a_finished_job_reports_and_exports_as_the_command_line_does() {
     assert!(v["errors"].to_string().contains("structure pid"), "{v}");
 }
 
+/// A server in `dir` with the token `t0ken` and `--allow-host host`, as
+/// a proxy in front of it is set up.
+fn behind_a_proxy(dir: &Path, host: &str) -> Server {
+    let token = dir.join("token");
+    std::fs::write(&token, "t0ken\n").unwrap();
+    Server::start_with(
+        &dir.join("q.db"),
+        &[
+            "--allow-host".into(),
+            host.into(),
+            "--token-file".into(),
+            token.display().to_string(),
+        ],
+    )
+}
+
 /// Issue 41, finding 7: behind a proxy (`--allow-host`) a server bound to
 /// loopback answered every read without its token. Once it has a token,
 /// every route but the page needs it, whatever the `Host` and wherever it
@@ -800,17 +816,7 @@ fn a_finished_job_reports_and_exports_as_the_command_line_does() {
 #[test]
 fn with_a_token_every_route_but_the_page_needs_it_wherever_bound() {
     let dir = tempfile::tempdir().unwrap();
-    let token = dir.path().join("token");
-    std::fs::write(&token, "t0ken\n").unwrap();
-    let s = Server::start_with(
-        &dir.path().join("q.db"),
-        &[
-            "--allow-host".into(),
-            "tuner.example.com".into(),
-            "--token-file".into(),
-            token.display().to_string(),
-        ],
-    );
+    let s = behind_a_proxy(dir.path(), "tuner.example.com");
     let t = Some("t0ken");
     let (status, job) = post(
         &s,
@@ -924,17 +930,7 @@ fn the_documented_proxy_set_up_is_served_and_other_ports_get_421() {
         assert!(doc.contains(documented), "docs/service.md: {documented:?}");
     }
     let dir = tempfile::tempdir().unwrap();
-    let token = dir.path().join("token");
-    std::fs::write(&token, "t0ken\n").unwrap();
-    let s = Server::start_with(
-        &dir.path().join("q.db"),
-        &[
-            "--allow-host".into(),
-            "tuner.example.com:8443".into(),
-            "--token-file".into(),
-            token.display().to_string(),
-        ],
-    );
+    let s = behind_a_proxy(dir.path(), "tuner.example.com:8443");
     let proxied = [
         ("Host", "tuner.example.com:8443"),
         ("Origin", "https://tuner.example.com:8443"),

@@ -396,7 +396,8 @@ fn excite_kind_rate_steps_adds_px4_autotunes_steps_to_the_logged_rate_setpoint()
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let x500 = repo().join("scenarios/x500.json").display().to_string();
-    let fly = |kind: &str, extra: &[&str], out: &str| {
+    // `kind` None: no --excite-kind flag.
+    let fly_kind = |kind: Option<&str>, extra: &[&str], out: &str| {
         let mut args = vec![
             "simulate",
             "--scenario",
@@ -407,12 +408,14 @@ fn excite_kind_rate_steps_adds_px4_autotunes_steps_to_the_logged_rate_setpoint()
             "roll",
             "--excite-s",
             "3",
-            "--excite-kind",
-            kind,
         ];
+        if let Some(kind) = kind {
+            args.extend(["--excite-kind", kind]);
+        }
         args.extend_from_slice(extra);
         TestCommand::new(&args).current_dir(d).run()
     };
+    let fly = |kind: &str, extra: &[&str], out: &str| fly_kind(Some(kind), extra, out);
     let ran = fly("rate_steps", &["--excite-rad-s", "0.5"], "steps.ulg");
     assert_eq!(ran.status, 0, "{}", ran.stderr);
     let (t, roll) = roll_rate_setpoint(&d.join("steps.ulg"));
@@ -424,23 +427,8 @@ fn excite_kind_rate_steps_adds_px4_autotunes_steps_to_the_logged_rate_setpoint()
     assert!(roll[..k].iter().all(|r| r.abs() < 0.05), "hover before");
 
     // The default kind is today's doublets, byte for byte.
-    for (out, extra) in [
-        ("default.ulg", &[][..]),
-        ("doublets.ulg", &["--excite-kind", "doublets"][..]),
-    ] {
-        let mut args = vec![
-            "simulate",
-            "--scenario",
-            &x500,
-            "--ulog",
-            out,
-            "--excite",
-            "roll",
-            "--excite-s",
-            "3",
-        ];
-        args.extend_from_slice(extra);
-        let ran = TestCommand::new(&args).current_dir(d).run();
+    for (out, kind) in [("default.ulg", None), ("doublets.ulg", Some("doublets"))] {
+        let ran = fly_kind(kind, &[], out);
         assert_eq!(ran.status, 0, "{}", ran.stderr);
     }
     assert_eq!(
