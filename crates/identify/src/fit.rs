@@ -220,23 +220,11 @@ pub fn fit_axis(
         fit_fold(u, y, &segs, fs, gyro, max_d)
     };
     let (f0, f1, main) = (fold(0), fold(1), fold(2));
-    let folds = [
-        FoldFit {
-            held_out: 0,
-            model: f0.model,
-            fit_pct: f0.fit_pct,
-        },
-        FoldFit {
-            held_out: 1,
-            model: f1.model,
-            fit_pct: f1.fit_pct,
-        },
-        FoldFit {
-            held_out: 2,
-            model: main.model,
-            fit_pct: main.fit_pct,
-        },
-    ];
+    let folds = [(0, &f0), (1, &f1), (2, &main)].map(|(held_out, f)| FoldFit {
+        held_out,
+        model: f.model,
+        fit_pct: f.fit_pct,
+    });
     let tau = main.model.tau_s;
     Some(AxisFit {
         model: main.model,

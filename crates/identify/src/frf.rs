@@ -41,19 +41,6 @@ pub struct Frf {
     pub averages: usize,
 }
 
-impl Frf {
-    /// The highest frequency up to which every bin's coherence is at
-    /// least `level` [Hz] (0 where the first bin's is not).
-    pub fn coherent_band_hz(&self, level: f64) -> f64 {
-        self.hz
-            .iter()
-            .zip(&self.coherence)
-            .take_while(|(_, c)| **c >= level)
-            .last()
-            .map_or(0.0, |(h, _)| *h)
-    }
-}
-
 /// Welch's estimate over `windows`; None where no window holds [`nfft`]
 /// samples.
 pub fn estimate(u: &[f64], y: &[f64], windows: &[(usize, usize)], fs: f64) -> Option<Frf> {
