@@ -23,6 +23,30 @@ pub const SEGMENT_S: f64 = 2.0;
 /// Longest delay searched [s].
 pub const MAX_DELAY_S: f64 = 0.1;
 
+/// Most delays searched [periods]: [`MAX_DELAY_S`] up to an 8 kHz log;
+/// above that rate a delay past this is at the edge, and untrusted. With
+/// [`MAX_FIT_SAMPLES`] it bounds a fit's work whatever the log claims.
+pub const MAX_DELAY_PERIODS: usize = 800;
+
+/// Most samples an axis is fitted on: the windows' first this many (25 s
+/// at 8 kHz, 500 s at 400 Hz); the rest of a longer log adds little.
+pub const MAX_FIT_SAMPLES: usize = 200_000;
+
+/// `windows` cut to their first [`MAX_FIT_SAMPLES`] samples.
+pub fn at_most_fit_samples(windows: &[(usize, usize)]) -> Vec<(usize, usize)> {
+    let mut left = MAX_FIT_SAMPLES;
+    let mut out = Vec::new();
+    for &(a, b) in windows {
+        if left == 0 {
+            break;
+        }
+        let end = b.min(a + left);
+        left -= end - a;
+        out.push((a, end));
+    }
+    out
+}
+
 /// The tau grid's bounds [s].
 pub const TAU_RANGE_S: (f64, f64) = (0.002, 0.4);
 
@@ -214,7 +238,7 @@ pub fn fit_axis(
         return None;
     }
     // Every whole delay up to MAX_DELAY_S, whatever the log's rate.
-    let max_d = (MAX_DELAY_S * fs).round() as usize;
+    let max_d = ((MAX_DELAY_S * fs).round() as usize).min(MAX_DELAY_PERIODS);
     let mut fold = |held: usize| {
         hold_out(&mut segs, held);
         fit_fold(u, y, &segs, fs, gyro, max_d)
@@ -383,6 +407,21 @@ pub fn nrmse_fit(residual_ss: f64, spread_ss: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fitted samples are bounded: windows past the bound are cut at
+    /// it, windows within it kept whole.
+    #[test]
+    fn an_axis_is_fitted_on_at_most_max_fit_samples() {
+        let short = [(10, 2_010), (5_000, 9_000)];
+        assert_eq!(at_most_fit_samples(&short), short);
+        let long = [(0, 150_000), (200_000, 300_000), (400_000, 500_000)];
+        let cut = at_most_fit_samples(&long);
+        assert_eq!(cut, [(0, 150_000), (200_000, 250_000)]);
+        assert_eq!(
+            cut.iter().map(|w| w.1 - w.0).sum::<usize>(),
+            MAX_FIT_SAMPLES
+        );
+    }
 
     /// Data the model itself makes (a known E, tau, delay, bias and an
     /// offset, no noise) are fitted back: tau by the search, the rest by

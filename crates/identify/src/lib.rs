@@ -286,7 +286,7 @@ pub fn identify(bytes: &[u8], file: &str, settings: &Settings) -> Result<Identif
         let Some(slot) = Series::slot(axis) else {
             continue;
         };
-        let wins = windows::windows(&series, slot);
+        let wins = fit::at_most_fit_samples(&windows::windows(&series, slot));
         let gyro = GyroFilter::new(fs, filters.gyro_cutoff_hz);
         let (u, y) = (&series.torque[slot], &series.rate[slot]);
         let out = &mut found[slot];
